@@ -1,0 +1,181 @@
+"""The engine against its brute-force twin, and the laws the score must obey."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from tests import bruteforce as bf
+from tests.scenes import box_on_ground, rough_ground
+from tt3d.cloud import Cloud
+from tt3d.engine import kdtree
+from tt3d.engine.score import score_cloud
+from tt3d.params import ScoreParams
+
+ORIGIN = np.array([0.3, -0.2, 1.5])
+
+
+def test_tree_partitions_points_and_boxes_hold_them():
+    pts = rough_ground(1000, seed=1)
+    tree = kdtree.build_tree(pts, leaf_size=8)
+    assert sorted(tree.perm) == list(range(1000))
+    assert np.array_equal(tree.points, pts[tree.perm])
+    for node in range(len(tree.start)):
+        p = tree.points[tree.start[node]:tree.end[node]]
+        assert len(p) > 0
+        assert (p >= tree.lo[node]).all() and (p <= tree.hi[node]).all()
+        if tree.right[node] >= 0:
+            a, b = tree.left[node], tree.right[node]
+            assert tree.start[a] == tree.start[node] and tree.end[b] == tree.end[node]
+            assert tree.end[a] == tree.start[b]
+        else:
+            assert len(p) <= 8
+
+
+@pytest.mark.parametrize("radius", [0.05, 0.3, 1.0, 10.0])
+def test_ball_moments_match_brute_force(radius):
+    rng = np.random.default_rng(2)
+    pts = rough_ground(600, seed=2)
+    vals = rng.normal(size=(600, 3))
+    w = (rng.uniform(size=600) > 0.2).astype(float)
+    tree = kdtree.build_tree(pts)
+    v, wt = vals[tree.perm], w[tree.perm]
+    got = kdtree.ball_moments(tree, kdtree.node_moments(tree, v, wt), v, wt, radius, v)
+    for k in range(600):
+        mask = bf.in_ball(tree.points, k, radius) & (wt > 0)
+        assert got.count[k] == mask.sum()
+        if mask.sum():
+            nb = v[mask]
+            assert np.allclose(got.mean[k], nb.mean(axis=0), rtol=0, atol=1e-12)
+            cov = np.cov(nb.T, bias=True).reshape(3, 3)
+            assert np.allclose(got.comoment[k], cov[[0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]],
+                               rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("normals", ["scale", "base"])
+@pytest.mark.parametrize("radii", [(0.15, 3.0), (0.3, 0.8), (0.1, 0.25)])
+def test_score_matches_brute_force(normals, radii):
+    pts, _ = box_on_ground(350, 150, seed=3)
+    got = score_cloud(Cloud.from_xyz(pts, origin=ORIGIN),
+                      ScoreParams(radii=radii, normals=normals, normal_k=10))
+    want, want_tau, want_n = bf.score(pts, ORIGIN, radii, normals, k=10)
+    assert np.isfinite(want).mean() > 0.7
+    assert np.array_equal(np.isnan(got.score), np.isnan(want))
+    np.testing.assert_allclose(got.score, want, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got.tau, want_tau, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got.normals, want_n, rtol=0, atol=1e-9)
+
+
+def test_base_normals_from_a_radius_match_brute_force():
+    pts = rough_ground(300, seed=4)
+    p = ScoreParams(radii=(0.3, 2.0), normals="base", normal_radius=0.2)
+    got = score_cloud(Cloud.from_xyz(pts, origin=ORIGIN), p)
+    n = bf.radius_normals(pts, 0.2, ORIGIN)
+    taus = [bf.ball_std(pts, n, r) for r in p.radii]
+    want = np.abs(taus[0] - taus[1]).std(axis=1)
+    np.testing.assert_allclose(got.score, want, rtol=0, atol=1e-9)
+
+
+def test_radius_rule_uses_frame_size():
+    frame = np.zeros((204, 204, 3))
+    frame[..., 0] = np.linspace(-1, 1, 204)[None, :]
+    frame[..., 1] = np.linspace(-1, 1, 204)[:, None]
+    frame[..., 2] = 2.0
+    frame[:10] = np.nan  # invalid pixels still count in m x n
+    r = score_cloud(Cloud.from_xyz(frame), ScoreParams(scales=(6, 12)))
+    assert r.radii == pytest.approx((64 / 204, 4096 / 204), rel=1e-15)
+
+
+def test_plane_scores_zero_everywhere():
+    rng = np.random.default_rng(5)
+    pts = np.c_[rng.uniform(-1, 1, (500, 2)), np.zeros(500)]
+    for normals in ("scale", "base"):
+        r = score_cloud(Cloud.from_xyz(pts, origin=[0, 0, 1]),
+                        ScoreParams(radii=(0.3, 5.0), normals=normals))
+        assert np.isfinite(r.score).all()
+        assert np.max(r.score) < 1e-12
+        assert np.allclose(r.normals, [0, 0, 1], atol=1e-12)
+
+
+def test_box_on_plane_is_flagged_at_the_box_not_the_open_ground():
+    pts, is_box = box_on_ground(1500, 600, size=3.0, box=0.5, seed=6)
+    r = score_cloud(Cloud.from_xyz(pts, origin=[0, -3, 2]),
+                    ScoreParams(radii=(0.2, 10.0), normals="scale"))
+    far = np.max(np.abs(pts[:, :2]), axis=1) > 0.25 + 0.2 + 0.05  # ground beyond one radius
+    obstacle = r.label == 1
+    assert obstacle[is_box].mean() > 0.5
+    assert obstacle[far & ~is_box].mean() < 0.05
+    assert np.nanmedian(r.score[is_box]) > 5 * np.nanmedian(r.score[far])
+
+
+def test_invalid_points_are_scored_nan_and_left_out():
+    pts = rough_ground(300, seed=7)
+    bad = pts.copy()
+    bad[::7] = np.nan
+    bad[3] = [np.inf, 0, 0]
+    bad[5] = 0.0  # exactly the sensor origin: zero range
+    keep = np.isfinite(bad).all(axis=1) & (bad != 0).any(axis=1)
+    p = ScoreParams(radii=(0.3, 2.0))
+    full = score_cloud(Cloud.from_xyz(bad), p)
+    sub = score_cloud(Cloud.from_xyz(bad[keep]), p)
+    assert np.isnan(full.score[~keep]).all() and (full.label[~keep] == -1).all()
+    np.testing.assert_allclose(full.score[keep], sub.score, rtol=0, atol=1e-12)
+
+
+def test_organized_shape_is_kept():
+    pts = rough_ground(12 * 15, seed=8).reshape(12, 15, 3)
+    pts[0, 0] = np.nan
+    r = score_cloud(Cloud.from_xyz(pts), ScoreParams(radii=(0.4, 3.0)))
+    assert r.score.shape == r.label.shape == (12, 15)
+    assert r.normals.shape == (12, 15, 3) and r.tau.shape == (2, 12, 15, 3)
+    assert np.isnan(r.score[0, 0]) and r.label[0, 0] == -1
+
+
+@pytest.mark.parametrize("pts", [np.zeros((0, 3)), np.ones((1, 3)), np.ones((2, 3)),
+                                 np.ones((50, 3)), np.c_[np.arange(50.0), np.zeros((50, 2))]])
+def test_degenerate_clouds_give_nan_without_warnings(pts):
+    r = score_cloud(Cloud.from_xyz(pts, origin=[0, 0, -1]), ScoreParams(radii=(0.5, 100.0)))
+    assert r.score.shape == (len(pts),)
+    assert np.isnan(r.score).all() and (r.label == -1).all()
+
+
+def test_workers_give_bit_identical_results():
+    pts, _ = box_on_ground(2000, 500, seed=9)
+    c = Cloud.from_xyz(pts, origin=ORIGIN)
+    a = score_cloud(c, ScoreParams(radii=(0.2, 5.0), workers=1))
+    b = score_cloud(c, ScoreParams(radii=(0.2, 5.0), workers=2))
+    assert np.array_equal(a.score, b.score, equal_nan=True)
+    assert np.array_equal(a.tau, b.tau, equal_nan=True)
+
+
+def test_input_cloud_is_not_modified():
+    pts = rough_ground(200, seed=10)
+    before = pts.copy()
+    score_cloud(Cloud.from_xyz(pts), ScoreParams(radii=(0.3, 2.0)))
+    assert np.array_equal(pts, before)
+
+
+_SETTINGS = settings(max_examples=15, deadline=None,
+                     suppress_health_check=[HealthCheck.too_slow])
+
+
+@_SETTINGS
+@given(seed=st.integers(0, 2**32 - 1), normals=st.sampled_from(["scale", "base"]))
+def test_point_order_does_not_matter(seed, normals):
+    pts, _ = box_on_ground(250, 100, seed=seed % 1000)
+    perm = np.random.default_rng(seed).permutation(len(pts))
+    p = ScoreParams(radii=(0.25, 4.0), normals=normals, normal_k=8)
+    a = score_cloud(Cloud.from_xyz(pts, origin=ORIGIN), p)
+    b = score_cloud(Cloud.from_xyz(pts[perm], origin=ORIGIN), p)
+    np.testing.assert_allclose(a.score[perm], b.score, rtol=0, atol=1e-9)
+
+
+@_SETTINGS
+@given(seed=st.integers(0, 1000), offset=st.sampled_from([1e3, 1e6, -4e6]))
+def test_translation_does_not_matter(seed, offset):
+    pts, _ = box_on_ground(250, 100, seed=seed)
+    shift = np.array([offset, -offset / 2, offset / 10])
+    p = ScoreParams(radii=(0.25, 4.0))
+    a = score_cloud(Cloud.from_xyz(pts, origin=ORIGIN), p)
+    b = score_cloud(Cloud.from_xyz(pts + shift, origin=ORIGIN + shift), p)
+    np.testing.assert_allclose(a.score, b.score, rtol=0, atol=1e-6)

@@ -1,0 +1,3 @@
+from tt3d.cli import main
+
+main()

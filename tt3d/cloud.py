@@ -1,0 +1,93 @@
+"""The point-cloud container passed between loaders, the engine and the writers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import NamedTuple
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Cloud:
+    """A point cloud, organized or not.
+
+    xyz : (H, W, 3) or (N, 3) float64 ndarray, metres. Invalid points may hold anything
+        (NaN, Inf, or exactly the sensor origin); see :attr:`valid`.
+    fields : extra per-point arrays by name (intensity, rgb, ...), each of shape
+        ``self.shape`` or ``self.shape + (k,)``.
+    origin : (3,) float64, the sensor position in the cloud's frame (PCD VIEWPOINT, else 0).
+    source : where the cloud came from (a path or a description).
+
+    >>> c = Cloud.from_xyz(np.zeros((2, 3, 3)))
+    >>> c.shape, c.organized, int(c.valid.sum())
+    ((2, 3), True, 0)
+    """
+
+    xyz: np.ndarray
+    fields: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    source: str = "<memory>"
+
+    @classmethod
+    def from_xyz(cls, xyz, fields=None, origin=None, source="<memory>") -> Cloud:
+        """Build a Cloud, converting ``xyz`` to float64 and checking shapes."""
+        xyz = np.asarray(xyz, dtype=np.float64)
+        if xyz.ndim not in (2, 3) or xyz.shape[-1] != 3:
+            raise ValueError(f"xyz must be (N, 3) or (H, W, 3), got {xyz.shape}")
+        shape = xyz.shape[:-1]
+        fields = dict(fields or {})
+        for name, arr in fields.items():
+            if np.shape(arr)[: len(shape)] != shape:
+                raise ValueError(f"field {name!r} has shape {np.shape(arr)}, cloud is {shape}")
+        origin = np.zeros(3) if origin is None else np.asarray(origin, dtype=np.float64)
+        if origin.shape != (3,):
+            raise ValueError(f"origin must be (3,), got {origin.shape}")
+        return cls(xyz, MappingProxyType(fields), origin, str(source))
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """(H, W) for an organized cloud, (N,) otherwise."""
+        return self.xyz.shape[:-1]
+
+    @property
+    def organized(self) -> bool:
+        return self.xyz.ndim == 3
+
+    @property
+    def size(self) -> int:
+        """Number of points, valid or not (m * n for an organized frame)."""
+        return int(np.prod(self.shape))
+
+    @property
+    def valid(self) -> np.ndarray:
+        """Boolean mask of ``self.shape``: finite coordinates and non-zero range."""
+        finite = np.isfinite(self.xyz).all(axis=-1)
+        with np.errstate(invalid="ignore"):
+            at_origin = (self.xyz == self.origin).all(axis=-1)
+        return finite & ~at_origin
+
+
+class FieldSpec(NamedTuple):
+    name: str
+    dtype: str
+    unit: str
+    meaning: str
+
+
+#: Every per-point field tt3d writes. The PLY, PCD and NPZ writers and docs/formats.md use it.
+OUTPUT_FIELDS = (
+    FieldSpec("x", "float64", "m", "point position, as read"),
+    FieldSpec("y", "float64", "m", "point position, as read"),
+    FieldSpec("z", "float64", "m", "point position, as read"),
+    FieldSpec("score", "float32", "1", "traversability score (eq. 5); NaN where invalid"),
+    FieldSpec("label", "int8", "-", "1 obstacle, 0 traversable, -1 invalid or unscored"),
+    FieldSpec("nx", "float32", "1", "unit normal used at the first scale, toward the sensor"),
+    FieldSpec("ny", "float32", "1", "unit normal, y component"),
+    FieldSpec("nz", "float32", "1", "unit normal, z component"),
+    FieldSpec("tau{c}_{axis}", "float32", "1",
+              "per-component std of the neighbours' normals at scale c (eq. 3)"),
+    FieldSpec("red, green, blue", "uint8", "-",
+              "colour: blue traversable to red obstacle by score; grey invalid"),
+)

@@ -1,0 +1,180 @@
+"""The traversability score of every point: eqs. 1-5 of the paper, exactly.
+
+1. ball neighbours: all x_j with ||x_j - x_i|| <= r_c;
+2. r_c = 2**c / sqrt(m * n) (or radii given in metres);
+3. tau_i^c = per-component population std of the unit normals in that ball;
+4. tau_i = |tau_i^fine - tau_i^coarse| component-wise;
+5. score_i = population std of the 3 components of tau_i.
+
+Coordinates are centred on the mean of the valid points before anything else, so clouds far
+from the origin (map frames, survey offsets) keep their precision.
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tt3d.cloud import Cloud
+from tt3d.engine import kdtree
+from tt3d.engine.classify import classify
+from tt3d.engine.normals import covariance_matrices, knn_normals, normals_from_covariance, \
+    orient_toward
+from tt3d.params import ScoreParams
+
+
+@dataclass(frozen=True)
+class ScoreResult:
+    """Everything the score produced; each array keeps the cloud's shape S ((H, W) or (N,)).
+
+    score : S float64, eq. 5; NaN where invalid or unscored.
+    label : S int8, 1 obstacle, 0 traversable, -1 invalid or unscored.
+    normals : S + (3,) float64, unit normals used at the fine scale (NaN where none).
+    tau : (2,) + S + (3,) float64, tau^c for (fine, coarse).
+    radii : (fine, coarse) metres.
+    threshold : the score above which a point is an obstacle.
+    timings : seconds per stage (tree, normals, scale_<c>, score, classify).
+    """
+
+    score: np.ndarray
+    label: np.ndarray
+    normals: np.ndarray
+    tau: np.ndarray
+    scales: tuple
+    radii: tuple
+    threshold: float
+    valid: np.ndarray
+    params: ScoreParams
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def obstacle_fraction(self) -> float:
+        scored = self.label >= 0
+        return float((self.label == 1).sum() / scored.sum()) if scored.any() else float("nan")
+
+
+class _Stopwatch:
+    def __init__(self):
+        self.seconds: dict[str, float] = {}
+
+    @contextmanager
+    def stage(self, name: str):
+        t0 = time.perf_counter()
+        yield
+        self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - t0
+
+
+def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams()) -> ScoreResult:
+    """Score every point of ``cloud``; the cloud is not modified.
+
+    >>> rng = np.random.default_rng(0)
+    >>> xy = rng.uniform(-1, 1, (400, 2))
+    >>> plane = Cloud.from_xyz(np.c_[xy, np.zeros(400)], origin=[0, 0, 1])
+    >>> r = score_cloud(plane, ScoreParams(radii=(0.5, 5.0)))
+    >>> float(np.nanmax(r.score)) < 1e-12
+    True
+    """
+    params.validate()
+    _set_threads(params.thread_count())
+    watch = _Stopwatch()
+    shape = cloud.shape
+    valid = cloud.valid
+    radii = params.radii_for(cloud.size)
+    scales = params.scales if params.radii is None else (None, None)
+
+    pts = cloud.xyz[valid]
+    m = pts.shape[0]
+    flat_normals = np.full((m, 3), np.nan)
+    flat_tau = np.full((2, m, 3), np.nan)
+    if m:
+        centre = pts.mean(axis=0)
+        pts = pts - centre
+        origin = cloud.origin - centre
+        with watch.stage("tree"):
+            tree = kdtree.build_tree(pts)
+        tau_t, normals_t = _tau_per_scale(tree, origin, radii, params, watch, scales)
+        flat_tau[:, tree.perm] = tau_t
+        flat_normals[tree.perm] = normals_t
+
+    with watch.stage("score"):
+        flat_tau_i = np.abs(flat_tau[0] - flat_tau[1])  # eq. 4
+        flat_score = flat_tau_i.std(axis=1)  # eq. 5, population std
+    with watch.stage("classify"):
+        threshold, flat_label = classify(flat_score, params.threshold, params.auto_mads)
+
+    score = np.full(shape, np.nan)
+    score[valid] = flat_score
+    label = np.full(shape, -1, np.int8)
+    label[valid] = flat_label
+    normals = np.full(shape + (3,), np.nan)
+    normals[valid] = flat_normals
+    tau = np.full((2,) + shape + (3,), np.nan)
+    tau[:, valid] = flat_tau
+    return ScoreResult(score, label, normals, tau, tuple(params.scales), radii, threshold,
+                       valid, params, watch.seconds)
+
+
+def _stage_name(scales, radii, k):
+    return f"scale_{scales[k]}" if scales[k] is not None else f"radius_{radii[k]:g}"
+
+
+def _tau_per_scale(tree, origin, radii, params, watch, scales):
+    """tau^c for each radius, in tree order: (2, M, 3), and the fine scale's normals."""
+    taus = np.full((len(radii), tree.points.shape[0], 3), np.nan)
+    used_normals = None
+    if params.normals == "base":
+        with watch.stage("normals"):
+            normals = base_normals(tree, origin, params)
+        used_normals = normals
+    for k, r in enumerate(radii):
+        with watch.stage(_stage_name(scales, radii, k)):
+            if params.normals == "scale":
+                normals = radius_normals(tree, origin, r, params.min_points)
+                if used_normals is None:
+                    used_normals = normals
+            taus[k] = ball_std(tree, normals, r, params.min_points)
+    return taus, used_normals
+
+
+def base_normals(tree, origin, params: ScoreParams) -> np.ndarray:
+    """Base-scale normals in tree order: k nearest neighbours, or a ball if normal_radius."""
+    if params.normal_radius is not None:
+        return radius_normals(tree, origin, params.normal_radius, params.min_points)
+    return knn_normals(tree.points, params.normal_k, origin, params.thread_count(),
+                       params.min_points)
+
+
+def radius_normals(tree, origin, radius: float, min_points: int) -> np.ndarray:
+    """Oriented PCA normals of each point's ball of ``radius`` metres, tree order (M, 3)."""
+    pts = tree.points
+    ones = np.ones(pts.shape[0])
+    mom = kdtree.node_moments(tree, pts, ones)
+    ball = kdtree.ball_moments(tree, mom, pts, ones, radius, pts)
+    n = normals_from_covariance(covariance_matrices(ball.comoment), ball.count, min_points)
+    return orient_toward(n, pts, origin)
+
+
+def ball_std(tree, normals: np.ndarray, radius: float, min_points: int) -> np.ndarray:
+    """Eq. 3: per-component population std of the normals in each ball, tree order (M, 3).
+
+    Points without a normal (NaN) are left out of every ball; a ball with fewer than
+    ``min_points`` normals gives NaN.
+    """
+    has = np.isfinite(normals).all(axis=1)
+    weights = has.astype(np.float64)
+    values = np.where(has[:, None], normals, 0.0)
+    mom = kdtree.node_moments(tree, values, weights)
+    ball = kdtree.ball_moments(tree, mom, values, weights, radius, values)
+    var = ball.comoment[:, [0, 3, 5]]
+    out = np.sqrt(var)
+    out[ball.count < min_points] = np.nan
+    return out
+
+
+def _set_threads(n: int) -> None:
+    import numba
+
+    numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
