@@ -1,0 +1,193 @@
+"""The ``tt3d`` command line: thin commands over library tools. The only module that prints
+or exits. Exit codes: 0 done, 1 data or file error, 2 bad usage."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from tt3d import __version__
+from tt3d.errors import ParameterError, TT3DError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Terrain traversability of 3D point clouds, point by point.",
+                  context_settings={"help_option_names": ["-h", "--help"]})
+
+
+def _versions() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    parts = [f"tt3d {__version__}", f"python {sys.version.split()[0]}"]
+    for dep in ("numpy", "scipy", "numba", "open3d", "typer", "h5py", "pillow"):
+        try:
+            parts.append(f"{dep} {version(dep)}")
+        except PackageNotFoundError:
+            parts.append(f"{dep} missing")
+    return "\n".join(parts)
+
+
+def _version_callback(value: bool):
+    if value:
+        typer.echo(_versions())
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", callback=_version_callback,
+                                       is_eager=True, help="Versions of tt3d and its "
+                                       "dependencies.")):
+    """tt3d scores every point of a 3D cloud: high score = obstacle."""
+
+
+def _fail(err: Exception, code: int, traceback: bool):
+    if traceback:
+        raise err
+    typer.echo(f"tt3d: error: {err}", err=True)
+    raise typer.Exit(code)
+
+
+def _run(fn, traceback: bool):
+    try:
+        return fn()
+    except TT3DError as e:
+        _fail(e, e.exit_code, traceback)
+    except MemoryError:
+        _fail(RuntimeError("out of memory"), 1, traceback)
+    except KeyboardInterrupt:
+        typer.echo("tt3d: interrupted", err=True)
+        raise typer.Exit(130) from None
+
+
+def _pair(text: str, kind, name: str):
+    try:
+        vals = tuple(kind(p) for p in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 2:
+        raise ParameterError(f"--{name} takes two comma-separated {kind.__name__}s "
+                             f"'fine,coarse', got {text!r}")
+    return vals
+
+
+def _threshold(text: str):
+    if text == "auto":
+        return "auto"
+    try:
+        return float(text)
+    except ValueError:
+        raise ParameterError(f"--threshold must be 'auto' or a number, got {text!r}") from None
+
+
+@app.command()
+def score(
+    src: Path = typer.Argument(..., metavar="IN", help="Point cloud: .pcd .ply .npy .npz"),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", help="Scored cloud; format "
+                                          "from the suffix (.ply .pcd .npz). Default "
+                                          "IN-stem.tt3d.ply beside the input."),
+    map_png: Optional[Path] = typer.Option(None, "--map", help="Top-down map PNG (an .npy "
+                                           "grid and .json sidecar go beside it). Default "
+                                           "IN-stem.tt3d.map.png."),
+    no_map: bool = typer.Option(False, "--no-map", help="Write no map."),
+    scales: str = typer.Option("6,12", help="Fine,coarse scales c of r_c = 2^c/sqrt(m*n)."),
+    radii: Optional[str] = typer.Option(None, help="Fine,coarse radii in metres "
+                                        "(replaces --scales), e.g. 0.3,20."),
+    normals: str = typer.Option("scale", help="'scale': PCA normals in each scale's ball; "
+                                "'base': one set of small-neighbourhood normals."),
+    normal_k: int = typer.Option(16, help="Neighbours of the base normals (--normals base)."),
+    normal_radius: Optional[float] = typer.Option(None, help="Base normals from a ball of "
+                                                  "this radius (m) instead of --normal-k."),
+    min_points: int = typer.Option(3, help="Fewest points for a normal or a deviation."),
+    threshold: str = typer.Option("auto", help="'auto' (median + 2 MAD) or a score."),
+    up: Optional[str] = typer.Option(None, help="Map up axis: x, y, z, -x, -y, -z or a,b,c. "
+                                     "Default: normal of the dominant plane."),
+    cell: float = typer.Option(0.05, help="Map cell size, metres."),
+    workers: int = typer.Option(0, help="Engine threads; 0 = every core."),
+    fmt: Optional[str] = typer.Option(None, "--format", help="Input format, if the suffix "
+                                      "does not say it."),
+    force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help="Print nothing but errors."),
+    traceback: bool = typer.Option(False, "--traceback", help="Show tracebacks."),
+):
+    """Score every point of IN; write the scored cloud and a top-down map."""
+
+    def tool():
+        import numpy as np
+
+        from tt3d.maps import parse_up
+        from tt3d.params import ScoreParams
+        from tt3d.pipeline import MapOptions, default_outputs, score_file
+
+        params = ScoreParams(
+            scales=_pair(scales, int, "scales"),
+            radii=None if radii is None else _pair(radii, float, "radii"),
+            normals=normals, normal_k=normal_k, normal_radius=normal_radius,
+            min_points=min_points, threshold=_threshold(threshold), workers=workers,
+        ).validate()
+        map_opts = MapOptions(cell=cell, up=None if up is None else parse_up(up))
+        if not (np.isfinite(cell) and cell > 0):
+            raise ParameterError(f"--cell must be positive metres, got {cell}")
+        out, png = default_outputs(src, output, map_png, not no_map)
+        return score_file(src, out, png, params, map_opts, fmt, force)
+
+    record = _run(tool, traceback)
+    if as_json:
+        typer.echo(json.dumps(record))
+    elif not quiet:
+        radii_txt = ", ".join(f"{r:.4g}" for r in record["radii"])
+        typer.echo(f"{record['input']}: {record['valid_points']} of {record['points']} points "
+                   f"valid; radii {radii_txt} m; obstacle fraction "
+                   f"{_pct(record['obstacle_fraction'])} (threshold {record['threshold']:.4g}); "
+                   f"compute {record['compute_s']:.3f} s")
+        for p in record["outputs"]:
+            typer.echo(f"  wrote {p}")
+
+
+def _pct(x):
+    return "n/a" if x is None else f"{100 * x:.1f} %"
+
+
+@app.command()
+def info(
+    src: Path = typer.Argument(..., metavar="IN"),
+    fmt: Optional[str] = typer.Option(None, "--format", help="Input format override."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
+    traceback: bool = typer.Option(False, "--traceback", help="Show tracebacks."),
+):
+    """Points, organized shape, fields, invalid count and bounds of IN."""
+    from tt3d.pipeline import describe
+
+    rec = _run(lambda: describe(src, fmt), traceback)
+    if as_json:
+        typer.echo(json.dumps(rec))
+        return
+    shape = " x ".join(map(str, rec["shape"]))
+    typer.echo(f"{rec['input']} ({rec['format']}): {rec['points']} points, shape {shape}"
+               f"{' (organized)' if rec['organized'] else ''}, {rec['invalid']} invalid")
+    typer.echo(f"  fields: {' '.join(rec['fields'])}")
+    if rec["bounds"]:
+        lo, hi = rec["bounds"]
+        typer.echo("  bounds: " + ", ".join(f"{a} {l:.4g}..{h:.4g}" for a, l, h in
+                                            zip("xyz", lo, hi)) + " m")
+    typer.echo("  origin: " + " ".join(f"{v:.4g}" for v in rec["origin"]))
+
+
+@app.command()
+def formats(as_json: bool = typer.Option(False, "--json", help="JSON to stdout.")):
+    """The formats tt3d reads and writes."""
+    from tt3d import io
+
+    rec = {"read": sorted(io.READERS), "write": sorted(io.WRITERS), "map": ["png"]}
+    if as_json:
+        typer.echo(json.dumps(rec))
+    else:
+        typer.echo(f"read:  {', '.join(rec['read'])}\nwrite: {', '.join(rec['write'])}"
+                   f"\nmap:   png (+ npy grid, json sidecar)")
+
+
+def main():
+    app()

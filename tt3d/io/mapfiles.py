@@ -1,0 +1,72 @@
+"""Map files: a PNG picture with a legend, the NPY grid and a JSON sidecar beside it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from tt3d.io.atomic import atomic_path, check_writable
+
+TRAVERSABLE = (59, 76, 192)
+OBSTACLE = (180, 4, 38)
+UNKNOWN = (235, 235, 235)
+
+
+def map_paths(png: Path) -> tuple[Path, Path, Path]:
+    """``x.png`` -> (x.png, x.npy, x.json)."""
+    png = Path(png)
+    return png, png.with_suffix(".npy"), png.with_suffix(".json")
+
+
+def check_map_writable(png: Path, force: bool) -> None:
+    for p in map_paths(png):
+        check_writable(p, force)
+
+
+def render_png(topdown) -> np.ndarray:
+    """(rows, cols) map -> uint8 RGB picture with a legend strip, as an (h, w, 3) array."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    rows, cols = topdown.label.shape
+    rgb = np.empty((rows, cols, 3), np.uint8)
+    rgb[:] = UNKNOWN
+    rgb[topdown.label == 0] = TRAVERSABLE
+    rgb[topdown.label == 1] = OBSTACLE
+    k = int(max(1, min(8, 640 // max(rows, cols, 1))))
+    img = Image.fromarray(np.kron(rgb, np.ones((k, k, 1), np.uint8)))
+    width = max(img.width, 420)
+    canvas = Image.new("RGB", (width, img.height + 46), (255, 255, 255))
+    canvas.paste(img, (0, 0))
+    draw = ImageDraw.Draw(canvas)
+    font = ImageFont.load_default()
+    y = img.height + 6
+    x = 6
+    for name, colour in (("traversable", TRAVERSABLE), ("obstacle", OBSTACLE),
+                         ("unknown (no points)", UNKNOWN)):
+        draw.rectangle([x, y, x + 12, y + 12], fill=colour, outline=(0, 0, 0))
+        draw.text((x + 17, y), name, fill=(0, 0, 0), font=font)
+        x += 22 + int(draw.textlength(name, font=font)) + 14
+    note = (f"cell {topdown.cell:g} m, {rows} x {cols}; top = ahead; "
+            f"threshold {topdown.threshold:.3g}")
+    draw.text((6, y + 18), note, fill=(60, 60, 60), font=font)
+    return np.asarray(canvas)
+
+
+def write_map(png: Path, topdown, force: bool = False) -> list[Path]:
+    """Write the PNG, the NPY grid (float32 max score, NaN unknown) and the JSON sidecar."""
+    from PIL import Image
+
+    png_path, npy_path, json_path = map_paths(png)
+    for p in (png_path, npy_path, json_path):
+        check_writable(p, force)
+    with atomic_path(npy_path, force) as tmp:
+        with open(tmp, "wb") as f:
+            np.save(f, topdown.score.astype(np.float32))
+    with atomic_path(json_path, force) as tmp:
+        side = topdown.sidecar() | {"grid": npy_path.name, "picture": png_path.name}
+        tmp.write_text(json.dumps(side, indent=2) + "\n")
+    with atomic_path(png_path, force) as tmp:
+        Image.fromarray(render_png(topdown)).save(tmp, format="PNG")
+    return [png_path, npy_path, json_path]

@@ -1,0 +1,173 @@
+"""Top-down maps (the paper's Fig. 3): the ground frame, then a grid of per-cell max scores.
+
+Orientation, stated once: the map looks down along -up. Column index grows along ``right``,
+row index grows along ``-forward``: row 0 is the farthest strip ahead, column 0 the leftmost.
+``forward`` is the mean viewing direction projected on the ground plane (for a camera, the
+optical axis), or, when that is undefined (a 360 degree lidar), the world axis closest to
+the ground plane; ``right = forward x up``. Cell (0, 0)'s outer corner is ``corner``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tt3d.errors import ParameterError
+
+MAX_CELLS = 25_000_000
+_AXES = {"x": (1, 0, 0), "y": (0, 1, 0), "z": (0, 0, 1)}
+
+
+@dataclass(frozen=True)
+class GroundFrame:
+    """Unit vectors (3,) of the map frame in the cloud's frame, and how up was found."""
+
+    up: np.ndarray
+    forward: np.ndarray
+    right: np.ndarray
+    method: str
+
+
+@dataclass(frozen=True)
+class TopDownMap:
+    """score : (rows, cols) float64, max score of the cell's points, NaN where no point.
+    label : (rows, cols) int8, 1 obstacle, 0 traversable, -1 unknown (no scored point).
+    corner : (3,) the outer corner of cell (0, 0) on the plane through the lowest point.
+    cell : cell side, metres.
+    """
+
+    score: np.ndarray
+    label: np.ndarray
+    count: np.ndarray
+    corner: np.ndarray
+    cell: float
+    frame: GroundFrame
+    threshold: float
+
+    def sidecar(self) -> dict:
+        """Everything needed to place the grid in the cloud's frame, JSON-ready."""
+        rows, cols = self.score.shape
+        return {
+            "shape": [rows, cols], "cell_m": self.cell,
+            "corner": self.corner.tolist(),
+            "col_axis": self.frame.right.tolist(), "row_axis": (-self.frame.forward).tolist(),
+            "up": self.frame.up.tolist(), "up_from": self.frame.method,
+            "row0": "farthest ahead (largest forward coordinate); column 0 is leftmost",
+            "cell_center": "corner + (col + 0.5) * cell * col_axis + (row + 0.5) * cell * "
+                           "row_axis",
+            "value": "max score of the cell's points; NaN where the cell holds no point",
+            "threshold": self.threshold,
+            "label_rule": "obstacle where value > threshold, unknown where NaN",
+        }
+
+
+def parse_up(text: str) -> np.ndarray:
+    """'z', '-y' or 'x,y,z' -> unit (3,) vector; ParameterError otherwise.
+
+    >>> parse_up("-y").tolist()
+    [-0.0, -1.0, -0.0]
+    """
+    t = text.strip().lower()
+    sign = -1.0 if t.startswith("-") else 1.0
+    if t.lstrip("+-") in _AXES:
+        return sign * np.array(_AXES[t.lstrip("+-")], dtype=float)
+    try:
+        v = np.array([float(p) for p in t.split(",")])
+    except ValueError:
+        v = np.zeros(0)
+    if v.shape != (3,) or not np.isfinite(v).all() or np.linalg.norm(v) == 0:
+        raise ParameterError(f"--up must be x, y, z, -x, -y, -z or three numbers 'a,b,c', "
+                             f"got {text!r}")
+    return v / np.linalg.norm(v)
+
+
+def fit_ground_up(points: np.ndarray, origin: np.ndarray, tol: float | None = None,
+                  iterations: int = 200, seed: int = 0) -> np.ndarray:
+    """Normal (3,) of the dominant plane of (M, 3) ``points`` (RANSAC, then least squares on
+    the inliers), pointing to the side of the plane where ``origin`` (the sensor) is.
+
+    tol : inlier distance in metres; default 1 % of the cloud's bounding-box diagonal.
+    Deterministic for a given ``seed``.
+    """
+    rng = np.random.default_rng(seed)
+    sample = points if len(points) <= 20000 else points[rng.choice(len(points), 20000, False)]
+    if tol is None:
+        tol = 0.01 * float(np.linalg.norm(np.ptp(sample, axis=0))) or 1e-6
+    best, best_n = None, -1
+    for _ in range(iterations):
+        a, b, c = sample[rng.choice(len(sample), 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        norm = np.linalg.norm(n)
+        if norm == 0:
+            continue
+        n /= norm
+        inliers = np.abs((sample - a) @ n) < tol
+        k = int(inliers.sum())
+        if k > best_n:
+            best, best_n = inliers, k
+    if best is None:
+        raise ValueError("no plane: the points are collinear")
+    inl = sample[best]
+    w, v = np.linalg.eigh(np.cov((inl - inl.mean(axis=0)).T))
+    up = v[:, 0]
+    if (origin - inl.mean(axis=0)) @ up < 0:
+        up = -up
+    return up
+
+
+def ground_frame(points: np.ndarray, origin: np.ndarray, up: np.ndarray | None) -> GroundFrame:
+    """The map frame for (M, 3) valid ``points`` seen from ``origin``; see module doc."""
+    method = "given (--up)"
+    if up is None:
+        up = fit_ground_up(points, origin)
+        method = "dominant plane (RANSAC)"
+    view = points - origin
+    view = (view / np.linalg.norm(view, axis=1, keepdims=True)).mean(axis=0)
+    fwd = view - (view @ up) * up
+    if np.linalg.norm(fwd) < 0.2:  # views all around: no forward direction
+        axes = np.eye(3)
+        fwd = axes[np.argmin(np.abs(axes @ up))]
+        fwd = fwd - (fwd @ up) * up
+    fwd /= np.linalg.norm(fwd)
+    right = np.cross(fwd, up)
+    return GroundFrame(up, fwd, right / np.linalg.norm(right), method)
+
+
+def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: np.ndarray,
+                 threshold: float, cell: float = 0.05, up: np.ndarray | None = None) -> TopDownMap:
+    """Rasterize per-point ``score`` (shape S) of ``xyz`` (S + (3,)) into a top-down grid.
+
+    Each cell holds the maximum score of its points; cells with no scored point are unknown.
+    """
+    if not (np.isfinite(cell) and cell > 0):
+        raise ParameterError(f"--cell must be positive metres, got {cell}")
+    pts = xyz[valid]
+    s = score[valid]
+    if len(pts) < 3:
+        raise ValueError("too few valid points for a map")
+    centre = pts.mean(axis=0)
+    frame = ground_frame(pts - centre, origin - centre, up)
+    a = (pts - centre) @ frame.right
+    b = (pts - centre) @ frame.forward
+    h = (pts - centre) @ frame.up
+    a0, b1 = a.min(), b.max()
+    cols = int(np.floor((a.max() - a0) / cell)) + 1
+    rows = int(np.floor((b1 - b.min()) / cell)) + 1
+    if rows * cols > MAX_CELLS:
+        raise ParameterError(f"a {cell:g} m cell gives a {rows} x {cols} map "
+                             f"(over {MAX_CELLS} cells); use a larger --cell")
+    c = np.minimum(((a - a0) / cell).astype(np.int64), cols - 1)
+    r = np.minimum(((b1 - b) / cell).astype(np.int64), rows - 1)
+    flat = r * cols + c
+    grid = np.full(rows * cols, -np.inf)
+    scored = np.isfinite(s)
+    np.maximum.at(grid, flat[scored], s[scored])
+    grid[np.isinf(grid)] = np.nan
+    count = np.bincount(flat, minlength=rows * cols).reshape(rows, cols)
+    grid = grid.reshape(rows, cols)
+    label = np.full(grid.shape, -1, np.int8)
+    known = np.isfinite(grid)
+    label[known] = (grid[known] > threshold).astype(np.int8)
+    corner = centre + a0 * frame.right + b1 * frame.forward + h.min() * frame.up
+    return TopDownMap(grid, label, count, corner, float(cell), frame, float(threshold))
