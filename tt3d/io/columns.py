@@ -9,8 +9,8 @@ from tt3d.colors import score_colors
 
 
 def scale_tag(result, k: int) -> str:
-    """'6' for scale c = 6, or 'r0' / 'r1' when radii were given in metres."""
-    return str(result.scales[k]) if result.params.radii is None else f"r{k}"
+    """'6' for scale c = 6, or '_r0' / '_r1' when radii were given in metres."""
+    return str(result.scales[k]) if result.params.radii is None else f"_r{k}"
 
 
 def scored_columns(cloud: Cloud, result) -> dict[str, np.ndarray]:

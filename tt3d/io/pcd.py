@@ -3,7 +3,9 @@
 Reader: fields x, y, z become ``Cloud.xyz`` (float64); every other field (padding ``_``
 excepted) is kept in ``Cloud.fields`` with its stored dtype (COUNT > 1 adds a last axis).
 HEIGHT > 1 gives an organized (HEIGHT, WIDTH) cloud. VIEWPOINT's translation is the origin.
-Writer: binary, little endian, one field per column, VIEWPOINT from the origin.
+Writer: binary, little endian, VIEWPOINT from the origin. x, y, z are written as F 4 when
+float32 holds them exactly (Open3D reads only F 4 coordinates), else as F 8 (PCL reads
+both); red, green, blue are packed into PCL's ``rgb`` field (F 4 holding 0x00RRGGBB).
 """
 
 from __future__ import annotations
@@ -163,8 +165,23 @@ def _to_cloud(path, table: np.ndarray, header: dict) -> Cloud:
     return Cloud.from_xyz(xyz, fields, header["origin"], str(path))
 
 
+def pcl_columns(columns: dict) -> dict:
+    """Columns as PCL stores them: packed ``rgb``, and float32 x y z where that is exact."""
+    cols = dict(columns)
+    xyz = [np.asarray(cols[a]) for a in "xyz"]
+    if all(np.array_equal(a.astype(np.float32), a, equal_nan=True) for a in xyz):
+        for a, v in zip("xyz", xyz):
+            cols[a] = v.astype(np.float32)
+    if all(c in cols for c in ("red", "green", "blue")):
+        packed = (cols.pop("red").astype(np.uint32) << 16 | cols.pop("green").astype(np.uint32)
+                  << 8 | cols.pop("blue").astype(np.uint32))
+        cols["rgb"] = packed.view(np.float32)
+    return cols
+
+
 def write(path, columns: dict, shape: tuple, origin) -> None:
     """Write flat (N,) or (N, k) ``columns`` as a binary PCD of ``shape`` ((H, W) or (N,))."""
+    columns = pcl_columns(columns)
     n = int(np.prod(shape))
     height, width = (shape[0], shape[1]) if len(shape) == 2 else (1, shape[0])
     names, sizes, types, counts, dtype = [], [], [], [], []

@@ -1,0 +1,19 @@
+from pathlib import Path
+
+import pytest
+
+DATA = Path(__file__).parent / "data"
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+@pytest.fixture
+def data_dir():
+    return DATA
+
+
+def shared_file(rel: str) -> Path:
+    """A file of ../shared/data, or skip the test (a user's clone has no ../shared)."""
+    p = SHARED / rel
+    if not p.exists():
+        pytest.skip(f"{p} not present (../shared/data is only on the developers' machines)")
+    return p

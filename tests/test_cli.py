@@ -1,0 +1,108 @@
+"""The command line through a real subprocess: outputs, --json, exit codes, messages."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tests.scenes import box_on_ground
+from tt3d import io
+
+
+def tt3d(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "tt3d", *map(str, args)], capture_output=True,
+                          text=True, cwd=cwd, timeout=300)
+
+
+@pytest.fixture
+def frame(tmp_path):
+    pts, _ = box_on_ground(1500, 500, size=3.0, seed=0)
+    path = tmp_path / "frame.npy"
+    np.save(path, pts + [0, 0, -1.0])
+    return path
+
+
+def test_score_writes_cloud_and_map_beside_input_and_json(frame):
+    run = tt3d("score", frame, "--radii", "0.2,10", "--up", "z", "--json")
+    assert run.returncode == 0, run.stderr
+    rec = json.loads(run.stdout)
+    d = frame.parent
+    assert sorted(p.name for p in d.iterdir()) == [
+        "frame.npy", "frame.tt3d.map.json", "frame.tt3d.map.npy", "frame.tt3d.map.png",
+        "frame.tt3d.ply"]
+    assert rec["points"] == rec["valid_points"] == len(np.load(frame))
+    assert rec["radii"] == [0.2, 10.0]
+    assert 0 < rec["obstacle_fraction"] < 0.5
+    assert {"load", "tree", "radius_0.2", "radius_10", "score", "write"} <= set(rec["seconds"])
+    assert rec["compute_s"] < sum(rec["seconds"].values())
+    back = io.load(d / "frame.tt3d.ply")
+    assert back.shape == (len(np.load(frame)),)
+
+
+def test_existing_outputs_are_not_overwritten_without_force(frame):
+    out = frame.parent / "frame.tt3d.ply"
+    out.write_text("precious")
+    run = tt3d("score", frame, "--radii", "0.2,10")
+    assert run.returncode == 1
+    assert run.stderr.strip() == f"tt3d: error: {out}: exists; use --force to overwrite"
+    assert out.read_text() == "precious"
+    assert not (frame.parent / "frame.tt3d.map.png").exists()
+    assert tt3d("score", frame, "--radii", "0.2,10", "--force", "-q").returncode == 0
+    assert io.load(out).shape == (len(np.load(frame)),)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--scales", "12,6"], "scales must be increasing"),
+    (["--scales", "6"], "--scales takes two comma-separated ints"),
+    (["--radii", "0,1"], "radii must be positive"),
+    (["--normals", "sideways"], "normals must be one of ['scale', 'base']"),
+    (["--threshold", "high"], "--threshold must be 'auto' or a number"),
+    (["--up", "w"], "--up must be"),
+    (["--cell", "-1"], "--cell must be positive"),
+])
+def test_bad_parameters_exit_2_before_any_work(frame, args, message):
+    run = tt3d("score", frame, *args)
+    assert run.returncode == 2
+    assert message in run.stderr and run.stderr.count("\n") == 1
+    assert sorted(p.name for p in frame.parent.iterdir()) == ["frame.npy"]
+
+
+def test_bad_input_exits_1_with_one_line(tmp_path, data_dir):
+    run = tt3d("score", data_dir / "lying_points.pcd", "-o", tmp_path / "x.ply", "--no-map")
+    assert run.returncode == 1
+    assert run.stderr.startswith("tt3d: error: ") and "lying_points.pcd" in run.stderr
+    assert run.stderr.count("\n") == 1 and "Traceback" not in run.stderr
+    assert list(tmp_path.iterdir()) == []
+    missing = tt3d("info", tmp_path / "nope.ply")
+    assert missing.returncode == 1 and "nope.ply: No such file" in missing.stderr
+
+
+def test_output_format_from_suffix_and_unknown_suffix(frame, tmp_path):
+    out = tmp_path / "s.npz"
+    assert tt3d("score", frame, "--radii", "0.2,10", "-o", out, "--no-map").returncode == 0
+    with np.load(out) as z:
+        assert set(z.files) >= {"xyz", "score", "label", "normals", "tau", "scales", "params"}
+        params = json.loads(str(z["params"]))
+    assert params["radii_used"] == [0.2, 10.0] and params["normals"] == "scale"
+    bad = tt3d("score", frame, "-o", tmp_path / "s.txt", "--no-map")
+    assert bad.returncode == 1 and "known: npz, pcd, ply" in bad.stderr
+
+
+def test_info_json(data_dir):
+    run = tt3d("info", data_dir / "organized_compressed.pcd", "--json")
+    assert run.returncode == 0, run.stderr
+    rec = json.loads(run.stdout)
+    assert rec["points"] == 12 and rec["shape"] == [3, 4] and rec["invalid"] == 1
+    assert rec["fields"] == ["x", "y", "z", "intensity"]
+    lo, hi = rec["bounds"]
+    assert lo[0] == 0 and hi[0] == pytest.approx(0.3)
+
+
+def test_version_and_formats():
+    v = tt3d("--version")
+    assert v.returncode == 0 and v.stdout.startswith("tt3d ") and "numpy" in v.stdout
+    f = tt3d("formats", "--json")
+    assert json.loads(f.stdout) == {"read": sorted(io.READERS), "write": sorted(io.WRITERS),
+                                    "map": ["png"]}

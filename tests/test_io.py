@@ -1,0 +1,191 @@
+"""Loaders on good and broken fixtures; every writer round-trips through its loader."""
+
+import os
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from tests.conftest import shared_file
+from tt3d import io
+from tt3d.cloud import Cloud
+from tt3d.engine.score import score_cloud
+from tt3d.errors import InputError, OutputError
+from tt3d.io import lzf
+from tt3d.io.atomic import atomic_path
+from tt3d.params import ScoreParams
+
+
+def _same(a, b):
+    return np.array_equal(a, b, equal_nan=True)
+
+
+@pytest.mark.parametrize("name", ["organized_binary.pcd", "organized_compressed.pcd"])
+def test_pcd_binary_and_compressed_equal_ascii(data_dir, name):
+    ref = io.load(data_dir / "organized_ascii.pcd")
+    got = io.load(data_dir / name)
+    assert ref.shape == got.shape == (3, 4)
+    assert _same(ref.xyz, got.xyz)
+    assert _same(ref.fields["intensity"], got.fields["intensity"])
+    assert got.origin.tolist() == [0.5, 0, 0]
+    assert int((~got.valid).sum()) == 1 and not got.valid[1, 2]
+
+
+def test_pcd_compressed_with_back_references_and_packed_rgb(data_dir):
+    ref = io.load(data_dir / "rgb_ascii.pcd")
+    got = io.load(data_dir / "rgb_compressed.pcd")
+    assert got.shape == (30, 40)
+    assert _same(ref.xyz, got.xyz)
+    assert got.fields["rgb"].dtype == np.uint32
+    assert np.array_equal(ref.fields["rgb"].astype(np.uint32), got.fields["rgb"])
+    assert int((~got.valid).sum()) == 12
+
+
+def test_lzf_rejects_corrupt_streams():
+    with pytest.raises(ValueError):
+        lzf.decompress(bytes([0xE0, 0xFF, 0xFF]), 10)  # back reference before the start
+    with pytest.raises(ValueError):
+        lzf.decompress(bytes([5, 1, 2]), 6)  # literal run past the end of input
+    assert lzf.decompress(bytes([2, 7, 8, 9, 0x20, 2]), 6) == bytes([7, 8, 9, 7, 8, 9])
+
+
+@pytest.mark.parametrize("name", ["tiny_ascii.ply", "tiny_ascii_faces_first.ply",
+                                  "tiny_little.ply", "tiny_big.ply",
+                                  "tiny_binary_faces_first.ply"])
+def test_ply_variants_read_the_same_vertices(data_dir, name):
+    c = io.load(data_dir / name)
+    assert c.shape == (5,)
+    np.testing.assert_array_equal(c.xyz[3], [1, 1, 0.5])
+    assert c.fields["quality"].tolist() == [1, 2, 3, 4, 5]
+
+
+@pytest.mark.parametrize("name, message", [
+    ("lying_points.pcd", "POINTS 13 but WIDTH x HEIGHT is 4 x 3 = 12"),
+    ("no_xyz.pcd", "no x, y, z fields"),
+    ("bad_type.pcd", "TYPE F with SIZE 3"),
+    ("not_a_number.pcd", "not a number"),
+    ("truncated_binary.pcd", "header says 12 points"),
+    ("corrupt_compressed.pcd", "binary_compressed PCD"),
+    ("huge_header.pcd", "declares 1000000000000 points"),
+    ("empty.pcd", "not a PCD file"),
+    ("no_vertex.ply", "no vertex element"),
+    ("truncated.ply", "header says 5 vertices"),
+    ("bad_property.ply", "unknown type"),
+])
+def test_broken_files_give_one_line_errors_naming_the_file(data_dir, name, message):
+    with pytest.raises(InputError) as err:
+        io.load(data_dir / name)
+    text = str(err.value)
+    assert message in text and name in text and "\n" not in text
+
+
+def test_missing_file_directory_and_unknown_suffix(tmp_path):
+    with pytest.raises(InputError, match="No such file"):
+        io.load(tmp_path / "nothing.pcd")
+    (tmp_path / "d.pcd").mkdir()
+    with pytest.raises(InputError, match="is a directory"):
+        io.load(tmp_path / "d.pcd")
+    with pytest.raises(InputError, match="known: npy, npz, pcd, ply; use --format"):
+        io.load(tmp_path / "scan.xyz")
+
+
+def test_npy_shapes(tmp_path):
+    a = np.random.default_rng(0).normal(size=(6, 5, 3))
+    np.save(tmp_path / "o.npy", a)
+    np.save(tmp_path / "u.npy", a.reshape(-1, 3))
+    np.save(tmp_path / "bad.npy", np.zeros((4, 2)))
+    assert io.load(tmp_path / "o.npy").shape == (6, 5)
+    assert _same(io.load(tmp_path / "u.npy").xyz, a.reshape(-1, 3))
+    with pytest.raises(InputError, match=r"\(N, 3\) or \(H, W, 3\)"):
+        io.load(tmp_path / "bad.npy")
+
+
+def _scored(shape=(6, 7)):
+    rng = np.random.default_rng(1)
+    xyz = np.c_[rng.uniform(-1, 1, (np.prod(shape), 2)), 0.02 * rng.normal(size=np.prod(shape))]
+    xyz[3] = np.nan
+    cloud = Cloud.from_xyz(xyz.reshape(shape + (3,)), origin=[0.1, 0.2, 1.0])
+    return cloud, score_cloud(cloud, ScoreParams(radii=(0.6, 5.0)))
+
+
+@pytest.mark.parametrize("fmt", sorted(io.WRITERS))
+@pytest.mark.parametrize("shape", [(6, 7), (42,)])
+def test_every_writer_round_trips(tmp_path, fmt, shape):
+    cloud, result = _scored(shape)
+    path = tmp_path / f"out.{fmt}"
+    io.save(path, cloud, result)
+    back = io.load(path)
+    assert back.shape == shape
+    assert _same(back.xyz, cloud.xyz)
+    np.testing.assert_allclose(back.origin, cloud.origin)
+    np.testing.assert_allclose(back.fields["score"], result.score.astype(np.float32))
+    assert np.array_equal(back.fields["label"], result.label)
+    if fmt == "npz":
+        np.testing.assert_array_equal(back.fields["normals"], result.normals)
+        assert back.fields["tau"].shape == shape + (2, 3)
+    elif fmt == "ply":
+        assert {"nx", "tau_r0_x", "tau_r1_z", "red", "green", "blue"} <= set(back.fields)
+    else:
+        assert {"nx", "tau_r0_x", "tau_r1_z", "rgb"} <= set(back.fields)
+
+
+def test_existing_output_is_kept_without_force(tmp_path):
+    cloud, result = _scored()
+    path = tmp_path / "out.ply"
+    path.write_text("precious")
+    with pytest.raises(OutputError, match="exists; use --force"):
+        io.save(path, cloud, result)
+    assert path.read_text() == "precious"
+    io.save(path, cloud, result, force=True)
+    assert io.load(path).shape == (6, 7)
+
+
+def test_failed_write_leaves_no_partial_file(tmp_path):
+    path = tmp_path / "out.ply"
+    path.write_text("precious")
+    with pytest.raises(RuntimeError):
+        with atomic_path(path, force=True) as tmp:
+            tmp.write_bytes(b"half")
+            raise RuntimeError("disk on fire")
+    assert path.read_text() == "precious"
+    assert os.listdir(tmp_path) == ["out.ply"]
+
+
+@pytest.mark.parametrize("precision", [np.float32, np.float64])
+def test_open3d_reads_our_ply_and_pcd(tmp_path, precision):
+    o3d = pytest.importorskip("open3d")
+    cloud, result = _scored((5, 8))
+    cloud = Cloud.from_xyz(cloud.xyz.astype(precision), origin=cloud.origin)
+    # Open3D reads PCD coordinates only as F 4: float64 data are written as F 8 for PCL
+    for fmt in ("ply", "pcd") if precision == np.float32 else ("ply",):
+        io.save(tmp_path / f"o.{fmt}", cloud, result)
+        pc = o3d.io.read_point_cloud(str(tmp_path / f"o.{fmt}"), remove_nan_points=False)
+        pts = np.asarray(pc.points)
+        assert pts.shape == (40, 3)
+        np.testing.assert_allclose(pts, cloud.xyz.reshape(-1, 3), equal_nan=True)
+        colours = np.asarray(pc.colors) * 255
+        want = io.columns.scored_columns(cloud, result)
+        np.testing.assert_allclose(colours, np.c_[want["red"], want["green"], want["blue"]],
+                                   atol=0.51)
+
+
+@pytest.mark.skipif(shutil.which("pcl_convert_pcd_ascii_binary") is None,
+                    reason="PCL's pcl-tools are not installed")
+def test_pcl_reads_our_pcd(tmp_path):
+    cloud, result = _scored((5, 8))
+    io.save(tmp_path / "o.pcd", cloud, result)
+    run = subprocess.run(["pcl_convert_pcd_ascii_binary", str(tmp_path / "o.pcd"),
+                          str(tmp_path / "a.pcd"), "0"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    back = io.load(tmp_path / "a.pcd")
+    assert back.shape == (5, 8)
+    np.testing.assert_allclose(back.xyz, cloud.xyz, rtol=1e-6, equal_nan=True)
+    np.testing.assert_allclose(back.fields["score"], result.score, rtol=1e-5, equal_nan=True)
+
+
+def test_real_binary_compressed_frame():
+    c = io.load(shared_file("pcl_organized/frame_20121214T142255.814212.pcd"))
+    assert c.shape == (480, 640)
+    assert int((~c.valid).sum()) == 35625
+    assert set(c.fields) == {"rgba"}
