@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -85,28 +84,28 @@ def _threshold(text: str):
 @app.command()
 def score(
     src: Path = typer.Argument(..., metavar="IN", help="Point cloud: .pcd .ply .npy .npz"),
-    output: Optional[Path] = typer.Option(None, "-o", "--output", help="Scored cloud; format "
+    output: Path | None = typer.Option(None, "-o", "--output", help="Scored cloud; format "
                                           "from the suffix (.ply .pcd .npz). Default "
                                           "IN-stem.tt3d.ply beside the input."),
-    map_png: Optional[Path] = typer.Option(None, "--map", help="Top-down map PNG (an .npy "
+    map_png: Path | None = typer.Option(None, "--map", help="Top-down map PNG (an .npy "
                                            "grid and .json sidecar go beside it). Default "
                                            "IN-stem.tt3d.map.png."),
     no_map: bool = typer.Option(False, "--no-map", help="Write no map."),
     scales: str = typer.Option("6,12", help="Fine,coarse scales c of r_c = 2^c/sqrt(m*n)."),
-    radii: Optional[str] = typer.Option(None, help="Fine,coarse radii in metres "
+    radii: str | None = typer.Option(None, help="Fine,coarse radii in metres "
                                         "(replaces --scales), e.g. 0.3,20."),
     normals: str = typer.Option("scale", help="'scale': PCA normals in each scale's ball; "
                                 "'base': one set of small-neighbourhood normals."),
     normal_k: int = typer.Option(16, help="Neighbours of the base normals (--normals base)."),
-    normal_radius: Optional[float] = typer.Option(None, help="Base normals from a ball of "
+    normal_radius: float | None = typer.Option(None, help="Base normals from a ball of "
                                                   "this radius (m) instead of --normal-k."),
     min_points: int = typer.Option(3, help="Fewest points for a normal or a deviation."),
     threshold: str = typer.Option("auto", help="'auto' (median + 2 MAD) or a score."),
-    up: Optional[str] = typer.Option(None, help="Map up axis: x, y, z, -x, -y, -z or a,b,c. "
+    up: str | None = typer.Option(None, help="Map up axis: x, y, z, -x, -y, -z or a,b,c. "
                                      "Default: normal of the dominant plane."),
     cell: float = typer.Option(0.05, help="Map cell size, metres."),
     workers: int = typer.Option(0, help="Engine threads; 0 = every core."),
-    fmt: Optional[str] = typer.Option(None, "--format", help="Input format, if the suffix "
+    fmt: str | None = typer.Option(None, "--format", help="Input format, if the suffix "
                                       "does not say it."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
@@ -154,7 +153,7 @@ def _pct(x):
 @app.command()
 def info(
     src: Path = typer.Argument(..., metavar="IN"),
-    fmt: Optional[str] = typer.Option(None, "--format", help="Input format override."),
+    fmt: str | None = typer.Option(None, "--format", help="Input format override."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
     traceback: bool = typer.Option(False, "--traceback", help="Show tracebacks."),
 ):
@@ -171,7 +170,7 @@ def info(
     typer.echo(f"  fields: {' '.join(rec['fields'])}")
     if rec["bounds"]:
         lo, hi = rec["bounds"]
-        typer.echo("  bounds: " + ", ".join(f"{a} {l:.4g}..{h:.4g}" for a, l, h in
+        typer.echo("  bounds: " + ", ".join(f"{a} {a_lo:.4g}..{a_hi:.4g}" for a, a_lo, a_hi in
                                             zip("xyz", lo, hi)) + " m")
     typer.echo("  origin: " + " ".join(f"{v:.4g}" for v in rec["origin"]))
 

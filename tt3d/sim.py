@@ -2,7 +2,8 @@
 
 The default scene follows the paper's setting: a PMD CamCube (204 x 204 pixels, 40 degree
 field of view, 0.3 to 7.5 m) 1 m above rough ground, pitched 18 degrees down, looking at a
-1.6 x 1.5 x 2.4 m container and five rocks. Range noise: 5 mm + 0.2 % of the range (1 sigma) by default.
+1.6 x 1.5 x 2.4 m container and five rocks. Range noise by default: 5 mm + 0.2 % of the
+range (1 sigma).
 
 Frames: camera frame x right, y down, z forward (optical axis), sensor at the origin.
 World: X forward, Y left, Z up, ground near Z = 0.

@@ -21,8 +21,12 @@ import numpy as np
 from tt3d.cloud import Cloud
 from tt3d.engine import kdtree
 from tt3d.engine.classify import classify
-from tt3d.engine.normals import covariance_matrices, knn_normals, normals_from_covariance, \
-    orient_toward
+from tt3d.engine.normals import (
+    covariance_matrices,
+    knn_normals,
+    normals_from_covariance,
+    orient_toward,
+)
 from tt3d.params import ScoreParams
 
 

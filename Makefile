@@ -1,0 +1,51 @@
+# tt3d: every target creates .venv when missing and installs the package into it.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-stamp
+DEMO   := data/camcube_container.pcd
+
+.PHONY: demo test bench lint syslibs pcltools clean
+
+$(STAMP): pyproject.toml
+	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 10), "tt3d needs Python >= 3.10"'
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	@touch $(STAMP)
+
+# Open3D needs libusb-1.0 at import. Install it with apt when we are root; otherwise say how.
+syslibs:
+	@if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing libusb-1.0-0 (needed by Open3D)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0 >/dev/null; \
+	  else \
+	    echo "Open3D needs libusb-1.0: run 'sudo apt-get install libusb-1.0-0' (Debian/Ubuntu) and retry"; exit 1; \
+	  fi; \
+	fi
+
+# PCL's command-line tools let the tests check that PCL reads our PCD files (skipped if absent).
+pcltools:
+	@if ! command -v pcl_convert_pcd_ascii_binary >/dev/null && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  echo "installing pcl-tools (PCL's own reader, used by one test)"; \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq pcl-tools >/dev/null) || echo "pcl-tools not installed: that test will skip"; \
+	fi
+
+demo: $(STAMP) syslibs
+	@mkdir -p out
+	$(VENV)/bin/tt3d score $(DEMO) -o out/camcube_container.tt3d.ply \
+	  --map out/camcube_container.tt3d.map.png --force
+	@echo "open out/camcube_container.tt3d.map.png (top-down map) or the .ply in CloudCompare/Open3D"
+
+test: $(STAMP) syslibs pcltools
+	$(PY) -m pytest -q
+
+bench: $(STAMP) syslibs
+	$(PY) bench/run.py --out bench/results.json
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check tt3d tests bench data docs
+
+clean:
+	rm -rf out .pytest_cache .hypothesis

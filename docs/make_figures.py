@@ -1,0 +1,83 @@
+"""Regenerate the pictures in docs/ from real runs of tt3d.
+
+    .venv/bin/python docs/make_figures.py
+
+Scores the bundled demo frame and, when ../shared/data is present, the PCL organized frame,
+and writes docs/images/*.png: top-down maps, per-pixel score images, ground truth.
+"""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tt3d import io  # noqa: E402
+from tt3d.colors import score_colors  # noqa: E402
+from tt3d.engine.score import score_cloud  # noqa: E402
+from tt3d.io.mapfiles import OBSTACLE, TRAVERSABLE, render_png  # noqa: E402
+from tt3d.maps import top_down_map  # noqa: E402
+from tt3d.params import ScoreParams  # noqa: E402
+
+IMAGES = ROOT / "docs" / "images"
+FRAMES = {
+    "demo": ROOT / "data" / "camcube_container.pcd",
+    "pcl_frame": ROOT.parent / "shared" / "data" / "pcl_organized" /
+    "frame_20121214T142255.814212.pcd",
+}
+
+
+def save(arr, name, scale=1):
+    img = Image.fromarray(np.asarray(arr, np.uint8))
+    if scale > 1:
+        img = img.resize((img.width * scale, img.height * scale), Image.NEAREST)
+    img.save(IMAGES / name)
+    print(f"wrote docs/images/{name}")
+
+
+def main():
+    IMAGES.mkdir(parents=True, exist_ok=True)
+    for tag, path in FRAMES.items():
+        if not path.exists():
+            print(f"skip {path}: not present")
+            continue
+        cloud = io.load(path)
+        result = score_cloud(cloud, ScoreParams())
+        print(f"{tag}: radii {result.radii}, threshold {result.threshold:.4g}, "
+              f"obstacle fraction {result.obstacle_fraction:.3f}, timings "
+              + ", ".join(f"{k} {v:.3f} s" for k, v in result.timings.items()))
+        scale = 2 if cloud.shape[0] < 300 else 1
+        save(score_colors(result.score, result.threshold), f"{tag}_score.png", scale)
+        labels = np.full(cloud.shape + (3,), 235, np.uint8)
+        labels[result.label == 0] = TRAVERSABLE
+        labels[result.label == 1] = OBSTACLE
+        save(labels, f"{tag}_labels.png", scale)
+        if "label" in cloud.fields:  # simulated frames carry ground truth
+            truth = np.full(cloud.shape + (3,), 235, np.uint8)
+            truth[cloud.fields["label"] == 0] = TRAVERSABLE
+            truth[cloud.fields["label"] > 0] = OBSTACLE
+            save(truth, f"{tag}_truth.png", scale)
+        m = top_down_map(cloud.xyz, result.score, result.valid, cloud.origin, result.threshold,
+                         0.05 if tag == "demo" else 0.02)
+        save(render_png(m), f"{tag}_map.png")
+        parts = [f"{tag}_truth.png"] if "label" in cloud.fields else []
+        strip([*parts, f"{tag}_score.png", f"{tag}_labels.png"], f"{tag}_strip.png")
+
+
+def strip(names, out):
+    ims = [Image.open(IMAGES / n) for n in names]
+    canvas = Image.new("RGB", (sum(i.width for i in ims) + 10 * (len(ims) - 1),
+                               max(i.height for i in ims)), (255, 255, 255))
+    x = 0
+    for im in ims:
+        canvas.paste(im, (x, 0))
+        x += im.width + 10
+    canvas.save(IMAGES / out)
+    print(f"wrote docs/images/{out}")
+
+
+if __name__ == "__main__":
+    main()
