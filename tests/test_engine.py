@@ -23,7 +23,8 @@ def test_tree_partitions_points_and_boxes_hold_them():
     for node in range(len(tree.start)):
         p = tree.points[tree.start[node]:tree.end[node]]
         assert len(p) > 0
-        assert (p >= tree.lo[node]).all() and (p <= tree.hi[node]).all()
+        lo, hi = tree.box[node, 0::2], tree.box[node, 1::2]
+        assert (p.min(axis=0) == lo).all() and (p.max(axis=0) == hi).all()
         if tree.right[node] >= 0:
             a, b = tree.left[node], tree.right[node]
             assert tree.start[a] == tree.start[node] and tree.end[b] == tree.end[node]
@@ -40,7 +41,7 @@ def test_ball_moments_match_brute_force(radius):
     w = (rng.uniform(size=600) > 0.2).astype(float)
     tree = kdtree.build_tree(pts)
     v, wt = vals[tree.perm], w[tree.perm]
-    got = kdtree.ball_moments(tree, kdtree.node_moments(tree, v, wt), v, wt, radius, v)
+    got = kdtree.ball_moments(tree, v, wt, radius)
     for k in range(600):
         mask = bf.in_ball(tree.points, k, radius) & (wt > 0)
         assert got.count[k] == mask.sum()

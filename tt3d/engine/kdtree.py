@@ -1,11 +1,11 @@
-"""A k-d tree whose nodes carry moment sums, and exact ball queries over it.
+"""A k-d tree whose nodes carry moment sums, and exact ball and k-nearest queries over it.
 
 The score needs, for every point and radius r, only the count, mean and (co)variance of some
 per-point 3-vector (a normal, or the position itself) over the ball ``||x_j - x_i|| <= r``.
-Each tree node stores those moments of its points (count, mean, co-moment about the mean);
-a query adds whole nodes that lie inside the ball, skips nodes outside it and tests single
-points only in leaves that the ball's surface cuts. A ball holding the whole cloud is one
-addition at the root.
+Each tree node stores those moments of its points (count, mean, co-moment about the mean,
+merged bottom-up with Chan's formula); a query adds whole nodes that lie inside the ball,
+skips nodes outside it and tests single points only in leaves that the ball's surface cuts.
+A ball holding the whole cloud is one addition at the root.
 
 Exactness: a point is in the ball iff ``(dx*dx + dy*dy) + dz*dz <= r*r`` with
 ``d = x_j - x_i`` in float64, the same test as the brute-force definition. A node is taken
@@ -14,7 +14,9 @@ fails it; floating-point subtraction is monotone, so both decisions agree with t
 test for every point inside the node. Moments are accumulated shifted by the query's own
 value (``v - s``), which keeps the variance accurate where all values nearly agree.
 
-Co-moments are stored as 6 entries in the order xx, xy, xz, yy, yz, zz.
+Layouts: node boxes ``(K, 6)`` as lo_x hi_x lo_y hi_y lo_z hi_z; moments ``(K, 10)`` as
+count, mean (3), co-moment (6: xx xy xz yy yz zz). Points, values and weights are in tree
+order, split into x, y, z arrays so leaf loops read contiguous memory.
 """
 
 from __future__ import annotations
@@ -28,77 +30,87 @@ from numba import njit, prange
 # OpenMP, else numba's own work queue; TBB last (an old system TBB only warns)
 numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 
-LEAF_SIZE = 12
+LEAF_SIZE = 16
 _STACK = 128  # tree depth is ~log2(N / LEAF_SIZE); 128 covers any cloud that fits in memory
+_CHUNK = 64  # queries per parallel task: neighbours in tree order share cache
 
 
 class KDTree(NamedTuple):
     """Tree over M points; node arrays have one row per node, root first.
 
-    points : (M, 3) float64, the points in tree order.
+    points : (M, 3) float64, the points in tree order (``xyz`` holds them as 3 rows).
     perm : (M,) int64, ``points[k] = input[perm[k]]``.
     start, end : (K,) int64, each node holds tree-order points ``start:end``.
     left, right : (K,) int64 child indices, -1 for a leaf.
-    lo, hi : (K, 3) float64, tight bounding box of each node's points.
+    box : (K, 6) float64, tight bounding box of each node's points.
     """
 
     points: np.ndarray
+    xyz: np.ndarray
     perm: np.ndarray
     start: np.ndarray
     end: np.ndarray
     left: np.ndarray
     right: np.ndarray
-    lo: np.ndarray
-    hi: np.ndarray
+    box: np.ndarray
 
 
 class Moments(NamedTuple):
-    """Moments of a per-point 3-vector, per node (or per ball).
+    """Moments of a per-point 3-vector, per node or per ball; row = one node or point.
 
-    count : (K,) float64, number of points with weight 1.
-    mean : (K, 3) float64.
-    comoment : (K, 6) float64, sum of (v - mean)(v - mean)^T, entries xx xy xz yy yz zz.
+    count : (K,) float64 number of weight-1 points; mean : (K, 3);
+    comoment : (K, 6) entries xx xy xz yy yz zz. For nodes it is the sum of
+    (v - mean)(v - mean)^T; for balls (``ball_moments``) the population covariance.
     """
 
     count: np.ndarray
     mean: np.ndarray
     comoment: np.ndarray
 
+    @classmethod
+    def from_packed(cls, packed: np.ndarray) -> Moments:
+        return cls(packed[:, 0], packed[:, 1:4], packed[:, 4:10])
+
 
 def build_tree(points: np.ndarray, leaf_size: int = LEAF_SIZE) -> KDTree:
     """Build a median-split k-d tree over finite ``points`` ((M, 3) float64, M >= 1)."""
     points = np.ascontiguousarray(points, dtype=np.float64)
-    perm, start, end, left, right, lo, hi = _build(points, leaf_size)
-    return KDTree(np.ascontiguousarray(points[perm]), perm, start, end, left, right, lo, hi)
+    perm, start, end, left, right, box = _build(points, leaf_size)
+    tp = np.ascontiguousarray(points[perm])
+    return KDTree(tp, np.ascontiguousarray(tp.T), perm, start, end, left, right, box)
 
 
-def node_moments(tree: KDTree, values: np.ndarray, weights: np.ndarray) -> Moments:
-    """Moments of ``values`` ((M, 3), tree order) over each node, counting weight-1 points."""
-    count, mean, com = _node_moments(
-        tree.start, tree.end, tree.right, tree.left,
-        np.ascontiguousarray(values, dtype=np.float64),
-        np.ascontiguousarray(weights, dtype=np.float64),
-    )
-    return Moments(count, mean, com)
+def node_moments(tree: KDTree, values: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Packed (K, 10) moments of ``values`` ((M, 3), tree order) over each node, counting
+    points by ``weights`` ((M,), 0 or 1)."""
+    return _node_moments(tree.start, tree.end, tree.left, tree.right,
+                         np.ascontiguousarray(values, dtype=np.float64).T.copy(),
+                         np.ascontiguousarray(weights, dtype=np.float64))
 
 
-def ball_moments(tree: KDTree, moments: Moments, values: np.ndarray, weights: np.ndarray,
-                 radius: float, shifts: np.ndarray) -> Moments:
-    """Moments of ``values`` over the ball of ``radius`` (metres) around every tree point.
+def ball_moments(tree: KDTree, values: np.ndarray, weights: np.ndarray, radius: float,
+                 shifts: np.ndarray | None = None) -> Moments:
+    """Moments of ``values`` over the ball of ``radius`` metres around every tree point.
 
-    values, weights : (M, 3) and (M,), tree order, the same arrays ``moments`` was built from.
-    shifts : (M, 3), a value near each query's own (its own value); only affects rounding.
-    Returns per-point count, mean and *population* covariance (co-moment / count); points
-    whose ball holds no weight get count 0 and NaN mean and covariance.
+    values, weights : (M, 3) and (M,), tree order. shifts : (M, 3), a value near each
+    query's own (default: its own value); it only affects rounding.
+    Returns per-point count, mean and population covariance; a ball that holds no weight
+    gets count 0 and NaN mean and covariance.
     """
-    r2 = float(radius) * float(radius)
-    return Moments(*_ball_moments(
-        tree.points, r2, tree.start, tree.end, tree.left, tree.right, tree.lo, tree.hi,
-        np.ascontiguousarray(values, dtype=np.float64),
-        np.ascontiguousarray(weights, dtype=np.float64),
-        moments.count, moments.mean, moments.comoment,
-        np.ascontiguousarray(shifts, dtype=np.float64),
-    ))
+    vals = np.ascontiguousarray(values, dtype=np.float64)
+    w = np.ascontiguousarray(weights, dtype=np.float64)
+    nodes = _node_moments(tree.start, tree.end, tree.left, tree.right, vals.T.copy(), w)
+    shifts = vals if shifts is None else np.ascontiguousarray(shifts, dtype=np.float64)
+    out = _ball_moments_grouped(tree.xyz, float(radius) * float(radius), tree.start,
+                                tree.end, tree.left, tree.right, tree.box, vals.T.copy(), w,
+                                nodes, shifts, query_groups(tree))
+    return Moments.from_packed(out)
+
+
+def knn(tree: KDTree, k: int) -> np.ndarray:
+    """Indices (tree order) of the ``k`` nearest tree points of every tree point, itself
+    included, nearest first; (M, k) int64. Ties in distance go to the lower tree index."""
+    return _knn(tree.xyz, tree.start, tree.end, tree.left, tree.right, tree.box, k)
 
 
 # --------------------------------------------------------------------------- kernels
@@ -149,8 +161,7 @@ def _build(points, leaf_size):
     end = np.empty(cap, np.int64)
     left = np.full(cap, -1, np.int64)
     right = np.full(cap, -1, np.int64)
-    lo = np.empty((cap, 3))
-    hi = np.empty((cap, 3))
+    box = np.empty((cap, 6))
     stack = np.empty(_STACK, np.int64)
     start[0] = 0
     end[0] = n
@@ -163,27 +174,29 @@ def _build(points, leaf_size):
         s = start[node]
         e = end[node]
         for d in range(3):
-            lo[node, d] = np.inf
-            hi[node, d] = -np.inf
+            box[node, 2 * d] = np.inf
+            box[node, 2 * d + 1] = -np.inf
         for t in range(s, e):
             p = perm[t]
             for d in range(3):
                 v = points[p, d]
-                if v < lo[node, d]:
-                    lo[node, d] = v
-                if v > hi[node, d]:
-                    hi[node, d] = v
+                if v < box[node, 2 * d]:
+                    box[node, 2 * d] = v
+                if v > box[node, 2 * d + 1]:
+                    box[node, 2 * d + 1] = v
         if e - s <= leaf_size:
             continue
         dim = 0
-        extent = hi[node, 0] - lo[node, 0]
+        extent = box[node, 1] - box[node, 0]
         for d in range(1, 3):
-            if hi[node, d] - lo[node, d] > extent:
-                extent = hi[node, d] - lo[node, d]
+            if box[node, 2 * d + 1] - box[node, 2 * d] > extent:
+                extent = box[node, 2 * d + 1] - box[node, 2 * d]
                 dim = d
         if extent == 0.0:  # all points identical: one leaf, whatever its size
             continue
-        mid = (s + e) >> 1
+        # split so that the left side holds whole leaves: leaves come out full
+        nleaves = (e - s + leaf_size - 1) // leaf_size
+        mid = s + ((nleaves + 1) // 2) * leaf_size
         _select(perm, points, dim, s, e, mid)
         lc = count
         rc = count + 1
@@ -197,15 +210,13 @@ def _build(points, leaf_size):
         stack[sp] = rc
         stack[sp + 1] = lc
         sp += 2
-    return perm, start[:count], end[:count], left[:count], right[:count], lo[:count], hi[:count]
+    return perm, start[:count], end[:count], left[:count], right[:count], box[:count]
 
 
 @njit(cache=True, nogil=True)
-def _node_moments(start, end, right, left, values, weights):
+def _node_moments(start, end, left, right, v, w):
     k = start.shape[0]
-    count = np.zeros(k)
-    mean = np.zeros((k, 3))
-    com = np.zeros((k, 6))
+    out = np.zeros((k, 10))
     for node in range(k - 1, -1, -1):  # children always have larger indices than parents
         if right[node] < 0:
             n = 0.0
@@ -213,161 +224,309 @@ def _node_moments(start, end, right, left, values, weights):
             s1 = 0.0
             s2 = 0.0
             for t in range(start[node], end[node]):
-                w = weights[t]
-                n += w
-                s0 += w * values[t, 0]
-                s1 += w * values[t, 1]
-                s2 += w * values[t, 2]
-            count[node] = n
+                n += w[t]
+                s0 += w[t] * v[0, t]
+                s1 += w[t] * v[1, t]
+                s2 += w[t] * v[2, t]
+            out[node, 0] = n
             if n == 0.0:
                 continue
             m0 = s0 / n
             m1 = s1 / n
             m2 = s2 / n
-            mean[node, 0] = m0
-            mean[node, 1] = m1
-            mean[node, 2] = m2
+            c00 = c01 = c02 = c11 = c12 = c22 = 0.0
             for t in range(start[node], end[node]):
-                w = weights[t]
-                d0 = values[t, 0] - m0
-                d1 = values[t, 1] - m1
-                d2 = values[t, 2] - m2
-                com[node, 0] += w * d0 * d0
-                com[node, 1] += w * d0 * d1
-                com[node, 2] += w * d0 * d2
-                com[node, 3] += w * d1 * d1
-                com[node, 4] += w * d1 * d2
-                com[node, 5] += w * d2 * d2
+                d0 = v[0, t] - m0
+                d1 = v[1, t] - m1
+                d2 = v[2, t] - m2
+                c00 += w[t] * d0 * d0
+                c01 += w[t] * d0 * d1
+                c02 += w[t] * d0 * d2
+                c11 += w[t] * d1 * d1
+                c12 += w[t] * d1 * d2
+                c22 += w[t] * d2 * d2
+            out[node, 1] = m0
+            out[node, 2] = m1
+            out[node, 3] = m2
+            out[node, 4] = c00
+            out[node, 5] = c01
+            out[node, 6] = c02
+            out[node, 7] = c11
+            out[node, 8] = c12
+            out[node, 9] = c22
         else:
             a = left[node]
             b = right[node]
-            na = count[a]
-            nb = count[b]
+            na = out[a, 0]
+            nb = out[b, 0]
             n = na + nb
-            count[node] = n
+            out[node, 0] = n
             if n == 0.0:
                 continue
-            d0 = mean[b, 0] - mean[a, 0]
-            d1 = mean[b, 1] - mean[a, 1]
-            d2 = mean[b, 2] - mean[a, 2]
+            d0 = out[b, 1] - out[a, 1]
+            d1 = out[b, 2] - out[a, 2]
+            d2 = out[b, 3] - out[a, 3]
             f = nb / n
-            mean[node, 0] = mean[a, 0] + d0 * f
-            mean[node, 1] = mean[a, 1] + d1 * f
-            mean[node, 2] = mean[a, 2] + d2 * f
+            out[node, 1] = out[a, 1] + d0 * f
+            out[node, 2] = out[a, 2] + d1 * f
+            out[node, 3] = out[a, 3] + d2 * f
             g = na * nb / n  # Chan et al.: M2 = M2a + M2b + d d^T na nb / n
-            com[node, 0] = com[a, 0] + com[b, 0] + d0 * d0 * g
-            com[node, 1] = com[a, 1] + com[b, 1] + d0 * d1 * g
-            com[node, 2] = com[a, 2] + com[b, 2] + d0 * d2 * g
-            com[node, 3] = com[a, 3] + com[b, 3] + d1 * d1 * g
-            com[node, 4] = com[a, 4] + com[b, 4] + d1 * d2 * g
-            com[node, 5] = com[a, 5] + com[b, 5] + d2 * d2 * g
-    return count, mean, com
+            out[node, 4] = out[a, 4] + out[b, 4] + d0 * d0 * g
+            out[node, 5] = out[a, 5] + out[b, 5] + d0 * d1 * g
+            out[node, 6] = out[a, 6] + out[b, 6] + d0 * d2 * g
+            out[node, 7] = out[a, 7] + out[b, 7] + d1 * d1 * g
+            out[node, 8] = out[a, 8] + out[b, 8] + d1 * d2 * g
+            out[node, 9] = out[a, 9] + out[b, 9] + d2 * d2 * g
+    return out
+
+
+_LANES = 16  # queries answered together: the points of one small subtree
+
+
+@njit(cache=True, parallel=True)
+def _ball_moments_grouped(xyz, r2, start, end, left, right, box, v, w, nodes, shifts,
+                          groups):
+    """Ball sums for every tree point. The queries of one group (the points of a small
+    subtree, <= _LANES) walk the tree together: node tests and sums run across the group's
+    lanes in vector loops, and each lane keeps only the nodes still undecided for it (a 0/1
+    mask per stack entry). A lane adds exactly the nodes and points a lone query would, in
+    the same order (other lanes' work adds +0.0), so results do not depend on grouping.
+
+    Accumulates per lane: n, sum(v - s) (3), sum((v - s)(v - s)^T) (6); returns (M, 10)
+    count, mean, population covariance."""
+    m = xyz.shape[1]
+    out = np.empty((m, 10))
+    L = _LANES
+    for g in prange(groups.shape[0]):
+        g0 = groups[g, 0]
+        g1 = groups[g, 1]
+        q0 = np.empty(L)
+        q1 = np.empty(L)
+        q2 = np.empty(L)
+        s0 = np.empty(L)
+        s1 = np.empty(L)
+        s2 = np.empty(L)
+        acc = np.zeros((10, L))
+        inside = np.empty(L)
+        amb = np.empty(L)
+        stack = np.empty(_STACK, np.int64)
+        masks = np.empty((_STACK, L))
+        for j in range(L):
+            i = min(g0 + j, g1 - 1)
+            q0[j] = xyz[0, i]
+            q1[j] = xyz[1, i]
+            q2[j] = xyz[2, i]
+            s0[j] = shifts[i, 0]
+            s1[j] = shifts[i, 1]
+            s2[j] = shifts[i, 2]
+            masks[0, j] = 1.0 if g0 + j < g1 else 0.0
+        stack[0] = 0
+        sp = 1
+        while sp > 0:
+            sp -= 1
+            node = stack[sp]
+            cnt = nodes[node, 0]
+            if cnt == 0.0:
+                continue
+            bx0 = box[node, 0]
+            bx1 = box[node, 1]
+            by0 = box[node, 2]
+            by1 = box[node, 3]
+            bz0 = box[node, 4]
+            bz1 = box[node, 5]
+            n_in = 0
+            n_amb = 0
+            for j in range(L):
+                lx = bx0 - q0[j]
+                hx = q0[j] - bx1
+                ly = by0 - q1[j]
+                hy = q1[j] - by1
+                lz = bz0 - q2[j]
+                hz = q2[j] - bz1
+                nx = max(max(lx, hx), 0.0)
+                ny = max(max(ly, hy), 0.0)
+                nz = max(max(lz, hz), 0.0)
+                fx = max(-lx, -hx)
+                fy = max(-ly, -hy)
+                fz = max(-lz, -hz)
+                near_ok = (nx * nx + ny * ny) + nz * nz <= r2
+                far_ok = (fx * fx + fy * fy) + fz * fz <= r2
+                mk = masks[sp, j]
+                inside[j] = mk if far_ok else 0.0
+                amb[j] = mk if (near_ok and not far_ok) else 0.0
+                n_in += 1 if inside[j] > 0.0 else 0
+                n_amb += 1 if amb[j] > 0.0 else 0
+            if n_in > 0:
+                m0 = nodes[node, 1]
+                m1 = nodes[node, 2]
+                m2 = nodes[node, 3]
+                c00 = nodes[node, 4]
+                c01 = nodes[node, 5]
+                c02 = nodes[node, 6]
+                c11 = nodes[node, 7]
+                c12 = nodes[node, 8]
+                c22 = nodes[node, 9]
+                for j in range(L):
+                    f = inside[j]
+                    d0 = m0 - s0[j]
+                    d1 = m1 - s1[j]
+                    d2 = m2 - s2[j]
+                    acc[0, j] += f * cnt
+                    acc[1, j] += f * (cnt * d0)
+                    acc[2, j] += f * (cnt * d1)
+                    acc[3, j] += f * (cnt * d2)
+                    acc[4, j] += f * (c00 + cnt * d0 * d0)
+                    acc[5, j] += f * (c01 + cnt * d0 * d1)
+                    acc[6, j] += f * (c02 + cnt * d0 * d2)
+                    acc[7, j] += f * (c11 + cnt * d1 * d1)
+                    acc[8, j] += f * (c12 + cnt * d1 * d2)
+                    acc[9, j] += f * (c22 + cnt * d2 * d2)
+            if n_amb == 0:
+                continue
+            if right[node] >= 0:
+                for j in range(L):
+                    masks[sp, j] = amb[j]
+                    masks[sp + 1, j] = amb[j]
+                stack[sp] = right[node]
+                stack[sp + 1] = left[node]
+                sp += 2
+                continue
+            for t in range(start[node], end[node]):
+                px = xyz[0, t]
+                py = xyz[1, t]
+                pz = xyz[2, t]
+                wt = w[t]
+                v0 = v[0, t]
+                v1 = v[1, t]
+                v2 = v[2, t]
+                for j in range(L):
+                    dx = px - q0[j]
+                    dy = py - q1[j]
+                    dz = pz - q2[j]
+                    f = amb[j] * wt if (dx * dx + dy * dy) + dz * dz <= r2 else 0.0
+                    d0 = v0 - s0[j]
+                    d1 = v1 - s1[j]
+                    d2 = v2 - s2[j]
+                    acc[0, j] += f
+                    acc[1, j] += f * d0
+                    acc[2, j] += f * d1
+                    acc[3, j] += f * d2
+                    acc[4, j] += f * (d0 * d0)
+                    acc[5, j] += f * (d0 * d1)
+                    acc[6, j] += f * (d0 * d2)
+                    acc[7, j] += f * (d1 * d1)
+                    acc[8, j] += f * (d1 * d2)
+                    acc[9, j] += f * (d2 * d2)
+        for j in range(g1 - g0):
+            i = g0 + j
+            n = acc[0, j]
+            out[i, 0] = n
+            if n == 0.0:
+                for k in range(1, 10):
+                    out[i, k] = np.nan
+                continue
+            u0 = acc[1, j] / n
+            u1 = acc[2, j] / n
+            u2 = acc[3, j] / n
+            out[i, 1] = s0[j] + u0
+            out[i, 2] = s1[j] + u1
+            out[i, 3] = s2[j] + u2
+            out[i, 4] = max(acc[4, j] / n - u0 * u0, 0.0)
+            out[i, 5] = acc[5, j] / n - u0 * u1
+            out[i, 6] = acc[6, j] / n - u0 * u2
+            out[i, 7] = max(acc[7, j] / n - u1 * u1, 0.0)
+            out[i, 8] = acc[8, j] / n - u1 * u2
+            out[i, 9] = max(acc[9, j] / n - u2 * u2, 0.0)
+    return out
+
+
+def query_groups(tree: KDTree, lanes: int = _LANES) -> np.ndarray:
+    """(G, 2) tree-order ranges start:end covering every point once: the largest subtrees
+    of at most ``lanes`` points (a bigger leaf, of identical points, is cut into pieces)."""
+    return _query_groups(tree.start, tree.end, tree.left, tree.right, lanes)
 
 
 @njit(cache=True, nogil=True)
-def _query_one(q0, q1, q2, r2, s0, s1, s2, pts, start, end, left, right, lo, hi,
-               values, weights, ncount, nmean, ncom, acc, stack):
-    """Accumulate into acc[0:10] = n, sum(v - s) (3), sum((v - s)(v - s)^T) (6)."""
-    for k in range(10):
-        acc[k] = 0.0
+def _query_groups(start, end, left, right, lanes):
+    out = np.empty((start.shape[0] + end[0] // lanes + 1, 2), np.int64)
+    stack = np.empty(_STACK, np.int64)
     stack[0] = 0
     sp = 1
+    g = 0
     while sp > 0:
         sp -= 1
         node = stack[sp]
-        if ncount[node] == 0.0:
-            continue
-        # nearest and farthest squared distance from q to the node's box
-        a0 = lo[node, 0] - q0
-        b0 = q0 - hi[node, 0]
-        a1 = lo[node, 1] - q1
-        b1 = q1 - hi[node, 1]
-        a2 = lo[node, 2] - q2
-        b2 = q2 - hi[node, 2]
-        n0 = max(a0, b0, 0.0)
-        n1 = max(a1, b1, 0.0)
-        n2 = max(a2, b2, 0.0)
-        if (n0 * n0 + n1 * n1) + n2 * n2 > r2:
-            continue
-        f0 = max(-a0, -b0)
-        f1 = max(-a1, -b1)
-        f2 = max(-a2, -b2)
-        if (f0 * f0 + f1 * f1) + f2 * f2 <= r2:
-            n = ncount[node]
-            d0 = nmean[node, 0] - s0
-            d1 = nmean[node, 1] - s1
-            d2 = nmean[node, 2] - s2
-            acc[0] += n
-            acc[1] += n * d0
-            acc[2] += n * d1
-            acc[3] += n * d2
-            acc[4] += ncom[node, 0] + n * d0 * d0
-            acc[5] += ncom[node, 1] + n * d0 * d1
-            acc[6] += ncom[node, 2] + n * d0 * d2
-            acc[7] += ncom[node, 3] + n * d1 * d1
-            acc[8] += ncom[node, 4] + n * d1 * d2
-            acc[9] += ncom[node, 5] + n * d2 * d2
-            continue
-        if right[node] >= 0:
+        size = end[node] - start[node]
+        if size > lanes and right[node] >= 0:
             stack[sp] = right[node]
             stack[sp + 1] = left[node]
             sp += 2
             continue
-        for t in range(start[node], end[node]):
-            w = weights[t]
-            if w == 0.0:
-                continue
-            dx = pts[t, 0] - q0
-            dy = pts[t, 1] - q1
-            dz = pts[t, 2] - q2
-            if (dx * dx + dy * dy) + dz * dz <= r2:
-                d0 = values[t, 0] - s0
-                d1 = values[t, 1] - s1
-                d2 = values[t, 2] - s2
-                acc[0] += w
-                acc[1] += d0
-                acc[2] += d1
-                acc[3] += d2
-                acc[4] += d0 * d0
-                acc[5] += d0 * d1
-                acc[6] += d0 * d2
-                acc[7] += d1 * d1
-                acc[8] += d1 * d2
-                acc[9] += d2 * d2
+        for a in range(start[node], end[node], lanes):
+            out[g, 0] = a
+            out[g, 1] = min(a + lanes, end[node])
+            g += 1
+    return out[:g]
 
 
 @njit(cache=True, parallel=True)
-def _ball_moments(pts, r2, start, end, left, right, lo, hi, values, weights,
-                  ncount, nmean, ncom, shifts):
-    m = pts.shape[0]
-    count = np.zeros(m)
-    mean = np.full((m, 3), np.nan)
-    cov = np.full((m, 6), np.nan)
-    chunk = 256
-    nchunks = (m + chunk - 1) // chunk
+def _knn(xyz, start, end, left, right, box, k):
+    m = xyz.shape[1]
+    out = np.empty((m, k), np.int64)
+    nchunks = (m + _CHUNK - 1) // _CHUNK
     for c in prange(nchunks):
-        acc = np.empty(10)
         stack = np.empty(_STACK, np.int64)
-        for i in range(c * chunk, min(m, (c + 1) * chunk)):
-            s0 = shifts[i, 0]
-            s1 = shifts[i, 1]
-            s2 = shifts[i, 2]
-            _query_one(pts[i, 0], pts[i, 1], pts[i, 2], r2, s0, s1, s2, pts, start, end,
-                       left, right, lo, hi, values, weights, ncount, nmean, ncom, acc, stack)
-            n = acc[0]
-            count[i] = n
-            if n == 0.0:
-                continue
-            u0 = acc[1] / n
-            u1 = acc[2] / n
-            u2 = acc[3] / n
-            mean[i, 0] = s0 + u0
-            mean[i, 1] = s1 + u1
-            mean[i, 2] = s2 + u2
-            cov[i, 0] = max(acc[4] / n - u0 * u0, 0.0)
-            cov[i, 1] = acc[5] / n - u0 * u1
-            cov[i, 2] = acc[6] / n - u0 * u2
-            cov[i, 3] = max(acc[7] / n - u1 * u1, 0.0)
-            cov[i, 4] = acc[8] / n - u1 * u2
-            cov[i, 5] = max(acc[9] / n - u2 * u2, 0.0)
-    return count, mean, cov
+        best_d = np.empty(k)
+        best_i = np.empty(k, np.int64)
+        for i in range(c * _CHUNK, min(m, (c + 1) * _CHUNK)):
+            q0 = xyz[0, i]
+            q1 = xyz[1, i]
+            q2 = xyz[2, i]
+            for j in range(k):
+                best_d[j] = np.inf
+                best_i[j] = m
+            stack[0] = 0
+            sp = 1
+            while sp > 0:
+                sp -= 1
+                node = stack[sp]
+                nx = max(box[node, 0] - q0, q0 - box[node, 1], 0.0)
+                ny = max(box[node, 2] - q1, q1 - box[node, 3], 0.0)
+                nz = max(box[node, 4] - q2, q2 - box[node, 5], 0.0)
+                if (nx * nx + ny * ny) + nz * nz > best_d[k - 1]:
+                    continue
+                if right[node] >= 0:
+                    a = left[node]
+                    b = right[node]
+                    # visit the child nearer to q first (pushed last)
+                    ca = max(box[a, 0] - q0, q0 - box[a, 1], 0.0) ** 2 + \
+                        max(box[a, 2] - q1, q1 - box[a, 3], 0.0) ** 2 + \
+                        max(box[a, 4] - q2, q2 - box[a, 5], 0.0) ** 2
+                    cb = max(box[b, 0] - q0, q0 - box[b, 1], 0.0) ** 2 + \
+                        max(box[b, 2] - q1, q1 - box[b, 3], 0.0) ** 2 + \
+                        max(box[b, 4] - q2, q2 - box[b, 5], 0.0) ** 2
+                    if ca <= cb:
+                        stack[sp] = b
+                        stack[sp + 1] = a
+                    else:
+                        stack[sp] = a
+                        stack[sp + 1] = b
+                    sp += 2
+                    continue
+                for t in range(start[node], end[node]):
+                    dx = xyz[0, t] - q0
+                    dy = xyz[1, t] - q1
+                    dz = xyz[2, t] - q2
+                    d = (dx * dx + dy * dy) + dz * dz
+                    if d < best_d[k - 1] or (d == best_d[k - 1] and t < best_i[k - 1]):
+                        j = k - 1  # insertion into the sorted list of the k best
+                        while j > 0 and (best_d[j - 1] > d or
+                                         (best_d[j - 1] == d and best_i[j - 1] > t)):
+                            best_d[j] = best_d[j - 1]
+                            best_i[j] = best_i[j - 1]
+                            j -= 1
+                        best_d[j] = d
+                        best_i[j] = t
+            for j in range(k):
+                out[i, j] = best_i[j]
+    return out

@@ -1,76 +1,174 @@
 """Unit normals by PCA of a neighbourhood, oriented toward the sensor.
 
 A normal is the eigenvector of the smallest eigenvalue of the neighbourhood's population
-covariance. It is NaN where the neighbourhood has fewer than ``min_points`` points or is
-(numerically) a line: middle eigenvalue <= 1e-12 x largest. Orientation: the normal n at x
-is flipped so that ``n . (origin - x) > 0``; where ``|n . (origin - x)| <= 1e-9 |origin - x|``
-(a surface seen edge-on, e.g. a single lidar ring) the sign is a tie, broken by making the
-largest-magnitude component of n positive (the first such component on equal magnitudes).
+covariance (cyclic Jacobi iteration on the 3 x 3 matrix, to machine precision). It is NaN
+where the neighbourhood has fewer than ``min_points`` points or is (numerically) a line:
+middle eigenvalue <= 1e-12 x largest. Orientation: the normal n at x is flipped so that
+``n . (origin - x) > 0``; where ``|n . (origin - x)| <= 1e-9 |origin - x|`` (a surface seen
+edge-on, e.g. a single lidar ring) the sign is a tie, broken by making the largest-magnitude
+component of n positive (the first such component on equal magnitudes).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit, prange
+
+from tt3d.engine.kdtree import KDTree, ball_moments, knn
 
 DEGENERATE_RATIO = 1e-12
 EDGE_ON = 1e-9
+_CHUNK = 256
 
 
-def covariance_matrices(cov6: np.ndarray) -> np.ndarray:
-    """(M, 6) entries xx xy xz yy yz zz -> (M, 3, 3) symmetric matrices."""
-    m = np.empty(cov6.shape[:-1] + (3, 3))
-    m[..., 0, 0] = cov6[..., 0]
-    m[..., 0, 1] = m[..., 1, 0] = cov6[..., 1]
-    m[..., 0, 2] = m[..., 2, 0] = cov6[..., 2]
-    m[..., 1, 1] = cov6[..., 3]
-    m[..., 1, 2] = m[..., 2, 1] = cov6[..., 4]
-    m[..., 2, 2] = cov6[..., 5]
-    return m
+def radius_normals(tree: KDTree, origin: np.ndarray, radius: float,
+                   min_points: int) -> np.ndarray:
+    """Oriented PCA normals of each tree point's ball of ``radius`` metres, (M, 3)."""
+    ball = ball_moments(tree, tree.points, np.ones(tree.points.shape[0]), radius)
+    return _normals_from_cov(ball.comoment, ball.count, tree.xyz,
+                             np.asarray(origin, np.float64), float(min_points))
 
 
-def normals_from_covariance(cov: np.ndarray, count: np.ndarray, min_points: int) -> np.ndarray:
-    """Smallest-eigenvalue eigenvectors of (M, 3, 3) ``cov``; NaN where degenerate.
+def knn_normals(tree: KDTree, origin: np.ndarray, k: int, min_points: int) -> np.ndarray:
+    """Oriented PCA normals of the ``k`` nearest neighbours (the point included), (M, 3).
 
-    count : (M,) neighbourhood sizes. Returns (M, 3) unit vectors (not yet oriented).
+    Where the cloud has fewer than max(k, min_points) points every normal is NaN.
     """
-    out = np.full(cov.shape[:-1], np.nan)
-    ok = (count >= min_points) & np.isfinite(cov).all(axis=(-1, -2))
-    if not ok.any():
-        return out
-    w, v = np.linalg.eigh(cov[ok])
-    line = ~(w[:, 1] > DEGENERATE_RATIO * w[:, 2])
-    n = v[:, :, 0]
-    n[line] = np.nan
-    out[ok] = n
+    m = tree.points.shape[0]
+    if m < max(k, min_points):
+        return np.full((m, 3), np.nan)
+    idx = knn(tree, k)
+    return _knn_normals(tree.xyz, idx, np.asarray(origin, np.float64))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _rotate(a, v, p, q):
+    apq = a[p, q]
+    if apq == 0.0:
+        return
+    theta = (a[q, q] - a[p, p]) / (2.0 * apq)
+    t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
+    if theta < 0.0:
+        t = -t
+    c = 1.0 / np.sqrt(t * t + 1.0)
+    s = t * c
+    for k in range(3):
+        akp = a[k, p]
+        akq = a[k, q]
+        a[k, p] = c * akp - s * akq
+        a[k, q] = s * akp + c * akq
+    for k in range(3):
+        apk = a[p, k]
+        aqk = a[q, k]
+        a[p, k] = c * apk - s * aqk
+        a[q, k] = s * apk + c * aqk
+    for k in range(3):
+        vkp = v[k, p]
+        vkq = v[k, q]
+        v[k, p] = c * vkp - s * vkq
+        v[k, q] = s * vkp + c * vkq
+
+
+@njit(cache=True, nogil=True)
+def _normal_of(c00, c01, c02, c11, c12, c22, px, py, pz, origin, a, v, out, i):
+    """PCA normal of covariance c, oriented toward origin from p, into out[i] (or NaN)."""
+    a[0, 0] = c00
+    a[0, 1] = a[1, 0] = c01
+    a[0, 2] = a[2, 0] = c02
+    a[1, 1] = c11
+    a[1, 2] = a[2, 1] = c12
+    a[2, 2] = c22
+    for r in range(3):
+        for s in range(3):
+            v[r, s] = 1.0 if r == s else 0.0
+    for _ in range(50):
+        off = a[0, 1] * a[0, 1] + a[0, 2] * a[0, 2] + a[1, 2] * a[1, 2]
+        diag = a[0, 0] * a[0, 0] + a[1, 1] * a[1, 1] + a[2, 2] * a[2, 2]
+        if off <= 1e-40 * diag or off == 0.0:
+            break
+        _rotate(a, v, 0, 1)
+        _rotate(a, v, 0, 2)
+        _rotate(a, v, 1, 2)
+    lo = 0
+    hi = 0
+    for r in range(1, 3):
+        if a[r, r] < a[lo, lo]:
+            lo = r
+        if a[r, r] >= a[hi, hi]:
+            hi = r
+    if lo == hi:
+        hi = 2 if lo != 2 else 1
+    mid = 3 - lo - hi
+    if not a[mid, mid] > DEGENERATE_RATIO * a[hi, hi]:
+        out[i, 0] = out[i, 1] = out[i, 2] = np.nan
+        return
+    n0 = v[0, lo]
+    n1 = v[1, lo]
+    n2 = v[2, lo]
+    w0 = origin[0] - px
+    w1 = origin[1] - py
+    w2 = origin[2] - pz
+    dot = n0 * w0 + n1 * w1 + n2 * w2
+    if abs(dot) <= EDGE_ON * np.sqrt(w0 * w0 + w1 * w1 + w2 * w2):
+        big = n0
+        if abs(n1) > abs(big):
+            big = n1
+        if abs(n2) > abs(big):
+            big = n2
+        flip = big < 0.0
+    else:
+        flip = dot < 0.0
+    sign = -1.0 if flip else 1.0
+    out[i, 0] = sign * n0
+    out[i, 1] = sign * n1
+    out[i, 2] = sign * n2
+
+
+@njit(cache=True, parallel=True)
+def _normals_from_cov(cov, count, xyz, origin, min_points):
+    m = cov.shape[0]
+    out = np.empty((m, 3))
+    for c in prange((m + _CHUNK - 1) // _CHUNK):
+        a = np.empty((3, 3))
+        v = np.empty((3, 3))
+        for i in range(c * _CHUNK, min(m, (c + 1) * _CHUNK)):
+            if not count[i] >= min_points:
+                out[i, 0] = out[i, 1] = out[i, 2] = np.nan
+                continue
+            _normal_of(cov[i, 0], cov[i, 1], cov[i, 2], cov[i, 3], cov[i, 4], cov[i, 5],
+                       xyz[0, i], xyz[1, i], xyz[2, i], origin, a, v, out, i)
     return out
 
 
-def orient_toward(normals: np.ndarray, points: np.ndarray, origin: np.ndarray) -> np.ndarray:
-    """Flip (M, 3) ``normals`` to face ``origin`` from (M, 3) ``points``; see module doc."""
-    view = origin - points
-    dot = np.einsum("ij,ij->i", normals, view)
-    tie = np.abs(dot) <= EDGE_ON * np.linalg.norm(view, axis=1)
-    big = np.argmax(np.abs(np.nan_to_num(normals)), axis=1)
-    canonical = np.take_along_axis(normals, big[:, None], axis=1)[:, 0]
-    flip = np.where(tie, canonical < 0, dot < 0)
-    return np.where(flip[:, None], -normals, normals)
-
-
-def knn_normals(points: np.ndarray, k: int, origin: np.ndarray, workers: int,
-                min_points: int = 3) -> np.ndarray:
-    """Oriented PCA normals of the ``k`` nearest neighbours (the point itself included).
-
-    points : (M, 3) float64 metres, all finite. Uses SciPy's cKDTree. Returns (M, 3).
-    Where M < k every neighbourhood is too small and all normals are NaN.
-    """
-    from scipy.spatial import cKDTree
-
-    m = points.shape[0]
-    if m < max(k, min_points):
-        return np.full((m, 3), np.nan)
-    _, idx = cKDTree(points).query(points, k=k, workers=workers)
-    nb = points[idx]  # (M, k, 3)
-    centred = nb - nb.mean(axis=1, keepdims=True)
-    cov = np.einsum("mki,mkj->mij", centred, centred) / k
-    n = normals_from_covariance(cov, np.full(m, k), min_points)
-    return orient_toward(n, points, origin)
+@njit(cache=True, parallel=True)
+def _knn_normals(xyz, idx, origin):
+    m, k = idx.shape
+    out = np.empty((m, 3))
+    for c in prange((m + _CHUNK - 1) // _CHUNK):
+        a = np.empty((3, 3))
+        v = np.empty((3, 3))
+        for i in range(c * _CHUNK, min(m, (c + 1) * _CHUNK)):
+            s0 = s1 = s2 = 0.0
+            for j in range(k):
+                t = idx[i, j]
+                s0 += xyz[0, t]
+                s1 += xyz[1, t]
+                s2 += xyz[2, t]
+            m0 = s0 / k
+            m1 = s1 / k
+            m2 = s2 / k
+            c00 = c01 = c02 = c11 = c12 = c22 = 0.0
+            for j in range(k):
+                t = idx[i, j]
+                d0 = xyz[0, t] - m0
+                d1 = xyz[1, t] - m1
+                d2 = xyz[2, t] - m2
+                c00 += d0 * d0
+                c01 += d0 * d1
+                c02 += d0 * d2
+                c11 += d1 * d1
+                c12 += d1 * d2
+                c22 += d2 * d2
+            _normal_of(c00 / k, c01 / k, c02 / k, c11 / k, c12 / k, c22 / k,
+                       xyz[0, i], xyz[1, i], xyz[2, i], origin, a, v, out, i)
+    return out

@@ -21,12 +21,7 @@ import numpy as np
 from tt3d.cloud import Cloud
 from tt3d.engine import kdtree
 from tt3d.engine.classify import classify
-from tt3d.engine.normals import (
-    covariance_matrices,
-    knn_normals,
-    normals_from_covariance,
-    orient_toward,
-)
+from tt3d.engine.normals import knn_normals, radius_normals
 from tt3d.params import ScoreParams
 
 
@@ -147,18 +142,7 @@ def base_normals(tree, origin, params: ScoreParams) -> np.ndarray:
     """Base-scale normals in tree order: k nearest neighbours, or a ball if normal_radius."""
     if params.normal_radius is not None:
         return radius_normals(tree, origin, params.normal_radius, params.min_points)
-    return knn_normals(tree.points, params.normal_k, origin, params.thread_count(),
-                       params.min_points)
-
-
-def radius_normals(tree, origin, radius: float, min_points: int) -> np.ndarray:
-    """Oriented PCA normals of each point's ball of ``radius`` metres, tree order (M, 3)."""
-    pts = tree.points
-    ones = np.ones(pts.shape[0])
-    mom = kdtree.node_moments(tree, pts, ones)
-    ball = kdtree.ball_moments(tree, mom, pts, ones, radius, pts)
-    n = normals_from_covariance(covariance_matrices(ball.comoment), ball.count, min_points)
-    return orient_toward(n, pts, origin)
+    return knn_normals(tree, origin, params.normal_k, params.min_points)
 
 
 def ball_std(tree, normals: np.ndarray, radius: float, min_points: int) -> np.ndarray:
@@ -168,12 +152,9 @@ def ball_std(tree, normals: np.ndarray, radius: float, min_points: int) -> np.nd
     ``min_points`` normals gives NaN.
     """
     has = np.isfinite(normals).all(axis=1)
-    weights = has.astype(np.float64)
     values = np.where(has[:, None], normals, 0.0)
-    mom = kdtree.node_moments(tree, values, weights)
-    ball = kdtree.ball_moments(tree, mom, values, weights, radius, values)
-    var = ball.comoment[:, [0, 3, 5]]
-    out = np.sqrt(var)
+    ball = kdtree.ball_moments(tree, values, has.astype(np.float64), radius)
+    out = np.sqrt(ball.comoment[:, [0, 3, 5]])
     out[ball.count < min_points] = np.nan
     return out
 
