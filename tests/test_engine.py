@@ -42,6 +42,10 @@ def test_ball_moments_match_brute_force(radius):
     tree = kdtree.build_tree(pts)
     v, wt = vals[tree.perm], w[tree.perm]
     got = kdtree.ball_moments(tree, v, wt, radius)
+    diag = kdtree.ball_moments(tree, v, wt, radius, full=False)
+    assert np.array_equal(diag.comoment[:, [0, 3, 5]], got.comoment[:, [0, 3, 5]],
+                          equal_nan=True)
+    assert np.isnan(diag.comoment[:, [1, 2, 4]]).all()
     for k in range(600):
         mask = bf.in_ball(tree.points, k, radius) & (wt > 0)
         assert got.count[k] == mask.sum()

@@ -89,13 +89,14 @@ def node_moments(tree: KDTree, values: np.ndarray, weights: np.ndarray) -> np.nd
 
 
 def ball_moments(tree: KDTree, values: np.ndarray, weights: np.ndarray, radius: float,
-                 shifts: np.ndarray | None = None) -> Moments:
+                 shifts: np.ndarray | None = None, full: bool = True) -> Moments:
     """Moments of ``values`` over the ball of ``radius`` metres around every tree point.
 
     values, weights : (M, 3) and (M,), tree order. shifts : (M, 3), a value near each
     query's own (default: its own value); it only affects rounding.
     Returns per-point count, mean and population covariance; a ball that holds no weight
-    gets count 0 and NaN mean and covariance.
+    gets count 0 and NaN mean and covariance. ``full=False`` computes only the variances
+    (covariance entries xy, xz, yz are NaN), which is all eq. 3 needs, and is faster.
     """
     vals = np.ascontiguousarray(values, dtype=np.float64)
     w = np.ascontiguousarray(weights, dtype=np.float64)
@@ -103,7 +104,7 @@ def ball_moments(tree: KDTree, values: np.ndarray, weights: np.ndarray, radius: 
     shifts = vals if shifts is None else np.ascontiguousarray(shifts, dtype=np.float64)
     out = _ball_moments_grouped(tree.xyz, float(radius) * float(radius), tree.start,
                                 tree.end, tree.left, tree.right, tree.box, vals.T.copy(), w,
-                                nodes, shifts, query_groups(tree))
+                                nodes, shifts, query_groups(tree), full)
     return Moments.from_packed(out)
 
 
@@ -285,7 +286,7 @@ _LANES = 16  # queries answered together: the points of one small subtree
 
 @njit(cache=True, parallel=True)
 def _ball_moments_grouped(xyz, r2, start, end, left, right, box, v, w, nodes, shifts,
-                          groups):
+                          groups, full):
     """Ball sums for every tree point. The queries of one group (the points of a small
     subtree, <= _LANES) walk the tree together: node tests and sums run across the group's
     lanes in vector loops, and each lane keeps only the nodes still undecided for it (a 0/1
@@ -376,11 +377,17 @@ def _ball_moments_grouped(xyz, r2, start, end, left, right, box, v, w, nodes, sh
                     acc[2, j] += f * (cnt * d1)
                     acc[3, j] += f * (cnt * d2)
                     acc[4, j] += f * (c00 + cnt * d0 * d0)
-                    acc[5, j] += f * (c01 + cnt * d0 * d1)
-                    acc[6, j] += f * (c02 + cnt * d0 * d2)
                     acc[7, j] += f * (c11 + cnt * d1 * d1)
-                    acc[8, j] += f * (c12 + cnt * d1 * d2)
                     acc[9, j] += f * (c22 + cnt * d2 * d2)
+                if full:
+                    for j in range(L):
+                        f = inside[j]
+                        d0 = m0 - s0[j]
+                        d1 = m1 - s1[j]
+                        d2 = m2 - s2[j]
+                        acc[5, j] += f * (c01 + cnt * d0 * d1)
+                        acc[6, j] += f * (c02 + cnt * d0 * d2)
+                        acc[8, j] += f * (c12 + cnt * d1 * d2)
             if n_amb == 0:
                 continue
             if right[node] >= 0:
@@ -399,24 +406,41 @@ def _ball_moments_grouped(xyz, r2, start, end, left, right, box, v, w, nodes, sh
                 v0 = v[0, t]
                 v1 = v[1, t]
                 v2 = v[2, t]
-                for j in range(L):
-                    dx = px - q0[j]
-                    dy = py - q1[j]
-                    dz = pz - q2[j]
-                    f = amb[j] * wt if (dx * dx + dy * dy) + dz * dz <= r2 else 0.0
-                    d0 = v0 - s0[j]
-                    d1 = v1 - s1[j]
-                    d2 = v2 - s2[j]
-                    acc[0, j] += f
-                    acc[1, j] += f * d0
-                    acc[2, j] += f * d1
-                    acc[3, j] += f * d2
-                    acc[4, j] += f * (d0 * d0)
-                    acc[5, j] += f * (d0 * d1)
-                    acc[6, j] += f * (d0 * d2)
-                    acc[7, j] += f * (d1 * d1)
-                    acc[8, j] += f * (d1 * d2)
-                    acc[9, j] += f * (d2 * d2)
+                if full:
+                    for j in range(L):
+                        dx = px - q0[j]
+                        dy = py - q1[j]
+                        dz = pz - q2[j]
+                        f = amb[j] * wt if (dx * dx + dy * dy) + dz * dz <= r2 else 0.0
+                        d0 = v0 - s0[j]
+                        d1 = v1 - s1[j]
+                        d2 = v2 - s2[j]
+                        acc[0, j] += f
+                        acc[1, j] += f * d0
+                        acc[2, j] += f * d1
+                        acc[3, j] += f * d2
+                        acc[4, j] += f * (d0 * d0)
+                        acc[5, j] += f * (d0 * d1)
+                        acc[6, j] += f * (d0 * d2)
+                        acc[7, j] += f * (d1 * d1)
+                        acc[8, j] += f * (d1 * d2)
+                        acc[9, j] += f * (d2 * d2)
+                else:
+                    for j in range(L):
+                        dx = px - q0[j]
+                        dy = py - q1[j]
+                        dz = pz - q2[j]
+                        f = amb[j] * wt if (dx * dx + dy * dy) + dz * dz <= r2 else 0.0
+                        d0 = v0 - s0[j]
+                        d1 = v1 - s1[j]
+                        d2 = v2 - s2[j]
+                        acc[0, j] += f
+                        acc[1, j] += f * d0
+                        acc[2, j] += f * d1
+                        acc[3, j] += f * d2
+                        acc[4, j] += f * (d0 * d0)
+                        acc[7, j] += f * (d1 * d1)
+                        acc[9, j] += f * (d2 * d2)
         for j in range(g1 - g0):
             i = g0 + j
             n = acc[0, j]
@@ -432,11 +456,14 @@ def _ball_moments_grouped(xyz, r2, start, end, left, right, box, v, w, nodes, sh
             out[i, 2] = s1[j] + u1
             out[i, 3] = s2[j] + u2
             out[i, 4] = max(acc[4, j] / n - u0 * u0, 0.0)
-            out[i, 5] = acc[5, j] / n - u0 * u1
-            out[i, 6] = acc[6, j] / n - u0 * u2
             out[i, 7] = max(acc[7, j] / n - u1 * u1, 0.0)
-            out[i, 8] = acc[8, j] / n - u1 * u2
             out[i, 9] = max(acc[9, j] / n - u2 * u2, 0.0)
+            if full:
+                out[i, 5] = acc[5, j] / n - u0 * u1
+                out[i, 6] = acc[6, j] / n - u0 * u2
+                out[i, 8] = acc[8, j] / n - u1 * u2
+            else:
+                out[i, 5] = out[i, 6] = out[i, 8] = np.nan
     return out
 
 

@@ -62,6 +62,7 @@ def _rotate(a, v, p, q):
         aqk = a[q, k]
         a[p, k] = c * apk - s * aqk
         a[q, k] = s * apk + c * aqk
+    a[p, q] = a[q, p] = 0.0  # zero by construction of the rotation (Numerical Recipes)
     for k in range(3):
         vkp = v[k, p]
         vkq = v[k, q]
@@ -81,10 +82,10 @@ def _normal_of(c00, c01, c02, c11, c12, c22, px, py, pz, origin, a, v, out, i):
     for r in range(3):
         for s in range(3):
             v[r, s] = 1.0 if r == s else 0.0
-    for _ in range(50):
+    for _ in range(30):  # converges quadratically: 4 to 6 sweeps
         off = a[0, 1] * a[0, 1] + a[0, 2] * a[0, 2] + a[1, 2] * a[1, 2]
         diag = a[0, 0] * a[0, 0] + a[1, 1] * a[1, 1] + a[2, 2] * a[2, 2]
-        if off <= 1e-40 * diag or off == 0.0:
+        if off <= 1e-36 * diag or off == 0.0:
             break
         _rotate(a, v, 0, 1)
         _rotate(a, v, 0, 2)

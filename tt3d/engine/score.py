@@ -153,7 +153,7 @@ def ball_std(tree, normals: np.ndarray, radius: float, min_points: int) -> np.nd
     """
     has = np.isfinite(normals).all(axis=1)
     values = np.where(has[:, None], normals, 0.0)
-    ball = kdtree.ball_moments(tree, values, has.astype(np.float64), radius)
+    ball = kdtree.ball_moments(tree, values, has.astype(np.float64), radius, full=False)
     out = np.sqrt(ball.comoment[:, [0, 3, 5]])
     out[ball.count < min_points] = np.nan
     return out
