@@ -18,6 +18,8 @@ import statistics
 import subprocess
 import sys
 import time
+
+import numpy as np
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -109,6 +111,149 @@ def run_cloud(name: str, repeats: int, workers: int) -> list[dict]:
     return rows
 
 
+def run_startup(repeats: int) -> list[dict]:
+    """Whole processes, as a shell loop calling tt3d once per frame would see them."""
+    import tempfile
+
+    import numpy as np
+
+    from tt3d.sim import simulate
+
+    tt3d = str(Path(sys.executable).with_name("tt3d"))
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        frame = Path(tmp) / "frame.npy"
+        np.save(frame, simulate(seed=0).xyz)
+        cases = {
+            "tt3d --help": [tt3d, "--help"],
+            "tt3d score frame.npy -o out.npz --no-map": [
+                tt3d, "score", str(frame), "-o", str(Path(tmp) / "o.npz"), "--no-map",
+                "--force", "-q"],
+            "tt3d score frame.npy (PLY + map, the defaults)": [
+                tt3d, "score", str(frame), "--force", "-q"],
+        }
+        for stage, cmd in cases.items():
+            subprocess.run(cmd, capture_output=True, check=True)  # warm the file cache
+            times = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                subprocess.run(cmd, capture_output=True, check=True)
+                times.append(time.perf_counter() - t0)
+            rows.append({"cloud": "camcube_204x204", "stage": f"process: {stage}",
+                         "median_s": statistics.median(times), "min_s": min(times),
+                         "max_s": max(times), "repeats": repeats, "workers": 0,
+                         "peak_mb": None})
+    return rows
+
+
+def run_sweeps(workers: int) -> dict:
+    """Time against N (same scene, finer frames) and against the radius (one frame)."""
+    import numpy as np
+
+    from tt3d.cloud import Cloud
+    from tt3d.engine import kdtree
+    from tt3d.engine.score import _set_threads, ball_std, score_cloud
+    from tt3d.params import ScoreParams
+    from tt3d.sim import Camera, simulate
+
+    _set_threads(workers or os.cpu_count())
+    by_n = []
+    for side in (102, 144, 204, 288, 408, 576):
+        cloud = Cloud.from_xyz(simulate(camera=Camera(width=side, height=side), seed=0).xyz)
+        for mode in ("scale", "base"):
+            stages: dict[str, list[float]] = {}
+
+            def once(cloud=cloud, mode=mode, stages=stages):
+                r = score_cloud(cloud, ScoreParams(normals=mode, workers=workers))
+                for k, v in r.timings.items():
+                    stages.setdefault(k, []).append(v)
+
+            times = _time(once, 3)
+            by_n.append({"side": side, "points": int(cloud.valid.sum()), "normals": mode,
+                         "median_s": statistics.median(times),
+                         "scale_6_s": statistics.median(stages["scale_6"][1:]),
+                         "scale_12_s": statistics.median(stages["scale_12"][1:])})
+    cloud = Cloud.from_xyz(simulate(seed=0).xyz)
+    pts = cloud.xyz[cloud.valid]
+    pts = pts - pts.mean(axis=0)
+    tree = kdtree.build_tree(pts)
+    normals = np.tile([0.0, -1.0, 0.0], (len(pts), 1))
+    normals += 0.05 * np.random.default_rng(0).normal(size=normals.shape)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    by_r = []
+    for r in np.geomspace(0.02, 30.0, 16):
+        times = _time(lambda r=r: ball_std(tree, normals, r, 3), 3)
+        counts = kdtree.ball_moments(tree, pts, np.ones(len(pts)), r).count
+        by_r.append({"radius_m": float(r), "median_s": statistics.median(times),
+                     "mean_ball_fraction": float(counts.mean() / len(pts))})
+    return {"time_vs_n": by_n, "time_vs_radius": by_r}
+
+
+def plot_sweeps(sweeps: dict, folder: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for mode, marker in (("scale", "o"), ("base", "s")):
+        rows = [r for r in sweeps["time_vs_n"] if r["normals"] == mode]
+        ax.loglog([r["points"] for r in rows], [r["median_s"] for r in rows], marker + "-",
+                  label=f"full score, --normals {mode}")
+    rows = [r for r in sweeps["time_vs_n"] if r["normals"] == "scale"]
+    n0, t0 = rows[0]["points"], rows[0]["median_s"]
+    ns = np.array([r["points"] for r in rows])
+    ax.loglog(ns, t0 * ns / n0, "k:", label="linear in N")
+    ax.set_xlabel("valid points (simulated CamCube scene, finer frames)")
+    ax.set_ylabel("seconds (median)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    out.append(folder / "perf_vs_n.png")
+    fig.savefig(out[-1], dpi=110)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    rows = sweeps["time_vs_radius"]
+    ax.semilogx([r["radius_m"] for r in rows], [1e3 * r["median_s"] for r in rows], "o-",
+                label="eq. 3 at one radius (ms)")
+    ax.set_xlabel("radius, m (204 x 204 frame)")
+    ax.set_ylabel("milliseconds (median)")
+    ax2 = ax.twinx()
+    ax2.semilogx([r["radius_m"] for r in rows], [100 * r["mean_ball_fraction"] for r in rows],
+                 "r--", label="mean ball / cloud (%)")
+    ax2.set_ylabel("mean ball size, % of the cloud", color="r")
+    for c in (6, 12):
+        ax.axvline(2 ** c / 204, color="grey", lw=0.8)
+        ax.text(2 ** c / 204, ax.get_ylim()[1] * 0.95, f" r_{c}", color="grey")
+    ax.grid(True, which="both", alpha=0.3)
+    fig.legend(loc="upper left", bbox_to_anchor=(0.12, 0.88))
+    fig.tight_layout()
+    out.append(folder / "perf_vs_radius.png")
+    fig.savefig(out[-1], dpi=110)
+    return out
+
+
+def ratios(rows: list[dict]) -> list[str]:
+    """The issue's ratios, from medians measured in this run."""
+    med = {(r["cloud"], r["stage"]): r["median_s"] for r in rows}
+    cam = "camcube_204x204"
+    full = med.get((cam, "full score (default), --normals scale"))
+    base = med.get((cam, "full score, --normals base"))
+    o3d_r = next((v for (c, s), v in med.items() if c == cam and "radius r_6" in s), None)
+    o3d_k = med.get((cam, "Open3D estimate_normals KNN-30"))
+    out = []
+    if full and o3d_r:
+        out.append(f"ratio: Open3D radius-r_6 normals / tt3d full default score = "
+                   f"{o3d_r / full:.1f} (target >= 30)")
+    if full and o3d_k:
+        out.append(f"ratio: tt3d full default score / Open3D KNN-30 normals = "
+                   f"{full / o3d_k:.2f} (target <= 1)")
+    if full and base:
+        out.append(f"ratio: --normals scale / --normals base = {full / base:.2f}")
+    return out
+
+
 def machine() -> dict:
     model = platform.processor()
     try:
@@ -128,28 +273,46 @@ def main():
     ap.add_argument("--clouds", default=",".join(CLOUDS))
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--workers", type=int, default=0)
+    ap.add_argument("--no-sweeps", action="store_true", help="skip time against N and radius")
+    ap.add_argument("--plots", default=str(ROOT / "docs" / "images"),
+                    help="folder for the sweep plots")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        print(json.dumps(run_cloud(args.child, args.repeats, args.workers)))
+        if args.child == "sweeps":
+            print(json.dumps(run_sweeps(args.workers)))
+        elif args.child == "startup":
+            print(json.dumps(run_startup(args.repeats)))
+        else:
+            print(json.dumps(run_cloud(args.child, args.repeats, args.workers)))
         return
+    def child(name, reps):
+        t0 = time.time()
+        run = subprocess.run([sys.executable, __file__, "--child", name, "--repeats",
+                              str(reps), "--workers", str(args.workers)],
+                             capture_output=True, text=True)
+        if run.returncode:
+            sys.exit(f"bench: {name} failed:\n{run.stderr}")
+        print(f"# {name}: {time.time() - t0:.0f} s", file=sys.stderr)
+        return json.loads(run.stdout)
+
     rows = []
     for name in args.clouds.split(","):
-        reps = args.repeats if name != "terrain_1M" else max(3, args.repeats // 5)
-        t0 = time.time()
-        child = subprocess.run([sys.executable, __file__, "--child", name, "--repeats",
-                                str(reps), "--workers", str(args.workers)],
-                               capture_output=True, text=True)
-        if child.returncode:
-            sys.exit(f"bench: {name} failed:\n{child.stderr}")
-        rows += json.loads(child.stdout)
-        print(f"# {name}: {time.time() - t0:.0f} s", file=sys.stderr)
+        rows += child(name, args.repeats if name != "terrain_1M" else max(3, args.repeats // 5))
+    rows += child("startup", max(3, args.repeats // 3))
     result = {"machine": machine(), "clouds": CLOUDS, "rows": rows}
+    if not args.no_sweeps:
+        result["sweeps"] = child("sweeps", 3)
+        for p in plot_sweeps(result["sweeps"], Path(args.plots)):
+            print(f"# wrote {p}", file=sys.stderr)
     Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
     print(f"{'cloud':17} {'stage':52} {'median s':>9} {'min':>8} {'max':>8} {'peak MB':>8}")
     for r in rows:
+        peak = "" if r["peak_mb"] is None else f"{r['peak_mb']:.0f}"
         print(f"{r['cloud']:17} {r['stage']:52} {r['median_s']:9.4f} {r['min_s']:8.4f} "
-              f"{r['max_s']:8.4f} {r['peak_mb']:8.0f}")
+              f"{r['max_s']:8.4f} {peak:>8}")
+    for line in ratios(rows):
+        print(line)
     print(f"machine: {result['machine']['cpu']}, {result['machine']['cores']} cores; "
           f"wrote {args.out}")
 

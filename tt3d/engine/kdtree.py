@@ -282,6 +282,7 @@ def _node_moments(start, end, left, right, v, w):
 
 
 _LANES = 16  # queries answered together: the points of one small subtree
+_BLOCK = 16  # groups per parallel task (work arrays are allocated once per task)
 
 
 @njit(cache=True, parallel=True)
@@ -298,173 +299,197 @@ def _ball_moments_grouped(xyz, r2, start, end, left, right, box, v, w, nodes, sh
     m = xyz.shape[1]
     out = np.empty((m, 10))
     L = _LANES
-    for g in prange(groups.shape[0]):
-        g0 = groups[g, 0]
-        g1 = groups[g, 1]
+    ng = groups.shape[0]
+    nb = (ng + _BLOCK - 1) // _BLOCK
+    stride = _coprime_stride(nb)
+    for it in prange(nb):
+        # threads take contiguous runs of iterations; a coprime stride spreads each run
+        # over the whole cloud, so dense and sparse regions are shared out evenly
+        blk = (it * stride) % nb
         q0 = np.empty(L)
         q1 = np.empty(L)
         q2 = np.empty(L)
         s0 = np.empty(L)
         s1 = np.empty(L)
         s2 = np.empty(L)
-        acc = np.zeros((10, L))
+        acc = np.empty((10, L))
         inside = np.empty(L)
         amb = np.empty(L)
         stack = np.empty(_STACK, np.int64)
         masks = np.empty((_STACK, L))
-        for j in range(L):
-            i = min(g0 + j, g1 - 1)
-            q0[j] = xyz[0, i]
-            q1[j] = xyz[1, i]
-            q2[j] = xyz[2, i]
-            s0[j] = shifts[i, 0]
-            s1[j] = shifts[i, 1]
-            s2[j] = shifts[i, 2]
-            masks[0, j] = 1.0 if g0 + j < g1 else 0.0
-        stack[0] = 0
-        sp = 1
-        while sp > 0:
-            sp -= 1
-            node = stack[sp]
-            cnt = nodes[node, 0]
-            if cnt == 0.0:
-                continue
-            bx0 = box[node, 0]
-            bx1 = box[node, 1]
-            by0 = box[node, 2]
-            by1 = box[node, 3]
-            bz0 = box[node, 4]
-            bz1 = box[node, 5]
-            n_in = 0
-            n_amb = 0
+        for g in range(blk * _BLOCK, min(ng, (blk + 1) * _BLOCK)):
+            g0 = groups[g, 0]
+            g1 = groups[g, 1]
+            acc[:] = 0.0
             for j in range(L):
-                lx = bx0 - q0[j]
-                hx = q0[j] - bx1
-                ly = by0 - q1[j]
-                hy = q1[j] - by1
-                lz = bz0 - q2[j]
-                hz = q2[j] - bz1
-                nx = max(max(lx, hx), 0.0)
-                ny = max(max(ly, hy), 0.0)
-                nz = max(max(lz, hz), 0.0)
-                fx = max(-lx, -hx)
-                fy = max(-ly, -hy)
-                fz = max(-lz, -hz)
-                near_ok = (nx * nx + ny * ny) + nz * nz <= r2
-                far_ok = (fx * fx + fy * fy) + fz * fz <= r2
-                mk = masks[sp, j]
-                inside[j] = mk if far_ok else 0.0
-                amb[j] = mk if (near_ok and not far_ok) else 0.0
-                n_in += 1 if inside[j] > 0.0 else 0
-                n_amb += 1 if amb[j] > 0.0 else 0
-            if n_in > 0:
-                m0 = nodes[node, 1]
-                m1 = nodes[node, 2]
-                m2 = nodes[node, 3]
-                c00 = nodes[node, 4]
-                c01 = nodes[node, 5]
-                c02 = nodes[node, 6]
-                c11 = nodes[node, 7]
-                c12 = nodes[node, 8]
-                c22 = nodes[node, 9]
+                i = min(g0 + j, g1 - 1)
+                q0[j] = xyz[0, i]
+                q1[j] = xyz[1, i]
+                q2[j] = xyz[2, i]
+                s0[j] = shifts[i, 0]
+                s1[j] = shifts[i, 1]
+                s2[j] = shifts[i, 2]
+                masks[0, j] = 1.0 if g0 + j < g1 else 0.0
+            stack[0] = 0
+            sp = 1
+            while sp > 0:
+                sp -= 1
+                node = stack[sp]
+                cnt = nodes[node, 0]
+                if cnt == 0.0:
+                    continue
+                bx0 = box[node, 0]
+                bx1 = box[node, 1]
+                by0 = box[node, 2]
+                by1 = box[node, 3]
+                bz0 = box[node, 4]
+                bz1 = box[node, 5]
+                n_in = 0
+                n_amb = 0
                 for j in range(L):
-                    f = inside[j]
-                    d0 = m0 - s0[j]
-                    d1 = m1 - s1[j]
-                    d2 = m2 - s2[j]
-                    acc[0, j] += f * cnt
-                    acc[1, j] += f * (cnt * d0)
-                    acc[2, j] += f * (cnt * d1)
-                    acc[3, j] += f * (cnt * d2)
-                    acc[4, j] += f * (c00 + cnt * d0 * d0)
-                    acc[7, j] += f * (c11 + cnt * d1 * d1)
-                    acc[9, j] += f * (c22 + cnt * d2 * d2)
-                if full:
+                    lx = bx0 - q0[j]
+                    hx = q0[j] - bx1
+                    ly = by0 - q1[j]
+                    hy = q1[j] - by1
+                    lz = bz0 - q2[j]
+                    hz = q2[j] - bz1
+                    nx = max(max(lx, hx), 0.0)
+                    ny = max(max(ly, hy), 0.0)
+                    nz = max(max(lz, hz), 0.0)
+                    fx = max(-lx, -hx)
+                    fy = max(-ly, -hy)
+                    fz = max(-lz, -hz)
+                    near_ok = (nx * nx + ny * ny) + nz * nz <= r2
+                    far_ok = (fx * fx + fy * fy) + fz * fz <= r2
+                    mk = masks[sp, j]
+                    inside[j] = mk if far_ok else 0.0
+                    amb[j] = mk if (near_ok and not far_ok) else 0.0
+                    n_in += 1 if inside[j] > 0.0 else 0
+                    n_amb += 1 if amb[j] > 0.0 else 0
+                if n_in > 0:
+                    m0 = nodes[node, 1]
+                    m1 = nodes[node, 2]
+                    m2 = nodes[node, 3]
+                    c00 = nodes[node, 4]
+                    c01 = nodes[node, 5]
+                    c02 = nodes[node, 6]
+                    c11 = nodes[node, 7]
+                    c12 = nodes[node, 8]
+                    c22 = nodes[node, 9]
                     for j in range(L):
                         f = inside[j]
                         d0 = m0 - s0[j]
                         d1 = m1 - s1[j]
                         d2 = m2 - s2[j]
-                        acc[5, j] += f * (c01 + cnt * d0 * d1)
-                        acc[6, j] += f * (c02 + cnt * d0 * d2)
-                        acc[8, j] += f * (c12 + cnt * d1 * d2)
-            if n_amb == 0:
-                continue
-            if right[node] >= 0:
-                for j in range(L):
-                    masks[sp, j] = amb[j]
-                    masks[sp + 1, j] = amb[j]
-                stack[sp] = right[node]
-                stack[sp + 1] = left[node]
-                sp += 2
-                continue
-            for t in range(start[node], end[node]):
-                px = xyz[0, t]
-                py = xyz[1, t]
-                pz = xyz[2, t]
-                wt = w[t]
-                v0 = v[0, t]
-                v1 = v[1, t]
-                v2 = v[2, t]
+                        acc[0, j] += f * cnt
+                        acc[1, j] += f * (cnt * d0)
+                        acc[2, j] += f * (cnt * d1)
+                        acc[3, j] += f * (cnt * d2)
+                        acc[4, j] += f * (c00 + cnt * d0 * d0)
+                        acc[7, j] += f * (c11 + cnt * d1 * d1)
+                        acc[9, j] += f * (c22 + cnt * d2 * d2)
+                    if full:
+                        for j in range(L):
+                            f = inside[j]
+                            d0 = m0 - s0[j]
+                            d1 = m1 - s1[j]
+                            d2 = m2 - s2[j]
+                            acc[5, j] += f * (c01 + cnt * d0 * d1)
+                            acc[6, j] += f * (c02 + cnt * d0 * d2)
+                            acc[8, j] += f * (c12 + cnt * d1 * d2)
+                if n_amb == 0:
+                    continue
+                if right[node] >= 0:
+                    for j in range(L):
+                        masks[sp, j] = amb[j]
+                        masks[sp + 1, j] = amb[j]
+                    stack[sp] = right[node]
+                    stack[sp + 1] = left[node]
+                    sp += 2
+                    continue
+                for t in range(start[node], end[node]):
+                    px = xyz[0, t]
+                    py = xyz[1, t]
+                    pz = xyz[2, t]
+                    wt = w[t]
+                    v0 = v[0, t]
+                    v1 = v[1, t]
+                    v2 = v[2, t]
+                    if full:
+                        for j in range(L):
+                            dx = px - q0[j]
+                            dy = py - q1[j]
+                            dz = pz - q2[j]
+                            f = amb[j] * wt if (dx * dx + dy * dy) + dz * dz <= r2 else 0.0
+                            d0 = v0 - s0[j]
+                            d1 = v1 - s1[j]
+                            d2 = v2 - s2[j]
+                            acc[0, j] += f
+                            acc[1, j] += f * d0
+                            acc[2, j] += f * d1
+                            acc[3, j] += f * d2
+                            acc[4, j] += f * (d0 * d0)
+                            acc[5, j] += f * (d0 * d1)
+                            acc[6, j] += f * (d0 * d2)
+                            acc[7, j] += f * (d1 * d1)
+                            acc[8, j] += f * (d1 * d2)
+                            acc[9, j] += f * (d2 * d2)
+                    else:
+                        for j in range(L):
+                            dx = px - q0[j]
+                            dy = py - q1[j]
+                            dz = pz - q2[j]
+                            f = amb[j] * wt if (dx * dx + dy * dy) + dz * dz <= r2 else 0.0
+                            d0 = v0 - s0[j]
+                            d1 = v1 - s1[j]
+                            d2 = v2 - s2[j]
+                            acc[0, j] += f
+                            acc[1, j] += f * d0
+                            acc[2, j] += f * d1
+                            acc[3, j] += f * d2
+                            acc[4, j] += f * (d0 * d0)
+                            acc[7, j] += f * (d1 * d1)
+                            acc[9, j] += f * (d2 * d2)
+            for j in range(g1 - g0):
+                i = g0 + j
+                n = acc[0, j]
+                out[i, 0] = n
+                if n == 0.0:
+                    for k in range(1, 10):
+                        out[i, k] = np.nan
+                    continue
+                u0 = acc[1, j] / n
+                u1 = acc[2, j] / n
+                u2 = acc[3, j] / n
+                out[i, 1] = s0[j] + u0
+                out[i, 2] = s1[j] + u1
+                out[i, 3] = s2[j] + u2
+                out[i, 4] = max(acc[4, j] / n - u0 * u0, 0.0)
+                out[i, 7] = max(acc[7, j] / n - u1 * u1, 0.0)
+                out[i, 9] = max(acc[9, j] / n - u2 * u2, 0.0)
                 if full:
-                    for j in range(L):
-                        dx = px - q0[j]
-                        dy = py - q1[j]
-                        dz = pz - q2[j]
-                        f = amb[j] * wt if (dx * dx + dy * dy) + dz * dz <= r2 else 0.0
-                        d0 = v0 - s0[j]
-                        d1 = v1 - s1[j]
-                        d2 = v2 - s2[j]
-                        acc[0, j] += f
-                        acc[1, j] += f * d0
-                        acc[2, j] += f * d1
-                        acc[3, j] += f * d2
-                        acc[4, j] += f * (d0 * d0)
-                        acc[5, j] += f * (d0 * d1)
-                        acc[6, j] += f * (d0 * d2)
-                        acc[7, j] += f * (d1 * d1)
-                        acc[8, j] += f * (d1 * d2)
-                        acc[9, j] += f * (d2 * d2)
+                    out[i, 5] = acc[5, j] / n - u0 * u1
+                    out[i, 6] = acc[6, j] / n - u0 * u2
+                    out[i, 8] = acc[8, j] / n - u1 * u2
                 else:
-                    for j in range(L):
-                        dx = px - q0[j]
-                        dy = py - q1[j]
-                        dz = pz - q2[j]
-                        f = amb[j] * wt if (dx * dx + dy * dy) + dz * dz <= r2 else 0.0
-                        d0 = v0 - s0[j]
-                        d1 = v1 - s1[j]
-                        d2 = v2 - s2[j]
-                        acc[0, j] += f
-                        acc[1, j] += f * d0
-                        acc[2, j] += f * d1
-                        acc[3, j] += f * d2
-                        acc[4, j] += f * (d0 * d0)
-                        acc[7, j] += f * (d1 * d1)
-                        acc[9, j] += f * (d2 * d2)
-        for j in range(g1 - g0):
-            i = g0 + j
-            n = acc[0, j]
-            out[i, 0] = n
-            if n == 0.0:
-                for k in range(1, 10):
-                    out[i, k] = np.nan
-                continue
-            u0 = acc[1, j] / n
-            u1 = acc[2, j] / n
-            u2 = acc[3, j] / n
-            out[i, 1] = s0[j] + u0
-            out[i, 2] = s1[j] + u1
-            out[i, 3] = s2[j] + u2
-            out[i, 4] = max(acc[4, j] / n - u0 * u0, 0.0)
-            out[i, 7] = max(acc[7, j] / n - u1 * u1, 0.0)
-            out[i, 9] = max(acc[9, j] / n - u2 * u2, 0.0)
-            if full:
-                out[i, 5] = acc[5, j] / n - u0 * u1
-                out[i, 6] = acc[6, j] / n - u0 * u2
-                out[i, 8] = acc[8, j] / n - u1 * u2
-            else:
-                out[i, 5] = out[i, 6] = out[i, 8] = np.nan
+                    out[i, 5] = out[i, 6] = out[i, 8] = np.nan
     return out
+
+
+@njit(cache=True, nogil=True)
+def _coprime_stride(n):
+    """A stride near 0.618 n that is coprime to n (1 for n <= 2)."""
+    if n <= 2:
+        return 1
+    s = max(1, int(0.6180339887 * n))
+    while True:
+        a = n
+        b = s
+        while b:
+            a, b = b, a % b
+        if a == 1:
+            return s
+        s += 1
 
 
 def query_groups(tree: KDTree, lanes: int = _LANES) -> np.ndarray:
@@ -501,7 +526,9 @@ def _knn(xyz, start, end, left, right, box, k):
     m = xyz.shape[1]
     out = np.empty((m, k), np.int64)
     nchunks = (m + _CHUNK - 1) // _CHUNK
-    for c in prange(nchunks):
+    stride = _coprime_stride(nchunks)
+    for it in prange(nchunks):
+        c = (it * stride) % nchunks  # spread each thread's run over the cloud
         stack = np.empty(_STACK, np.int64)
         best_d = np.empty(k)
         best_i = np.empty(k, np.int64)
