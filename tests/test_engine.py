@@ -184,3 +184,31 @@ def test_translation_does_not_matter(seed, offset):
     a = score_cloud(Cloud.from_xyz(pts, origin=ORIGIN), p)
     b = score_cloud(Cloud.from_xyz(pts + shift, origin=ORIGIN + shift), p)
     np.testing.assert_allclose(a.score, b.score, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("shape", ["plane", "round", "line", "blob"])
+def test_pca_normals_match_lapack(shape):
+    """Closed form (well-separated eigenvalues) and Jacobi (close ones) against numpy's eigh."""
+    from tt3d.engine.normals import _normals_from_cov
+
+    rng = np.random.default_rng(11)
+    scale = {"plane": [1.0, 0.5, 0.01], "round": [1.0, 1.0, 0.99995], "line": [1.0, 0.0, 0.0],
+             "blob": [1.0, 0.3, 0.2]}[shape]
+    covs, want = [], []
+    for _ in range(200):
+        rot, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        c = rot @ np.diag(np.square(scale)) @ rot.T
+        covs.append(c[[0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]])
+        w, v = np.linalg.eigh(c)
+        want.append(v[:, 0] if w[1] > 1e-12 * w[2] else np.full(3, np.nan))
+    far = np.tile([[0.0], [0.0], [0.0]], (1, 200))
+    got = _normals_from_cov(np.array(covs), np.full(200, 10.0), far, np.array([5.0, 7, 9]),
+                            3.0)
+    want = np.array(want)
+    if shape == "line":
+        assert np.isnan(got).all()
+        return
+    sign = np.sign(np.einsum("ij,ij->i", got, want))
+    tol = 1e-9 if shape == "round" else 1e-12  # Jacobi branch: gap 1e-4, ill-conditioned
+    np.testing.assert_allclose(got * sign[:, None], want, rtol=0, atol=tol)
+    assert (np.einsum("ij,j->i", got, [5.0, 7, 9]) > 0).all()  # toward the origin given

@@ -1,7 +1,9 @@
 """Unit normals by PCA of a neighbourhood, oriented toward the sensor.
 
 A normal is the eigenvector of the smallest eigenvalue of the neighbourhood's population
-covariance (cyclic Jacobi iteration on the 3 x 3 matrix, to machine precision). It is NaN
+covariance: in closed form where the two smallest eigenvalues are well apart (the usual case
+on a surface), else by cyclic Jacobi iteration on the 3 x 3 matrix; both agree with LAPACK's
+``eigh`` to ~1e-13. It is NaN
 where the neighbourhood has fewer than ``min_points`` points or is (numerically) a line:
 middle eigenvalue <= 1e-12 x largest. Orientation: the normal n at x is flipped so that
 ``n . (origin - x) > 0``; where ``|n . (origin - x)| <= 1e-9 |origin - x|`` (a surface seen
@@ -71,41 +73,100 @@ def _rotate(a, v, p, q):
 
 
 @njit(cache=True, nogil=True)
+def _analytic(c00, c01, c02, c11, c12, c22):
+    """Smallest-eigenvalue eigenvector of a symmetric 3 x 3 matrix in closed form (Smith's
+    trigonometric eigenvalues, the null vector of A - l0 I as the largest cross product of
+    two of its rows). Returns (n0, n1, n2, ok); ok is False where that is not accurate to
+    ~1e-13 (the two smallest eigenvalues closer than 1e-3 x the largest) and Jacobi must
+    decide instead."""
+    p1 = c01 * c01 + c02 * c02 + c12 * c12
+    q = (c00 + c11 + c22) / 3.0
+    d0 = c00 - q
+    d1 = c11 - q
+    d2 = c22 - q
+    p2 = d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * p1
+    if p1 == 0.0 or p2 == 0.0:
+        return 0.0, 0.0, 0.0, False
+    p = np.sqrt(p2 / 6.0)
+    b00 = d0 / p
+    b11 = d1 / p
+    b22 = d2 / p
+    b01 = c01 / p
+    b02 = c02 / p
+    b12 = c12 / p
+    det = (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
+           + b02 * (b01 * b12 - b11 * b02))
+    r = min(max(det / 2.0, -1.0), 1.0)
+    phi = np.arccos(r) / 3.0
+    l2 = q + 2.0 * p * np.cos(phi)
+    l0 = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    l1 = 3.0 * q - l0 - l2
+    if not (l1 - l0) > 1e-3 * abs(l2) or not l1 > DEGENERATE_RATIO * l2:
+        return 0.0, 0.0, 0.0, False
+    # rows of A - l0 I
+    r00 = c00 - l0
+    r11 = c11 - l0
+    r22 = c22 - l0
+    x0 = c01 * c12 - c02 * r11  # row0 x row1
+    x1 = c02 * c01 - r00 * c12
+    x2 = r00 * r11 - c01 * c01
+    y0 = c01 * r22 - c02 * c12  # row0 x row2
+    y1 = c02 * c02 - r00 * r22
+    y2 = r00 * c12 - c01 * c02
+    z0 = r11 * r22 - c12 * c12  # row1 x row2
+    z1 = c12 * c02 - c01 * r22
+    z2 = c01 * c12 - r11 * c02
+    nx = x0 * x0 + x1 * x1 + x2 * x2
+    ny = y0 * y0 + y1 * y1 + y2 * y2
+    nz = z0 * z0 + z1 * z1 + z2 * z2
+    if nx >= ny and nx >= nz:
+        f = 1.0 / np.sqrt(nx)
+        return x0 * f, x1 * f, x2 * f, True
+    if ny >= nz:
+        f = 1.0 / np.sqrt(ny)
+        return y0 * f, y1 * f, y2 * f, True
+    f = 1.0 / np.sqrt(nz)
+    return z0 * f, z1 * f, z2 * f, True
+
+
+@njit(cache=True, nogil=True)
 def _normal_of(c00, c01, c02, c11, c12, c22, px, py, pz, origin, a, v, out, i):
     """PCA normal of covariance c, oriented toward origin from p, into out[i] (or NaN)."""
-    a[0, 0] = c00
-    a[0, 1] = a[1, 0] = c01
-    a[0, 2] = a[2, 0] = c02
-    a[1, 1] = c11
-    a[1, 2] = a[2, 1] = c12
-    a[2, 2] = c22
-    for r in range(3):
-        for s in range(3):
-            v[r, s] = 1.0 if r == s else 0.0
-    for _ in range(30):  # converges quadratically: 4 to 6 sweeps
-        off = a[0, 1] * a[0, 1] + a[0, 2] * a[0, 2] + a[1, 2] * a[1, 2]
-        diag = a[0, 0] * a[0, 0] + a[1, 1] * a[1, 1] + a[2, 2] * a[2, 2]
-        if off <= 1e-36 * diag or off == 0.0:
-            break
-        _rotate(a, v, 0, 1)
-        _rotate(a, v, 0, 2)
-        _rotate(a, v, 1, 2)
-    lo = 0
-    hi = 0
-    for r in range(1, 3):
-        if a[r, r] < a[lo, lo]:
-            lo = r
-        if a[r, r] >= a[hi, hi]:
-            hi = r
-    if lo == hi:
-        hi = 2 if lo != 2 else 1
-    mid = 3 - lo - hi
-    if not a[mid, mid] > DEGENERATE_RATIO * a[hi, hi]:
-        out[i, 0] = out[i, 1] = out[i, 2] = np.nan
-        return
-    n0 = v[0, lo]
-    n1 = v[1, lo]
-    n2 = v[2, lo]
+    n0, n1, n2, ok = _analytic(c00, c01, c02, c11, c12, c22)
+    if not ok:
+        a[0, 0] = c00
+        a[0, 1] = a[1, 0] = c01
+        a[0, 2] = a[2, 0] = c02
+        a[1, 1] = c11
+        a[1, 2] = a[2, 1] = c12
+        a[2, 2] = c22
+        for r in range(3):
+            for s in range(3):
+                v[r, s] = 1.0 if r == s else 0.0
+        for _ in range(30):  # converges quadratically: 4 to 6 sweeps
+            off = a[0, 1] * a[0, 1] + a[0, 2] * a[0, 2] + a[1, 2] * a[1, 2]
+            diag = a[0, 0] * a[0, 0] + a[1, 1] * a[1, 1] + a[2, 2] * a[2, 2]
+            if off <= 1e-36 * diag or off == 0.0:
+                break
+            _rotate(a, v, 0, 1)
+            _rotate(a, v, 0, 2)
+            _rotate(a, v, 1, 2)
+        lo = 0
+        hi = 0
+        for r in range(1, 3):
+            if a[r, r] < a[lo, lo]:
+                lo = r
+            if a[r, r] >= a[hi, hi]:
+                hi = r
+        if lo == hi:
+            hi = 2 if lo != 2 else 1
+        mid = 3 - lo - hi
+        if not a[mid, mid] > DEGENERATE_RATIO * a[hi, hi]:
+            out[i, 0] = out[i, 1] = out[i, 2] = np.nan
+            return
+        n0 = v[0, lo]
+        n1 = v[1, lo]
+        n2 = v[2, lo]
     w0 = origin[0] - px
     w1 = origin[1] - py
     w2 = origin[2] - pz
