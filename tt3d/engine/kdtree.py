@@ -317,10 +317,17 @@ def _ball_moments_grouped(xyz, r2, start, end, left, right, box, v, w, nodes, sh
         amb = np.empty(L)
         stack = np.empty(_STACK, np.int64)
         masks = np.empty((_STACK, L))
+        gbox = np.empty(6)
         for g in range(blk * _BLOCK, min(ng, (blk + 1) * _BLOCK)):
             g0 = groups[g, 0]
             g1 = groups[g, 1]
             acc[:] = 0.0
+            gbox[0] = gbox[2] = gbox[4] = np.inf
+            gbox[1] = gbox[3] = gbox[5] = -np.inf
+            for i in range(g0, g1):
+                for d in range(3):
+                    gbox[2 * d] = min(gbox[2 * d], xyz[d, i])
+                    gbox[2 * d + 1] = max(gbox[2 * d + 1], xyz[d, i])
             for j in range(L):
                 i = min(g0 + j, g1 - 1)
                 q0[j] = xyz[0, i]
@@ -411,6 +418,12 @@ def _ball_moments_grouped(xyz, r2, start, end, left, right, box, v, w, nodes, sh
                     px = xyz[0, t]
                     py = xyz[1, t]
                     pz = xyz[2, t]
+                    # farther than r from the group's box: out of every lane's ball
+                    ex = max(max(gbox[0] - px, px - gbox[1]), 0.0)
+                    ey = max(max(gbox[2] - py, py - gbox[3]), 0.0)
+                    ez = max(max(gbox[4] - pz, pz - gbox[5]), 0.0)
+                    if (ex * ex + ey * ey) + ez * ez > r2:
+                        continue
                     wt = w[t]
                     v0 = v[0, t]
                     v1 = v[1, t]
