@@ -85,7 +85,15 @@ def test_output_format_from_suffix_and_unknown_suffix(frame, tmp_path):
     with np.load(out) as z:
         assert set(z.files) >= {"xyz", "score", "label", "normals", "tau", "scales", "params"}
         params = json.loads(str(z["params"]))
-    assert params["radii_used"] == [0.2, 10.0] and params["normals"] == "scale"
+    assert params["radii"] == [0.2, 10.0] and params["radii_from"] == "given"
+    assert params["normals"] == "scale" and params["threshold_used"] > 0
+    default = tt3d("score", frame, "-o", tmp_path / "d.npz", "--no-map", "--json")
+    rec = json.loads(default.stdout)
+    with np.load(tmp_path / "d.npz") as z:
+        params = json.loads(str(z["params"]))
+    n = len(np.load(frame))
+    assert params["radii"] == rec["radii"] == pytest.approx([64 / n**0.5, 4096 / n**0.5])
+    assert params["radii_from"] == "scales" and params["scales"] == [6, 12]
     bad = tt3d("score", frame, "-o", tmp_path / "s.txt", "--no-map")
     assert bad.returncode == 1 and "known: npz, pcd, ply" in bad.stderr
 

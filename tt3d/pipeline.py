@@ -87,7 +87,7 @@ def score_file(src: Path, out: Path, png: Path | None, params: ScoreParams,
         "threshold": _num(result.threshold), "obstacle_fraction": _num(result.obstacle_fraction),
         "seconds": seconds,
         "compute_s": sum(v for k, v in seconds.items() if k not in io_stages),
-        "outputs": outputs, "map": map_info, "params": params.to_dict(),
+        "outputs": outputs, "map": map_info, "params": result.params_record(),
     }
 
 

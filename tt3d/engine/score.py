@@ -49,6 +49,14 @@ class ScoreResult:
     params: ScoreParams
     timings: dict = field(default_factory=dict)
 
+    def params_record(self) -> dict:
+        """Every parameter, JSON-ready, with ``radii`` the radii actually used (metres)."""
+        rec = self.params.to_dict()
+        rec["radii_from"] = "scales" if self.params.radii is None else "given"
+        rec["radii"] = [float(r) for r in self.radii]
+        rec["threshold_used"] = None if not np.isfinite(self.threshold) else self.threshold
+        return rec
+
     @property
     def obstacle_fraction(self) -> float:
         scored = self.label >= 0

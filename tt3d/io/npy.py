@@ -52,9 +52,8 @@ def _cloud_from_array(path, arr, extra: dict, origin) -> Cloud:
 
 def write_npz(path, cloud: Cloud, result) -> None:
     """The scored cloud as NPZ: xyz, score, label, normals, tau (scales first), scales,
-    radii, origin and params (a JSON string of every parameter, with the radii used)."""
-    params = result.params.to_dict() | {"radii_used": list(result.radii),
-                                        "threshold_used": result.threshold}
+    radii, origin and params (a JSON string of every parameter; ``radii`` = the radii used)."""
+    params = result.params_record()
     with open(path, "wb") as f:
         np.savez_compressed(
             f, xyz=cloud.xyz, score=result.score, label=result.label, normals=result.normals,
