@@ -189,3 +189,20 @@ def test_real_binary_compressed_frame():
     assert c.shape == (480, 640)
     assert int((~c.valid).sum()) == 35625
     assert set(c.fields) == {"rgba"}
+
+
+@pytest.mark.skipif(shutil.which("CloudCompare") is None, reason="CloudCompare not installed")
+def test_cloudcompare_reads_our_ply(tmp_path):
+    cloud, result = _scored((5, 8))
+    cloud = Cloud.from_xyz(np.nan_to_num(cloud.xyz, nan=1.0), origin=cloud.origin)
+    io.save(tmp_path / "o.ply", cloud, result)
+    run = subprocess.run(["CloudCompare", "-SILENT", "-O", "o.ply", "-C_EXPORT_FMT", "ASC",
+                          "-SAVE_CLOUDS"], cwd=tmp_path, capture_output=True, text=True,
+                         env={**os.environ, "QT_QPA_PLATFORM": "offscreen"}, timeout=120)
+    assert run.returncode == 0, run.stdout + run.stderr
+    (asc,) = tmp_path.glob("o_*.asc")
+    rows = np.loadtxt(asc, comments="/")
+    assert rows.shape[0] == 40
+    np.testing.assert_allclose(rows[:, :3], cloud.xyz.reshape(-1, 3), atol=1e-6)
+    rgb = io.columns.scored_columns(cloud, result)
+    np.testing.assert_array_equal(rows[:, 3:6], np.c_[rgb["red"], rgb["green"], rgb["blue"]])
