@@ -86,8 +86,8 @@ def test_missing_file_directory_and_unknown_suffix(tmp_path):
     (tmp_path / "d.pcd").mkdir()
     with pytest.raises(InputError, match="is a directory"):
         io.load(tmp_path / "d.pcd")
-    with pytest.raises(InputError, match="known: npy, npz, pcd, ply; use --format"):
-        io.load(tmp_path / "scan.xyz")
+    with pytest.raises(InputError, match="unknown format; known: bin, depth, .*; use --format"):
+        io.load(tmp_path / "scan.foo")
 
 
 def test_npy_shapes(tmp_path):

@@ -61,6 +61,50 @@ def _run(fn, traceback: bool):
         raise typer.Exit(130) from None
 
 
+# Options every command that reads a file takes (one definition, reused).
+CAMERA = typer.Option(None, "--camera", help="Depth images / ToF frames: camera file "
+                      "(YAML/JSON, ROS camera_info, Azure Kinect calibration) or camcube2, "
+                      "camcube3.")
+SHAPE = typer.Option(None, "--shape", help="Raw frames: HxW, e.g. 204x204.")
+DEPTH = typer.Option(None, "--depth", help="Depth images: 'radial' or 'z' (default: the "
+                     "camera's).")
+COLUMNS = typer.Option(None, "--columns", help="Text and .bin files: column names, e.g. "
+                       "x,y,z,intensity.")
+MIN_AMPLITUDE = typer.Option(None, "--min-amplitude", help="ToF: drop pixels of lower "
+                             "amplitude (default off).")
+MAX_RANGE = typer.Option(None, "--max-range", help="ToF: drop pixels beyond this range, m "
+                         "(default: the camera's, 7.5 for CamCube).")
+FLYING = typer.Option(0.05, "--flying", help="ToF: flying-pixel jump threshold, fraction of "
+                      "the range; 0 = off.")
+NO_FLAGS = typer.Option(False, "--no-flags", help="ToF: keep pixels the camera flagged.")
+FORMAT = typer.Option(None, "--format", help="Input format, if the suffix does not say it "
+                      "(tt3d formats).")
+TRACEBACK = typer.Option(False, "--traceback", help="Show tracebacks.")
+
+
+def _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying, no_flags):
+    from tt3d.io.options import ReadOptions
+    from tt3d.tof import ToFCleaning
+
+    hw = None
+    if shape is not None:
+        try:
+            hw = tuple(int(v) for v in shape.lower().split("x"))
+        except ValueError:
+            hw = ()
+        if len(hw) != 2 or min(hw) < 1:
+            raise ParameterError(f"--shape must be HxW (e.g. 204x204), got {shape!r}")
+    if depth is not None and depth not in ("radial", "z"):
+        raise ParameterError(f"--depth must be one of ['radial', 'z'], got {depth!r}")
+    cols = None
+    if columns is not None:
+        cols = tuple(c.strip().lower() for c in columns.split(",") if c.strip())
+        if not {"x", "y", "z"} <= set(cols) or len(set(cols)) != len(cols):
+            raise ParameterError(f"--columns must name x, y and z once each, got {columns!r}")
+    cleaning = ToFCleaning(min_amplitude, not no_flags, max_range, flying).validate()
+    return ReadOptions(camera, hw, depth, cols, cleaning)
+
+
 def _pair(text: str, kind, name: str):
     try:
         vals = tuple(kind(p) for p in text.split(","))
@@ -105,12 +149,19 @@ def score(
                                      "Default: normal of the dominant plane."),
     cell: float = typer.Option(0.05, help="Map cell size, metres."),
     workers: int = typer.Option(0, help="Engine threads; 0 = every core."),
-    fmt: str | None = typer.Option(None, "--format", help="Input format, if the suffix "
-                                      "does not say it."),
+    fmt: str | None = FORMAT,
+    camera: str | None = CAMERA,
+    shape: str | None = SHAPE,
+    depth: str | None = DEPTH,
+    columns: str | None = COLUMNS,
+    min_amplitude: float | None = MIN_AMPLITUDE,
+    max_range: float | None = MAX_RANGE,
+    flying: float = FLYING,
+    no_flags: bool = NO_FLAGS,
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
     quiet: bool = typer.Option(False, "-q", "--quiet", help="Print nothing but errors."),
-    traceback: bool = typer.Option(False, "--traceback", help="Show tracebacks."),
+    traceback: bool = TRACEBACK,
 ):
     """Score every point of IN; write the scored cloud and a top-down map."""
 
@@ -130,8 +181,10 @@ def score(
         map_opts = MapOptions(cell=cell, up=None if up is None else parse_up(up))
         if not (np.isfinite(cell) and cell > 0):
             raise ParameterError(f"--cell must be positive metres, got {cell}")
+        read = _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying,
+                             no_flags)
         out, png = default_outputs(src, output, map_png, not no_map)
-        return score_file(src, out, png, params, map_opts, fmt, force)
+        return score_file(src, out, png, params, map_opts, fmt, force, read)
 
     record = _run(tool, traceback)
     if as_json:
@@ -153,14 +206,23 @@ def _pct(x):
 @app.command()
 def info(
     src: Path = typer.Argument(..., metavar="IN"),
-    fmt: str | None = typer.Option(None, "--format", help="Input format override."),
+    fmt: str | None = FORMAT,
+    camera: str | None = CAMERA,
+    shape: str | None = SHAPE,
+    depth: str | None = DEPTH,
+    columns: str | None = COLUMNS,
+    min_amplitude: float | None = MIN_AMPLITUDE,
+    max_range: float | None = MAX_RANGE,
+    flying: float = FLYING,
+    no_flags: bool = NO_FLAGS,
     as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
-    traceback: bool = typer.Option(False, "--traceback", help="Show tracebacks."),
+    traceback: bool = TRACEBACK,
 ):
     """Points, organized shape, fields, invalid count and bounds of IN."""
     from tt3d.pipeline import describe
 
-    rec = _run(lambda: describe(src, fmt), traceback)
+    rec = _run(lambda: describe(src, fmt, _read_options(
+        camera, shape, depth, columns, min_amplitude, max_range, flying, no_flags)), traceback)
     if as_json:
         typer.echo(json.dumps(rec))
         return
@@ -173,6 +235,44 @@ def info(
         typer.echo("  bounds: " + ", ".join(f"{a} {a_lo:.4g}..{a_hi:.4g}" for a, a_lo, a_hi in
                                             zip("xyz", lo, hi)) + " m")
     typer.echo("  origin: " + " ".join(f"{v:.4g}" for v in rec["origin"]))
+    if "camera" in rec:
+        cam = rec["camera"]
+        typer.echo(f"  camera: {cam['name']} ({cam['source']}), {cam['depth']} depth")
+    if "cleaning" in rec:
+        typer.echo("  cleaning: " + (", ".join(f"{k} {v}" for k, v in rec["cleaning"].items())
+                                     or "nothing removed"))
+
+
+@app.command()
+def convert(
+    src: Path = typer.Argument(..., metavar="IN"),
+    dst: Path = typer.Argument(..., metavar="OUT", help="Output; format from the suffix "
+                               "(.pcd .ply .npz)."),
+    fmt: str | None = FORMAT,
+    out_fmt: str | None = typer.Option(None, "--to", help="Output format, if OUT's suffix "
+                                          "does not say it."),
+    camera: str | None = CAMERA,
+    shape: str | None = SHAPE,
+    depth: str | None = DEPTH,
+    columns: str | None = COLUMNS,
+    min_amplitude: float | None = MIN_AMPLITUDE,
+    max_range: float | None = MAX_RANGE,
+    flying: float = FLYING,
+    no_flags: bool = NO_FLAGS,
+    force: bool = typer.Option(False, "--force", help="Overwrite OUT."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
+    traceback: bool = TRACEBACK,
+):
+    """Convert IN to OUT (any readable format to PCD, PLY or NPZ), organization kept."""
+    from tt3d.pipeline import convert_file
+
+    rec = _run(lambda: convert_file(src, dst, fmt, out_fmt, force, _read_options(
+        camera, shape, depth, columns, min_amplitude, max_range, flying, no_flags)), traceback)
+    if as_json:
+        typer.echo(json.dumps(rec))
+    else:
+        typer.echo(f"{rec['input']} -> {rec['output']}: {rec['points']} points, shape "
+                   f"{' x '.join(map(str, rec['shape']))}, {rec['valid']} valid")
 
 
 @app.command()
@@ -180,12 +280,19 @@ def formats(as_json: bool = typer.Option(False, "--json", help="JSON to stdout."
     """The formats tt3d reads and writes."""
     from tt3d import io
 
-    rec = {"read": sorted(io.READERS), "write": sorted(io.WRITERS), "map": ["png"]}
+    rec = {"read": sorted(io.READERS), "write": sorted(io.WRITERS),
+           "convert": sorted(io.CLOUD_WRITERS), "map": ["png"],
+           "formats": {n: {"suffixes": list(f.suffixes), "description": f.description,
+                           "read": f.read is not None, "write": f.write is not None}
+                       for n, f in io.FORMATS.items()}}
     if as_json:
         typer.echo(json.dumps(rec))
-    else:
-        typer.echo(f"read:  {', '.join(rec['read'])}\nwrite: {', '.join(rec['write'])}"
-                   f"\nmap:   png (+ npy grid, json sidecar)")
+        return
+    typer.echo(f"{'format':7} {'read':5} {'write':6} {'suffixes':22} description")
+    for n, f in rec["formats"].items():
+        typer.echo(f"{n:7} {'yes' if f['read'] else '':5} {'yes' if f['write'] else '':6} "
+                   f"{' '.join(f['suffixes']):22} {f['description']}")
+    typer.echo("maps: png (+ npy grid, json sidecar)")
 
 
 def main():

@@ -19,6 +19,7 @@ class Cloud:
         ``self.shape`` or ``self.shape + (k,)``.
     origin : (3,) float64, the sensor position in the cloud's frame (PCD VIEWPOINT, else 0).
     source : where the cloud came from (a path or a description).
+    meta : what the loader wants reported (camera used, ToF cleaning counts), JSON-ready.
 
     >>> c = Cloud.from_xyz(np.zeros((2, 3, 3)))
     >>> c.shape, c.organized, int(c.valid.sum())
@@ -29,9 +30,10 @@ class Cloud:
     fields: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
     source: str = "<memory>"
+    meta: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
 
     @classmethod
-    def from_xyz(cls, xyz, fields=None, origin=None, source="<memory>") -> Cloud:
+    def from_xyz(cls, xyz, fields=None, origin=None, source="<memory>", meta=None) -> Cloud:
         """Build a Cloud, converting ``xyz`` to float64 and checking shapes."""
         xyz = np.asarray(xyz, dtype=np.float64)
         if xyz.ndim not in (2, 3) or xyz.shape[-1] != 3:
@@ -44,7 +46,8 @@ class Cloud:
         origin = np.zeros(3) if origin is None else np.asarray(origin, dtype=np.float64)
         if origin.shape != (3,):
             raise ValueError(f"origin must be (3,), got {origin.shape}")
-        return cls(xyz, MappingProxyType(fields), origin, str(source))
+        return cls(xyz, MappingProxyType(fields), origin, str(source),
+                   MappingProxyType(dict(meta or {})))
 
     @property
     def shape(self) -> tuple[int, ...]:

@@ -12,6 +12,7 @@ from tt3d import io
 from tt3d.errors import OutputError
 from tt3d.io import mapfiles
 from tt3d.io.atomic import check_writable
+from tt3d.io.options import ReadOptions
 from tt3d.params import ScoreParams
 
 
@@ -47,7 +48,7 @@ def check_outputs(out: Path, png: Path | None, force: bool) -> None:
 
 def score_file(src: Path, out: Path, png: Path | None, params: ScoreParams,
                map_options: MapOptions = MapOptions(), fmt: str | None = None,
-               force: bool = False) -> dict:
+               force: bool = False, read: ReadOptions | None = None) -> dict:
     """Score ``src`` and write ``out`` (and the map); return the run record (JSON-ready)."""
     from tt3d.engine.score import score_cloud
     from tt3d.maps import top_down_map
@@ -56,7 +57,7 @@ def score_file(src: Path, out: Path, png: Path | None, params: ScoreParams,
     check_outputs(out, png, force)
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
-    cloud = io.load(src, fmt)
+    cloud = io.load(src, fmt, read)
     seconds["load"] = time.perf_counter() - t0
     result = score_cloud(cloud, params)
     seconds.update(result.timings)
@@ -88,12 +89,13 @@ def score_file(src: Path, out: Path, png: Path | None, params: ScoreParams,
         "seconds": seconds,
         "compute_s": sum(v for k, v in seconds.items() if k not in io_stages),
         "outputs": outputs, "map": map_info, "params": result.params_record(),
+        **dict(cloud.meta),
     }
 
 
-def describe(src: Path, fmt: str | None = None) -> dict:
+def describe(src: Path, fmt: str | None = None, read: ReadOptions | None = None) -> dict:
     """``tt3d info``: what a file holds."""
-    cloud = io.load(src, fmt)
+    cloud = io.load(src, fmt, read)
     valid = cloud.valid
     pts = cloud.xyz[valid]
     bounds = [pts.min(axis=0).tolist(), pts.max(axis=0).tolist()] if len(pts) else None
@@ -102,8 +104,20 @@ def describe(src: Path, fmt: str | None = None) -> dict:
         "points": cloud.size, "shape": list(cloud.shape), "organized": cloud.organized,
         "valid": int(valid.sum()), "invalid": int(cloud.size - valid.sum()),
         "fields": ["x", "y", "z"] + list(cloud.fields),
-        "bounds": bounds, "origin": cloud.origin.tolist(),
+        "bounds": bounds, "origin": cloud.origin.tolist(), **dict(cloud.meta),
     }
+
+
+def convert_file(src: Path, dst: Path, fmt: str | None = None, out_fmt: str | None = None,
+                 force: bool = False, read: ReadOptions | None = None) -> dict:
+    """``tt3d convert``: any readable cloud to any cloud writer, organization kept."""
+    io.format_of(dst, io.CLOUD_WRITERS, out_fmt)
+    check_writable(dst, force)
+    cloud = io.load(src, fmt, read)
+    io.save_cloud(dst, cloud, out_fmt, force)
+    return {"input": str(src), "output": str(dst), "points": cloud.size,
+            "shape": list(cloud.shape), "valid": int(cloud.valid.sum()),
+            "fields": ["x", "y", "z"] + list(cloud.fields), **dict(cloud.meta)}
 
 
 def _num(x: float):

@@ -1,57 +1,115 @@
-"""Loaders and writers, in registries keyed by format name.
+"""Loaders and writers, in one registry of formats keyed by name.
 
-``READERS[fmt](path) -> Cloud``; ``WRITERS[fmt](path, cloud, result)`` writes a scored cloud.
-The CLI's choices, ``tt3d formats`` and the tests all come from these dicts.
+``FORMATS[name]`` says which suffixes a format has, how it reads (``read(path, opts) ->
+Cloud``), how it writes a scored cloud (``write(path, cloud, result)``) and a plain cloud
+(``write_cloud(path, cloud)``, for ``tt3d convert``). The CLI's choices, ``tt3d formats``
+and the parametrized tests all come from this table.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
 
 from tt3d.cloud import Cloud
 from tt3d.errors import InputError, OutputError
-from tt3d.io import npy, pcd, ply
+from tt3d.io import depth, kitti, npy, pcd, ply, text
 from tt3d.io.atomic import atomic_path
-from tt3d.io.columns import scored_columns
+from tt3d.io.columns import cloud_columns, scored_columns
+from tt3d.io.options import ReadOptions
 
-READERS = {"pcd": pcd.read, "ply": ply.read, "npy": npy.read_npy, "npz": npy.read_npz}
+
+class Format(NamedTuple):
+    name: str
+    suffixes: tuple
+    description: str
+    read: Callable | None = None
+    write: Callable | None = None
+    write_cloud: Callable | None = None
 
 
-def _write_table(module):
+def _table_writer(module):
     def write(path, cloud, result):
         module.write(path, scored_columns(cloud, result), cloud.shape, cloud.origin)
     return write
 
 
-WRITERS = {"ply": _write_table(ply), "pcd": _write_table(pcd), "npz": npy.write_npz}
+def _cloud_writer(module):
+    def write(path, cloud):
+        module.write(path, cloud_columns(cloud), cloud.shape, cloud.origin)
+    return write
+
+
+FORMATS = {f.name: f for f in (
+    Format("pcd", (".pcd",), "PCL point cloud: ascii, binary, binary_compressed",
+           pcd.read, _table_writer(pcd), _cloud_writer(pcd)),
+    Format("ply", (".ply",), "PLY: ascii, binary little/big endian; vertices",
+           ply.read, _table_writer(ply), _cloud_writer(ply)),
+    Format("npy", (".npy",), "NumPy (N, 3), (H, W, 3), structured x/y/z, or (H, W) depth",
+           npy.read_npy),
+    Format("npz", (".npz",), "NumPy archive: xyz + fields, structured cloud, or ToF frame",
+           npy.read_npz, npy.write_npz, npy.write_cloud_npz),
+    Format("bin", (".bin",), "KITTI-style float32 rows (x y z intensity; --columns)",
+           kitti.read),
+    Format("xyz", (".xyz", ".txt", ".csv", ".asc"), "text: one point per line, header or "
+           "--columns", text.read),
+    Format("depth", (".png", ".tif", ".tiff"), "16-bit depth image (mm) + camera model",
+           depth.read_image),
+    Format("raw", (".raw", ".f32"), "raw float32 depth frame (m), --shape HxW + camera",
+           depth.read_raw),
+)}
+
+READERS = {n: f.read for n, f in FORMATS.items() if f.read}
+WRITERS = {n: f.write for n, f in FORMATS.items() if f.write}
+CLOUD_WRITERS = {n: f.write_cloud for n, f in FORMATS.items() if f.write_cloud}
+_BY_SUFFIX = {s: f.name for f in FORMATS.values() for s in f.suffixes}
 
 
 def format_of(path, registry: dict, override: str | None = None) -> str:
-    """The format name for ``path``: ``override`` if given, else its suffix."""
-    fmt = override or Path(path).suffix.lower().lstrip(".")
+    """The format name for ``path``: ``override`` if given, else from its suffix."""
+    fmt = override or _BY_SUFFIX.get(Path(path).suffix.lower(), Path(path).suffix.lower())
     if fmt not in registry:
         known = ", ".join(sorted(registry))
         what = f"format {override!r}" if override else "unknown format"
-        err = InputError if registry is READERS else OutputError
-        raise err(path, f"{what}; known: {known}; use --format" if registry is READERS
-                  else f"{what}; known: {known}")
+        if registry is READERS:
+            raise InputError(path, f"{what}; known: {known}; use --format")
+        raise OutputError(path, f"{what}; known: {known}")
     return fmt
 
 
-def load(path, fmt: str | None = None) -> Cloud:
+def load(path, fmt: str | None = None, opts: ReadOptions | None = None) -> Cloud:
     """Read a cloud; any failure is an InputError naming the file and the problem."""
     fmt = format_of(path, READERS, fmt)
     p = Path(path)
     if p.is_dir():
         raise InputError(path, "is a directory, not a point-cloud file")
+    opts = opts or ReadOptions()
     try:
-        return READERS[fmt](p)
+        cloud = READERS[fmt](p, opts)
     except InputError:
         raise
     except OSError as e:
         raise InputError(path, e.strerror or str(e)) from None
     except (ValueError, TypeError, IndexError, KeyError, UnicodeDecodeError) as e:
         raise InputError(path, f"cannot read as {fmt}: {e}") from None
+    if opts.shape is not None and not cloud.organized:
+        cloud = organize(path, cloud, opts.shape)
+    return cloud
+
+
+def organize(path, cloud: Cloud, shape: tuple[int, int]) -> Cloud:
+    """An unorganized cloud stored row by row, as an organized (H, W) one (``--shape``)."""
+    h, w = shape
+    if h * w != cloud.size:
+        raise InputError(path, f"--shape {h}x{w} needs {h * w} points, the file has "
+                               f"{cloud.size}")
+    fields = {k: np.asarray(v).reshape((h, w) + np.shape(v)[1:]) for k, v in
+              cloud.fields.items()}
+    return Cloud.from_xyz(cloud.xyz.reshape(h, w, 3), fields, cloud.origin, cloud.source,
+                          cloud.meta)
 
 
 def save(path, cloud: Cloud, result, fmt: str | None = None, force: bool = False) -> None:
@@ -59,3 +117,14 @@ def save(path, cloud: Cloud, result, fmt: str | None = None, force: bool = False
     fmt = format_of(path, WRITERS, fmt)
     with atomic_path(Path(path), force) as tmp:
         WRITERS[fmt](tmp, cloud, result)
+
+
+def save_cloud(path, cloud: Cloud, fmt: str | None = None, force: bool = False) -> None:
+    """Write a plain cloud (no scores) atomically: ``tt3d convert``."""
+    fmt = format_of(path, CLOUD_WRITERS, fmt)
+    with atomic_path(Path(path), force) as tmp:
+        CLOUD_WRITERS[fmt](tmp, cloud)
+
+
+__all__ = ["FORMATS", "READERS", "WRITERS", "CLOUD_WRITERS", "ReadOptions", "load", "save",
+           "save_cloud", "format_of"]

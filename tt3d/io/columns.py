@@ -31,3 +31,24 @@ def scored_columns(cloud: Cloud, result) -> dict[str, np.ndarray]:
     for k, c in enumerate(("red", "green", "blue")):
         cols[c] = rgb[:, k]
     return cols
+
+
+def cloud_columns(cloud: Cloud) -> dict[str, np.ndarray]:
+    """Flat (N,) arrays of a plain cloud: x y z, then every field (a field with a trailing
+    axis of k becomes name_0 .. name_{k-1}); booleans become uint8."""
+    n = cloud.size
+    xyz = cloud.xyz.reshape(n, 3)
+    cols = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2]}
+    for name, arr in cloud.fields.items():
+        a = np.asarray(arr)
+        if a.dtype == bool:
+            a = a.astype(np.uint8)
+        if a.dtype.kind not in "fiu":
+            continue
+        flat = a.reshape(n, -1)
+        if flat.shape[1] == 1:
+            cols[name] = flat[:, 0]
+        else:
+            for k in range(flat.shape[1]):
+                cols[f"{name}_{k}"] = flat[:, k]
+    return cols

@@ -1,11 +1,18 @@
-"""NumPy files. NPY: an (N, 3) or (H, W, 3) array of x, y, z in metres (extra trailing
-columns kept as fields ``c3``, ``c4``, ...). NPZ: an ``xyz`` array plus per-point arrays of the
-same leading shape (tt3d's own scored output reads back this way)."""
+"""NumPy files.
+
+NPY: an (N, 3) or (H, W, 3) array of x, y, z in metres (extra trailing columns kept as fields
+``c3``, ``c4``, ...); a structured array with fields x, y, z (others kept); or an (H, W)
+depth image (float metres, integer camera units; needs a camera, see ``tt3d.io.depth``).
+NPZ: an ``xyz`` array plus per-point arrays of the same leading shape (tt3d's own scored
+output reads back this way); or a structured ``cloud`` array with x, y, z fields; or a ToF
+frame: ``distance`` (H, W) metres with optional ``amplitude`` and ``flags``.
+"""
 
 from __future__ import annotations
 
 import json
 import zipfile
+from pathlib import Path
 
 import numpy as np
 
@@ -13,15 +20,22 @@ from tt3d.cloud import Cloud
 from tt3d.errors import InputError
 
 
-def read_npy(path) -> Cloud:
+def read_npy(path, opts) -> Cloud:
     try:
-        arr = np.load(path, allow_pickle=False, mmap_mode=None)
+        arr = np.load(path, allow_pickle=False)
     except (ValueError, EOFError) as e:
         raise InputError(path, f"not a readable NPY file ({e})") from None
+    if arr.dtype.names:
+        return _from_structured(path, arr)
+    if arr.ndim == 2 and arr.shape[1] > 8 and arr.dtype.kind in "fiu":  # (H, W) depth
+        from tt3d.io.depth import find_camera, frame_to_cloud
+
+        cam = find_camera(Path(path), opts.camera)
+        return frame_to_cloud(path, arr, cam, opts, scaled=arr.dtype.kind == "f")
     return _cloud_from_array(path, arr, {}, None)
 
 
-def read_npz(path) -> Cloud:
+def read_npz(path, opts) -> Cloud:
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
@@ -29,17 +43,37 @@ def read_npz(path) -> Cloud:
         if isinstance(e, OSError) and e.errno is not None:
             raise
         raise InputError(path, f"not a readable NPZ file ({e})") from None
-    if "xyz" not in arrays:
-        raise InputError(path, f"NPZ has no 'xyz' array; arrays are {', '.join(arrays)}")
-    xyz = arrays.pop("xyz")
-    origin = arrays.pop("origin", None)
-    return _cloud_from_array(path, xyz, arrays, origin)
+    if "xyz" in arrays:
+        xyz = arrays.pop("xyz")
+        return _cloud_from_array(path, xyz, arrays, arrays.pop("origin", None))
+    if "distance" in arrays:
+        from tt3d.io.depth import find_camera, frame_to_cloud
+
+        cam = find_camera(Path(path), opts.camera)
+        return frame_to_cloud(path, arrays["distance"], cam, opts, arrays.get("amplitude"),
+                              arrays.get("flags"))
+    structured = [k for k, a in arrays.items() if a.dtype.names and
+                  {"x", "y", "z"} <= set(a.dtype.names)]
+    if structured:
+        return _from_structured(path, arrays[structured[0]])
+    raise InputError(path, f"NPZ has no 'xyz', 'distance' or structured x/y/z array; arrays "
+                           f"are {', '.join(arrays) or 'none'}")
+
+
+def _from_structured(path, arr) -> Cloud:
+    names = arr.dtype.names
+    if not {"x", "y", "z"} <= set(names):
+        raise InputError(path, f"structured array has no x, y, z fields; fields are "
+                               f"{' '.join(names)}")
+    xyz = np.stack([arr[a].astype(np.float64) for a in "xyz"], axis=-1)
+    fields = {k: np.ascontiguousarray(arr[k]) for k in names if k not in ("x", "y", "z")}
+    return Cloud.from_xyz(xyz, fields, None, str(path))
 
 
 def _cloud_from_array(path, arr, extra: dict, origin) -> Cloud:
     if arr.dtype.kind not in "fiu" or arr.ndim not in (2, 3) or arr.shape[-1] < 3:
-        raise InputError(path, f"expected a numeric (N, 3) or (H, W, 3) array, got "
-                               f"{arr.dtype} {arr.shape}")
+        raise InputError(path, f"expected a numeric (N, 3) or (H, W, 3) array or an (H, W) "
+                               f"depth image, got {arr.dtype} {arr.shape}")
     shape = arr.shape[:-1]
     fields = {f"c{k}": arr[..., k] for k in range(3, arr.shape[-1])}
     if "tau" in extra and extra["tau"].shape[1:1 + len(shape)] == shape:
@@ -59,3 +93,9 @@ def write_npz(path, cloud: Cloud, result) -> None:
             f, xyz=cloud.xyz, score=result.score, label=result.label, normals=result.normals,
             tau=result.tau, scales=np.array(result.scales), radii=np.array(result.radii),
             origin=cloud.origin, params=np.array(json.dumps(params)))
+
+
+def write_cloud_npz(path, cloud: Cloud) -> None:
+    """A plain cloud (``tt3d convert``): xyz, origin and every field."""
+    with open(path, "wb") as f:
+        np.savez_compressed(f, xyz=cloud.xyz, origin=cloud.origin, **dict(cloud.fields))

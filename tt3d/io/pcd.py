@@ -22,7 +22,7 @@ _REQUIRED = ("FIELDS", "SIZE", "TYPE", "WIDTH", "HEIGHT", "DATA")
 MAX_POINTS = 2_000_000_000
 
 
-def read(path) -> Cloud:
+def read(path, opts=None) -> Cloud:
     with open(path, "rb") as f:
         raw = f.read()
     header, offset = _parse_header(path, raw)

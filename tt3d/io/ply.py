@@ -22,7 +22,7 @@ _NAMES = {"i1": "char", "u1": "uchar", "i2": "short", "u2": "ushort", "i4": "int
 MAX_POINTS = 2_000_000_000
 
 
-def read(path) -> Cloud:
+def read(path, opts=None) -> Cloud:
     with open(path, "rb") as f:
         raw = f.read()
     fmt, elements, comments, offset = _parse_header(path, raw)

@@ -1,0 +1,30 @@
+"""KITTI-style binary scans (``.bin``): little-endian float32 rows, by default x y z
+intensity (KITTI Velodyne, SemanticKITTI, RELLIS-3D). Other layouts with ``--columns``,
+e.g. SUN RGB-D's ``x,y,z,r,g,b``. Points at exactly (0, 0, 0) are "no return" (invalid)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from tt3d.cloud import Cloud
+from tt3d.errors import InputError
+
+DEFAULT_COLUMNS = ("x", "y", "z", "intensity")
+
+
+def read(path, opts) -> Cloud:
+    names = tuple(opts.columns or DEFAULT_COLUMNS)
+    if not {"x", "y", "z"} <= set(names):
+        raise InputError(path, f"columns {','.join(names)} lack x, y, z")
+    size = Path(path).stat().st_size
+    row = 4 * len(names)
+    if size % row:
+        raise InputError(path, f"{size} bytes are not whole rows of {len(names)} float32 "
+                               f"({','.join(names)}); set --columns")
+    table = np.fromfile(path, dtype="<f4").reshape(-1, len(names))
+    col = {n: table[:, k] for k, n in enumerate(names)}
+    xyz = np.stack([col["x"], col["y"], col["z"]], axis=-1).astype(np.float64)
+    return Cloud.from_xyz(xyz, {n: v for n, v in col.items() if n not in "xyz"}, None,
+                          str(path))
