@@ -111,6 +111,10 @@ def test_info_json(data_dir):
 def test_version_and_formats():
     v = tt3d("--version")
     assert v.returncode == 0 and v.stdout.startswith("tt3d ") and "numpy" in v.stdout
-    f = tt3d("formats", "--json")
-    assert json.loads(f.stdout) == {"read": sorted(io.READERS), "write": sorted(io.WRITERS),
-                                    "map": ["png"]}
+    rec = json.loads(tt3d("formats", "--json").stdout)
+    assert rec["read"] == sorted(io.READERS) and rec["write"] == sorted(io.WRITERS)
+    assert rec["convert"] == sorted(io.CLOUD_WRITERS) and rec["map"] == ["png"]
+    assert set(rec["formats"]) == set(io.FORMATS)
+    assert rec["formats"]["depth"]["suffixes"] == [".png", ".tif", ".tiff"]
+    table = tt3d("formats").stdout
+    assert all(name in table for name in io.FORMATS)
