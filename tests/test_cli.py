@@ -95,7 +95,7 @@ def test_output_format_from_suffix_and_unknown_suffix(frame, tmp_path):
     assert params["radii"] == rec["radii"] == pytest.approx([64 / n**0.5, 4096 / n**0.5])
     assert params["radii_from"] == "scales" and params["scales"] == [6, 12]
     bad = tt3d("score", frame, "-o", tmp_path / "s.txt", "--no-map")
-    assert bad.returncode == 1 and "known: npz, pcd, ply" in bad.stderr
+    assert bad.returncode == 1 and "known: npy, npz, pcd, ply" in bad.stderr
 
 
 def test_info_json(data_dir):
@@ -118,3 +118,27 @@ def test_version_and_formats():
     assert rec["formats"]["depth"]["suffixes"] == [".png", ".tif", ".tiff"]
     table = tt3d("formats").stdout
     assert all(name in table for name in io.FORMATS)
+
+
+def test_pipes_stdin_to_stdout(frame):
+    data = frame.read_bytes()
+    run = subprocess.run([sys.executable, "-m", "tt3d", "score", "-", "--format", "npy",
+                          "-o", "-", "--radii", "0.2,10", "--json"], input=data,
+                         capture_output=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    import io as pyio
+
+    table = np.load(pyio.BytesIO(run.stdout))  # stdout holds only the data
+    assert table.shape == (len(np.load(frame)),) and "score" in table.dtype.names
+    rec = json.loads(run.stderr.decode().strip().splitlines()[-1])  # the record on stderr
+    assert rec["input"] == "-" and rec["outputs"] == ["-"]
+    assert sorted(p.name for p in frame.parent.iterdir()) == ["frame.npy"]  # no map, no files
+    back = subprocess.run([sys.executable, "-m", "tt3d", "info", "-", "--format", "npy",
+                           "--json"], input=run.stdout, capture_output=True, timeout=300)
+    assert json.loads(back.stdout)["fields"][:5] == ["x", "y", "z", "score", "label"]
+
+
+def test_stdin_needs_format(frame):
+    run = subprocess.run([sys.executable, "-m", "tt3d", "score", "-"], input="",
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 2 and "needs --format" in run.stderr

@@ -118,13 +118,14 @@ def test_every_writer_round_trips(tmp_path, fmt, shape):
     back = io.load(path)
     assert back.shape == shape
     assert _same(back.xyz, cloud.xyz)
-    np.testing.assert_allclose(back.origin, cloud.origin)
+    if fmt != "npy":  # a bare NPY array has nowhere to keep the sensor origin
+        np.testing.assert_allclose(back.origin, cloud.origin)
     np.testing.assert_allclose(back.fields["score"], result.score.astype(np.float32))
     assert np.array_equal(back.fields["label"], result.label)
     if fmt == "npz":
         np.testing.assert_array_equal(back.fields["normals"], result.normals)
         assert back.fields["tau"].shape == shape + (2, 3)
-    elif fmt == "ply":
+    elif fmt in ("ply", "npy"):
         assert {"nx", "tau_r0_x", "tau_r1_z", "red", "green", "blue"} <= set(back.fields)
     else:
         assert {"nx", "tau_r0_x", "tau_r1_z", "rgb"} <= set(back.fields)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import typer
@@ -105,6 +106,34 @@ def _read_options(camera, shape, depth, columns, min_amplitude, max_range, flyin
     return ReadOptions(camera, hw, depth, cols, cleaning)
 
 
+@contextmanager
+def _streams(src: Path, out: Path | None, fmt: str | None, out_fmt: str | None):
+    """Let ``-`` stand for stdin (IN) and stdout (OUT): stdin is saved to a temporary file
+    first, and OUT is written to a temporary file that is copied to stdout on success.
+    Yields (input path, output path or None, whether stdout carries data)."""
+    import shutil
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="tt3d-") as tmp:
+        if str(src) == "-":
+            if fmt is None:
+                raise ParameterError("reading stdin ('-') needs --format (e.g. --format npy)")
+            src = Path(tmp) / f"stdin.{fmt}"
+            with open(src, "wb") as f:
+                shutil.copyfileobj(sys.stdin.buffer, f)
+        to_stdout = out is not None and str(out) == "-"
+        if to_stdout:
+            kind = out_fmt or fmt
+            if kind is None:
+                raise ParameterError("writing stdout ('-o -') needs --to (e.g. --to npy)")
+            out = Path(tmp) / f"stdout.{kind}"
+        yield src, out, to_stdout
+        if to_stdout and out.exists():
+            with open(out, "rb") as f:
+                shutil.copyfileobj(f, sys.stdout.buffer)
+            sys.stdout.buffer.flush()
+
+
 def _pair(text: str, kind, name: str):
     try:
         vals = tuple(kind(p) for p in text.split(","))
@@ -150,6 +179,8 @@ def score(
     cell: float = typer.Option(0.05, help="Map cell size, metres."),
     workers: int = typer.Option(0, help="Engine threads; 0 = every core."),
     fmt: str | None = FORMAT,
+    out_fmt: str | None = typer.Option(None, "--to", help="Output format when OUT is '-' "
+                                       "(stdout): npy or pcd; default --format."),
     camera: str | None = CAMERA,
     shape: str | None = SHAPE,
     depth: str | None = DEPTH,
@@ -159,11 +190,14 @@ def score(
     flying: float = FLYING,
     no_flags: bool = NO_FLAGS,
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
-    as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON record (to stderr "
+                                 "when stdout carries data)."),
     quiet: bool = typer.Option(False, "-q", "--quiet", help="Print nothing but errors."),
     traceback: bool = TRACEBACK,
 ):
-    """Score every point of IN; write the scored cloud and a top-down map."""
+    """Score every point of IN; write the scored cloud and a top-down map.
+
+    IN or OUT '-' read stdin or write stdout (give --format, and --to for the output)."""
 
     def tool():
         import numpy as np
@@ -183,20 +217,30 @@ def score(
             raise ParameterError(f"--cell must be positive metres, got {cell}")
         read = _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying,
                              no_flags)
-        out, png = default_outputs(src, output, map_png, not no_map)
-        return score_file(src, out, png, params, map_opts, fmt, force, read)
+        piped_in = str(src) == "-"
+        out_arg = Path("-") if piped_in and output is None else output
+        with _streams(src, out_arg, fmt, out_fmt) as (path, out, to_stdout):
+            want_map = not no_map and (map_png is not None or not (piped_in or to_stdout))
+            out, png = default_outputs(path, out, map_png, want_map)
+            rec = score_file(path, out, png, params, map_opts, fmt, force, read)
+            rec["input"] = str(src)
+            if to_stdout:
+                rec["outputs"] = ["-" if p == str(out) else p for p in rec["outputs"]]
+            rec["stdout_data"] = to_stdout
+            return rec
 
     record = _run(tool, traceback)
+    err = record.pop("stdout_data")
     if as_json:
-        typer.echo(json.dumps(record))
+        typer.echo(json.dumps(record), err=err)
     elif not quiet:
         radii_txt = ", ".join(f"{r:.4g}" for r in record["radii"])
         typer.echo(f"{record['input']}: {record['valid_points']} of {record['points']} points "
                    f"valid; radii {radii_txt} m; obstacle fraction "
                    f"{_pct(record['obstacle_fraction'])} (threshold {record['threshold']:.4g}); "
-                   f"compute {record['compute_s']:.3f} s")
+                   f"compute {record['compute_s']:.3f} s", err=err)
         for p in record["outputs"]:
-            typer.echo(f"  wrote {p}")
+            typer.echo(f"  wrote {'stdout' if p == '-' else p}", err=err)
 
 
 def _pct(x):
@@ -221,8 +265,13 @@ def info(
     """Points, organized shape, fields, invalid count and bounds of IN."""
     from tt3d.pipeline import describe
 
-    rec = _run(lambda: describe(src, fmt, _read_options(
-        camera, shape, depth, columns, min_amplitude, max_range, flying, no_flags)), traceback)
+    def tool():
+        read = _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying,
+                             no_flags)
+        with _streams(src, None, fmt, None) as (path, _, _):
+            return describe(path, fmt, read) | {"input": str(src)}
+
+    rec = _run(tool, traceback)
     if as_json:
         typer.echo(json.dumps(rec))
         return
@@ -266,13 +315,21 @@ def convert(
     """Convert IN to OUT (any readable format to PCD, PLY or NPZ), organization kept."""
     from tt3d.pipeline import convert_file
 
-    rec = _run(lambda: convert_file(src, dst, fmt, out_fmt, force, _read_options(
-        camera, shape, depth, columns, min_amplitude, max_range, flying, no_flags)), traceback)
+    def tool():
+        read = _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying,
+                             no_flags)
+        with _streams(src, dst, fmt, out_fmt) as (path, out, to_stdout):
+            rec = convert_file(path, out, fmt, out_fmt or (fmt if to_stdout else None), force,
+                               read)
+            return rec | {"input": str(src), "output": str(dst), "stdout_data": to_stdout}
+
+    rec = _run(tool, traceback)
+    err = rec.pop("stdout_data")
     if as_json:
-        typer.echo(json.dumps(rec))
+        typer.echo(json.dumps(rec), err=err)
     else:
         typer.echo(f"{rec['input']} -> {rec['output']}: {rec['points']} points, shape "
-                   f"{' x '.join(map(str, rec['shape']))}, {rec['valid']} valid")
+                   f"{' x '.join(map(str, rec['shape']))}, {rec['valid']} valid", err=err)
 
 
 @app.command()

@@ -49,7 +49,7 @@ FORMATS = {f.name: f for f in (
     Format("ply", (".ply",), "PLY: ascii, binary little/big endian; vertices",
            ply.read, _table_writer(ply), _cloud_writer(ply)),
     Format("npy", (".npy",), "NumPy (N, 3), (H, W, 3), structured x/y/z, or (H, W) depth",
-           npy.read_npy),
+           npy.read_npy, npy.write_npy, npy.write_cloud_npy),
     Format("npz", (".npz",), "NumPy archive: xyz + fields, structured cloud, or ToF frame",
            npy.read_npz, npy.write_npz, npy.write_cloud_npz),
     Format("bin", (".bin",), "KITTI-style float32 rows (x y z intensity; --columns)",

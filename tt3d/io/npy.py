@@ -99,3 +99,28 @@ def write_cloud_npz(path, cloud: Cloud) -> None:
     """A plain cloud (``tt3d convert``): xyz, origin and every field."""
     with open(path, "wb") as f:
         np.savez_compressed(f, xyz=cloud.xyz, origin=cloud.origin, **dict(cloud.fields))
+
+
+def _structured(columns: dict, shape: tuple) -> np.ndarray:
+    table = np.empty(int(np.prod(shape)), dtype=[(k, np.asarray(v).dtype) for k, v in
+                                                  columns.items()])
+    for k, v in columns.items():
+        table[k] = v
+    return table.reshape(shape)
+
+
+def write_npy(path, cloud: Cloud, result) -> None:
+    """The scored cloud as one structured NPY array of the cloud's shape, fields as in
+    ``OUTPUT_FIELDS`` (x y z score label nx ny nz tau... red green blue): what pipes carry."""
+    from tt3d.io.columns import scored_columns
+
+    with open(path, "wb") as f:
+        np.save(f, _structured(scored_columns(cloud, result), cloud.shape))
+
+
+def write_cloud_npy(path, cloud: Cloud) -> None:
+    """A plain cloud as one structured NPY array: x y z and every numeric field."""
+    from tt3d.io.columns import cloud_columns
+
+    with open(path, "wb") as f:
+        np.save(f, _structured(cloud_columns(cloud), cloud.shape))
