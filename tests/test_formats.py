@@ -140,9 +140,12 @@ def test_convert_round_trips_organized(tmp_path, data_dir, fmt):
     assert json.loads(run.stdout)["shape"] == [30, 40]
     a, b = io.load(src), io.load(tmp_path / f"o.{fmt}")
     assert b.shape == (30, 40)
-    np.testing.assert_array_equal(a.xyz, b.xyz)
-    np.testing.assert_array_equal(a.fields["rgb"], b.fields["rgb"].view(np.uint32)
-                                  if b.fields["rgb"].dtype != np.uint32 else b.fields["rgb"])
+    ok = a.valid if fmt == "las" else np.ones(a.shape, bool)  # LAS keeps valid points only
+    np.testing.assert_allclose(a.xyz[ok], b.xyz[ok], rtol=0, atol=5e-7 if fmt == "las" else 0)
+    assert np.array_equal(a.valid, b.valid)
+    rgb = b.fields["rgb"]
+    np.testing.assert_array_equal(a.fields["rgb"][ok], (rgb if rgb.dtype == np.uint32 else
+                                                        rgb.view(np.uint32))[ok])
 
 
 # every real file of ../shared/data: (path, options, points, shape, invalid)
@@ -206,3 +209,18 @@ def test_pcl_depth_tiff_matches_its_cloud(tmp_path):
     b = io.load(shared_file("pcl_organized/frame_20121214T142255.814212.pcd"))
     assert np.array_equal(a.valid, b.valid)
     assert np.abs(a.xyz - b.xyz)[a.valid].max() < 1e-5
+
+
+def test_laz_is_compressed_and_broken_las_is_refused(tmp_path, data_dir):
+    src = io.load(data_dir / "rgb_compressed.pcd")
+    io.save_cloud(tmp_path / "a.las", src)
+    io.save_cloud(tmp_path / "a.laz", src)
+    assert (tmp_path / "a.laz").stat().st_size < 0.7 * (tmp_path / "a.las").stat().st_size
+    back = io.load(tmp_path / "a.laz")
+    assert back.shape == (30, 40) and np.array_equal(back.valid, src.valid)
+    (tmp_path / "cut.las").write_bytes((tmp_path / "a.las").read_bytes()[:500])
+    with pytest.raises(InputError, match="cut.las"):
+        io.load(tmp_path / "cut.las")
+    (tmp_path / "junk.las").write_bytes(b"not a las file at all" * 20)
+    with pytest.raises(InputError, match="not a readable LAS/LAZ file"):
+        io.load(tmp_path / "junk.las")

@@ -117,7 +117,11 @@ def test_every_writer_round_trips(tmp_path, fmt, shape):
     io.save(path, cloud, result)
     back = io.load(path)
     assert back.shape == shape
-    assert _same(back.xyz, cloud.xyz)
+    if fmt == "las":  # LAS stores integers: 1 um steps for clouds spanning under 2 km
+        np.testing.assert_allclose(back.xyz, cloud.xyz, rtol=0, atol=5e-7)
+        assert np.array_equal(np.isnan(back.xyz), np.isnan(cloud.xyz))
+    else:
+        assert _same(back.xyz, cloud.xyz)
     if fmt != "npy":  # a bare NPY array has nowhere to keep the sensor origin
         np.testing.assert_allclose(back.origin, cloud.origin)
     np.testing.assert_allclose(back.fields["score"], result.score.astype(np.float32))
@@ -125,7 +129,7 @@ def test_every_writer_round_trips(tmp_path, fmt, shape):
     if fmt == "npz":
         np.testing.assert_array_equal(back.fields["normals"], result.normals)
         assert back.fields["tau"].shape == shape + (2, 3)
-    elif fmt in ("ply", "npy"):
+    elif fmt in ("ply", "npy", "las"):
         assert {"nx", "tau_r0_x", "tau_r1_z", "red", "green", "blue"} <= set(back.fields)
     else:
         assert {"nx", "tau_r0_x", "tau_r1_z", "rgb"} <= set(back.fields)

@@ -16,7 +16,7 @@ import numpy as np
 
 from tt3d.cloud import Cloud
 from tt3d.errors import InputError, OutputError
-from tt3d.io import depth, kitti, npy, pcd, ply, text
+from tt3d.io import depth, kitti, las, npy, pcd, ply, text
 from tt3d.io.atomic import atomic_path
 from tt3d.io.columns import cloud_columns, scored_columns
 from tt3d.io.options import ReadOptions
@@ -52,6 +52,8 @@ FORMATS = {f.name: f for f in (
            npy.read_npy, npy.write_npy, npy.write_cloud_npy),
     Format("npz", (".npz",), "NumPy archive: xyz + fields, structured cloud, or ToF frame",
            npy.read_npz, npy.write_npz, npy.write_cloud_npz),
+    Format("las", (".las", ".laz"), "ASPRS LAS 1.4 / LAZ; extra dimensions kept",
+           las.read, _table_writer(las), _cloud_writer(las)),
     Format("bin", (".bin",), "KITTI-style float32 rows (x y z intensity; --columns)",
            kitti.read),
     Format("xyz", (".xyz", ".txt", ".csv", ".asc"), "text: one point per line, header or "

@@ -30,7 +30,9 @@ def atomic_path(path: Path, force: bool = False):
     path = Path(path)
     check_writable(path, force)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+        # the temporary name ends in the target's suffix: some writers (LAZ) go by it
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".part{path.suffix}",
+                                   dir=path.parent)
     except OSError as e:
         raise OutputError(path, f"cannot write: {e.strerror}") from e
     os.close(fd)

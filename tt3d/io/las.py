@@ -1,0 +1,104 @@
+"""ASPRS LAS and LAZ (laspy, with the lazrs backend for LAZ).
+
+Reader: scaled x, y, z become ``Cloud.xyz``; every other dimension, standard or extra bytes
+(intensity, classification, gps_time, red/green/blue, ...), is kept as a field. LAS has no
+invalid points and no organized layout; a file written by tt3d carries both back (below).
+
+Writer: LAS 1.4, point format 7 (RGB), coordinates stored at 0.1 mm (1 um when the cloud
+spans less than 2 km), offsets at the minimum corner. LAS cannot hold NaN, so only valid
+points are written, with an extra dimension ``tt3d_index`` (their flat index in the cloud)
+and a VLR (user id ``tt3d``, record 1) holding the shape and sensor origin as JSON; tt3d's
+reader uses them to rebuild the organized cloud with its invalid points (their fields read
+back as NaN, -1 for signed and 0 for unsigned integers). Scored clouds add
+extra dimensions score, label, nx, ny, nz, tau<c>_x/y/z; colours go in red, green, blue.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from tt3d.cloud import Cloud
+from tt3d.errors import InputError
+
+_STANDARD = {"X", "Y", "Z", "x", "y", "z"}
+_COLOURS = ("red", "green", "blue")
+
+
+def read(path, opts=None) -> Cloud:
+    import logging
+
+    import laspy
+
+    log = logging.getLogger("laspy")
+    level = log.level
+    log.setLevel(logging.CRITICAL)  # laspy logs short reads; we report them as one error
+    try:
+        las = laspy.read(path)
+    except laspy.errors.LaspyException as e:
+        raise InputError(path, f"not a readable LAS/LAZ file: {str(e).splitlines()[0]}") \
+            from None
+    finally:
+        log.setLevel(level)
+    declared = int(las.header.point_count)
+    if len(las.points) != declared:
+        raise InputError(path, f"header says {declared} points, data holds {len(las.points)}")
+    xyz = np.c_[np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)].astype(np.float64)
+    fields = {}
+    for name in las.point_format.dimension_names:
+        if name in _STANDARD:
+            continue
+        fields[name] = np.asarray(las[name])
+    layout = next((v for v in las.vlrs if getattr(v, "user_id", "") == "tt3d"), None)
+    if layout is None or "tt3d_index" not in fields:
+        return Cloud.from_xyz(xyz, fields, None, str(path))
+    info = json.loads(bytes(layout.record_data).decode())
+    shape = tuple(info["shape"])
+    index = fields.pop("tt3d_index").astype(np.int64)
+    n = int(np.prod(shape))
+    full = np.full((n, 3), np.nan)
+    full[index] = xyz
+    out = {}
+    for name, a in fields.items():
+        fill = {"i": -1, "u": 0}.get(a.dtype.kind, np.nan)  # invalid points: unknown values
+        b = np.full(n, fill, a.dtype)
+        b[index] = a
+        out[name] = b.reshape(shape)
+    return Cloud.from_xyz(full.reshape(shape + (3,)), out, info.get("origin"), str(path))
+
+
+def write(path, columns: dict, shape: tuple, origin) -> None:
+    """Write flat (N,) ``columns`` (x y z first) as LAS/LAZ (by the path's suffix)."""
+    import laspy
+
+    xyz = np.c_[columns["x"], columns["y"], columns["z"]].astype(np.float64)
+    valid = np.isfinite(xyz).all(axis=1)
+    pts = xyz[valid]
+    header = laspy.LasHeader(point_format=7, version="1.4")
+    lo = np.floor(pts.min(axis=0)) if len(pts) else np.zeros(3)
+    span = float(np.ptp(pts, axis=0).max()) if len(pts) else 0.0
+    header.offsets = lo
+    header.scales = np.full(3, 1e-6 if span < 2000 else 1e-4)
+    extras = {k: np.asarray(v) for k, v in columns.items()
+              if k not in ("x", "y", "z") + _COLOURS}
+    header.add_extra_dims([laspy.ExtraBytesParams(name="tt3d_index", type=np.uint32)] +
+                          [laspy.ExtraBytesParams(name=_name(k), type=v.dtype)
+                           for k, v in extras.items()])
+    header.vlrs.append(laspy.VLR(user_id="tt3d", record_id=1,
+                                 description="shape and origin (JSON)",
+                                 record_data=json.dumps({"shape": list(shape), "origin": [
+                                     float(v) for v in origin]}).encode()))
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = pts[:, 0], pts[:, 1], pts[:, 2]
+    las.tt3d_index = np.flatnonzero(valid).astype(np.uint32)
+    for k, v in extras.items():
+        setattr(las, _name(k), v[valid])
+    if all(c in columns for c in _COLOURS):
+        for c in _COLOURS:
+            setattr(las, c, np.asarray(columns[c])[valid].astype(np.uint16) * 257)
+    las.write(str(path))
+
+
+def _name(field: str) -> str:
+    return field[:32]
