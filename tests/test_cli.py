@@ -95,7 +95,8 @@ def test_output_format_from_suffix_and_unknown_suffix(frame, tmp_path):
     assert params["radii"] == rec["radii"] == pytest.approx([64 / n**0.5, 4096 / n**0.5])
     assert params["radii_from"] == "scales" and params["scales"] == [6, 12]
     bad = tt3d("score", frame, "-o", tmp_path / "s.txt", "--no-map")
-    assert bad.returncode == 1 and "known: npy, npz, pcd, ply" in bad.stderr
+    assert bad.returncode == 1
+    assert f"unknown format; known: {', '.join(sorted(io.WRITERS))}" in bad.stderr
 
 
 def test_info_json(data_dir):
