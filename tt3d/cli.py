@@ -78,12 +78,16 @@ MAX_RANGE = typer.Option(None, "--max-range", help="ToF: drop pixels beyond this
 FLYING = typer.Option(0.05, "--flying", help="ToF: flying-pixel jump threshold, fraction of "
                       "the range; 0 = off.")
 NO_FLAGS = typer.Option(False, "--no-flags", help="ToF: keep pixels the camera flagged.")
+TOPIC = typer.Option(None, "--topic", help="ROS bags: the topic (or address IN as "
+                     "BAG:TOPIC).")
+INDEX = typer.Option(0, "--index", help="ROS bags: which message of the topic (0 = first).")
 FORMAT = typer.Option(None, "--format", help="Input format, if the suffix does not say it "
                       "(tt3d formats).")
 TRACEBACK = typer.Option(False, "--traceback", help="Show tracebacks.")
 
 
-def _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying, no_flags):
+def _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying, no_flags,
+                  topic=None, index=0):
     from tt3d.io.options import ReadOptions
     from tt3d.tof import ToFCleaning
 
@@ -103,7 +107,9 @@ def _read_options(camera, shape, depth, columns, min_amplitude, max_range, flyin
         if not {"x", "y", "z"} <= set(cols) or len(set(cols)) != len(cols):
             raise ParameterError(f"--columns must name x, y and z once each, got {columns!r}")
     cleaning = ToFCleaning(min_amplitude, not no_flags, max_range, flying).validate()
-    return ReadOptions(camera, hw, depth, cols, cleaning)
+    if index < 0:
+        raise ParameterError(f"--index must be >= 0, got {index}")
+    return ReadOptions(camera, hw, depth, cols, cleaning, topic, index)
 
 
 @contextmanager
@@ -189,6 +195,8 @@ def score(
     max_range: float | None = MAX_RANGE,
     flying: float = FLYING,
     no_flags: bool = NO_FLAGS,
+    topic: str | None = TOPIC,
+    index: int = INDEX,
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON record (to stderr "
                                  "when stdout carries data)."),
@@ -216,7 +224,7 @@ def score(
         if not (np.isfinite(cell) and cell > 0):
             raise ParameterError(f"--cell must be positive metres, got {cell}")
         read = _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying,
-                             no_flags)
+                             no_flags, topic, index)
         piped_in = str(src) == "-"
         out_arg = Path("-") if piped_in and output is None else output
         with _streams(src, out_arg, fmt, out_fmt) as (path, out, to_stdout):
@@ -259,6 +267,8 @@ def info(
     max_range: float | None = MAX_RANGE,
     flying: float = FLYING,
     no_flags: bool = NO_FLAGS,
+    topic: str | None = TOPIC,
+    index: int = INDEX,
     as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
     traceback: bool = TRACEBACK,
 ):
@@ -267,13 +277,18 @@ def info(
 
     def tool():
         read = _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying,
-                             no_flags)
+                             no_flags, topic, index)
         with _streams(src, None, fmt, None) as (path, _, _):
             return describe(path, fmt, read) | {"input": str(src)}
 
     rec = _run(tool, traceback)
     if as_json:
         typer.echo(json.dumps(rec))
+        return
+    if "topics" in rec:
+        typer.echo(f"{rec['input']} (ROS bag): {len(rec['topics'])} topics")
+        for t in rec["topics"]:
+            typer.echo(f"  {t['topic']}  {t['type']}  {t['messages']} messages")
         return
     shape = " x ".join(map(str, rec["shape"]))
     typer.echo(f"{rec['input']} ({rec['format']}): {rec['points']} points, shape {shape}"
@@ -308,6 +323,8 @@ def convert(
     max_range: float | None = MAX_RANGE,
     flying: float = FLYING,
     no_flags: bool = NO_FLAGS,
+    topic: str | None = TOPIC,
+    index: int = INDEX,
     force: bool = typer.Option(False, "--force", help="Overwrite OUT."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
     traceback: bool = TRACEBACK,
@@ -317,7 +334,7 @@ def convert(
 
     def tool():
         read = _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying,
-                             no_flags)
+                             no_flags, topic, index)
         with _streams(src, dst, fmt, out_fmt) as (path, out, to_stdout):
             rec = convert_file(path, out, fmt, out_fmt or (fmt if to_stdout else None), force,
                                read)

@@ -27,8 +27,12 @@ class MapOptions:
 def default_outputs(src: Path, output: Path | None, map_png: Path | None, want_map: bool):
     """Output paths: given ones, else ``<stem>.tt3d.ply`` and ``<stem>.tt3d.map.png``
     beside the input."""
-    src = Path(src)
+    from tt3d.io.rosbag import split_address
+
+    src, topic = split_address(str(src))
     stem = src.name[: -len(src.suffix)] if src.suffix else src.name
+    if topic:  # BAG:TOPIC -> BAG-stem_topic
+        stem = f"{stem}_{topic.strip('/').replace('/', '_')}"
     out = Path(output) if output is not None else src.with_name(f"{stem}.tt3d.ply")
     png = None
     if want_map:
@@ -94,7 +98,13 @@ def score_file(src: Path, out: Path, png: Path | None, params: ScoreParams,
 
 
 def describe(src: Path, fmt: str | None = None, read: ReadOptions | None = None) -> dict:
-    """``tt3d info``: what a file holds."""
+    """``tt3d info``: what a file holds (for a ROS bag without a topic: its topics)."""
+    from tt3d.io import rosbag
+
+    bag, topic = rosbag.split_address(str(src))
+    if topic is None and (read is None or read.topic is None) and \
+            io.format_of(bag, io.READERS, fmt) == "rosbag":
+        return {"input": str(src), "format": "rosbag", "topics": rosbag.topics(bag)}
     cloud = io.load(src, fmt, read)
     valid = cloud.valid
     pts = cloud.xyz[valid]

@@ -9,6 +9,7 @@ and the parametrized tests all come from this table.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import NamedTuple
 
@@ -16,7 +17,7 @@ import numpy as np
 
 from tt3d.cloud import Cloud
 from tt3d.errors import InputError, OutputError
-from tt3d.io import depth, kitti, las, npy, pcd, ply, text
+from tt3d.io import depth, kitti, las, npy, pcd, ply, rosbag, text
 from tt3d.io.atomic import atomic_path
 from tt3d.io.columns import cloud_columns, scored_columns
 from tt3d.io.options import ReadOptions
@@ -54,6 +55,8 @@ FORMATS = {f.name: f for f in (
            npy.read_npz, npy.write_npz, npy.write_cloud_npz),
     Format("las", (".las", ".laz"), "ASPRS LAS 1.4 / LAZ; extra dimensions kept",
            las.read, _table_writer(las), _cloud_writer(las)),
+    Format("rosbag", (".bag",), "ROS 1 .bag or ROS 2 bag folder: PointCloud2, depth Image",
+           rosbag.read),
     Format("bin", (".bin",), "KITTI-style float32 rows (x y z intensity; --columns)",
            kitti.read),
     Format("xyz", (".xyz", ".txt", ".csv", ".asc"), "text: one point per line, header or "
@@ -71,7 +74,10 @@ _BY_SUFFIX = {s: f.name for f in FORMATS.values() for s in f.suffixes}
 
 
 def format_of(path, registry: dict, override: str | None = None) -> str:
-    """The format name for ``path``: ``override`` if given, else from its suffix."""
+    """The format name for ``path``: ``override`` if given, else from its suffix (a ROS 2
+    bag folder is ``rosbag``)."""
+    if override is None and registry is READERS and rosbag.is_bag(Path(path)):
+        return "rosbag"
     fmt = override or _BY_SUFFIX.get(Path(path).suffix.lower(), Path(path).suffix.lower())
     if fmt not in registry:
         known = ", ".join(sorted(registry))
@@ -83,12 +89,16 @@ def format_of(path, registry: dict, override: str | None = None) -> str:
 
 
 def load(path, fmt: str | None = None, opts: ReadOptions | None = None) -> Cloud:
-    """Read a cloud; any failure is an InputError naming the file and the problem."""
-    fmt = format_of(path, READERS, fmt)
-    p = Path(path)
-    if p.is_dir():
-        raise InputError(path, "is a directory, not a point-cloud file")
+    """Read a cloud; any failure is an InputError naming the file and the problem.
+
+    ``path`` may address a bag topic as ``BAG:TOPIC``."""
     opts = opts or ReadOptions()
+    p, topic = rosbag.split_address(str(path))
+    if topic is not None:
+        opts = replace(opts, topic=topic)
+    fmt = format_of(p, READERS, fmt)
+    if p.is_dir() and fmt != "rosbag":
+        raise InputError(path, "is a directory, not a point-cloud file")
     try:
         cloud = READERS[fmt](p, opts)
     except InputError:

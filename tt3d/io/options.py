@@ -13,6 +13,8 @@ class ReadOptions:
     """camera : a preset name or camera file (depth images and ToF frames).
     shape : (H, W) of raw binary frames. depth : 'radial' or 'z', overriding the camera's.
     columns : column names of text and .bin files (x, y, z must be among them).
+    topic, index : ROS bags: the topic (None = the first point-cloud or depth topic) and
+        which of its messages (0 = the first).
     """
 
     camera: str | None = None
@@ -20,3 +22,5 @@ class ReadOptions:
     depth: str | None = None
     columns: tuple[str, ...] | None = None
     cleaning: ToFCleaning = field(default_factory=ToFCleaning)
+    topic: str | None = None
+    index: int = 0
