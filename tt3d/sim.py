@@ -33,12 +33,28 @@ class Camera:
     pitch_deg: float = 18.0
     noise_floor: float = 0.005  # range noise, 1 sigma: floor (m) + fraction of the range
     noise_rel: float = 0.002
+    # ToF artefacts (simulate(..., artefacts=True)): sub-rays per pixel side, amplitude at
+    # 1 m for a white surface seen square-on, the amplitude below which a pixel drops out,
+    # and the unambiguous range (20 MHz modulation: 7.5 m; farther surfaces wrap around)
+    supersample: int = 3
+    amplitude_1m: float = 2000.0
+    min_amplitude: float = 15.0
+    unambiguous_range: float = 7.5
 
-    def rays(self) -> np.ndarray:
-        """Unit ray directions, camera frame, (H, W, 3)."""
+    def model(self):
+        """This camera as a ``tt3d.camera.CameraModel`` (radial distance, no distortion)."""
+        from tt3d.camera import CameraModel
+
         f = (self.width / 2) / np.tan(np.radians(self.fov_deg) / 2)
-        u = np.arange(self.width) + 0.5 - self.width / 2
-        v = np.arange(self.height) + 0.5 - self.height / 2
+        return CameraModel(self.width, self.height, f, f, self.width / 2 - 0.5,
+                           self.height / 2 - 0.5, (), "radial", 0.001, None, "simulated",
+                           "tt3d.sim")
+
+    def rays(self, du: float = 0.0, dv: float = 0.0) -> np.ndarray:
+        """Unit ray directions, camera frame, (H, W, 3), through pixel centres + (du, dv)."""
+        f = (self.width / 2) / np.tan(np.radians(self.fov_deg) / 2)
+        u = np.arange(self.width) + 0.5 + du - self.width / 2
+        v = np.arange(self.height) + 0.5 + dv - self.height / 2
         d = np.stack(np.broadcast_arrays(u[None, :] / f, v[:, None] / f, 1.0), axis=-1)
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
@@ -65,16 +81,25 @@ class Scene:
                                   (5.5, -0.3, 0.2), (2.8, -1.8, 0.15)))
 
 
+ALBEDO = {GROUND: 0.5, CONTAINER: 0.8, ROCK: 0.3}
+
+
 @dataclass(frozen=True)
 class Frame:
     """xyz : (H, W, 3) camera frame, metres, NaN where invalid. distance : (H, W) radial
-    range, NaN where invalid. label : (H, W) int8, GROUND / CONTAINER / ROCK / INVALID."""
+    range as measured, NaN where invalid. label : (H, W) int8, GROUND / CONTAINER / ROCK /
+    INVALID (by the majority of a pixel's sub-rays). With artefacts: amplitude (H, W),
+    true_distance (H, W, the noise-free range of the label's surface), mixed (H, W) bool (the
+    pixel's sub-rays hit surfaces more than 10 cm apart, or some missed)."""
 
     xyz: np.ndarray
     distance: np.ndarray
     label: np.ndarray
     camera: Camera
     scene: Scene
+    amplitude: np.ndarray | None = None
+    true_distance: np.ndarray | None = None
+    mixed: np.ndarray | None = None
 
 
 def _ground_mesh(scene: Scene, rng, extent=(-0.5, 10.0, -6.0, 6.0), step=0.04):
@@ -118,17 +143,34 @@ def _rock_mesh(x, y, r):
     return o3d.t.geometry.TriangleMesh.from_legacy(rock)
 
 
-def simulate(scene: Scene = Scene(), camera: Camera = Camera(), seed: int = 0,
-             noise: bool = True) -> Frame:
-    """Ray-cast one frame of ``scene`` seen by ``camera``; deterministic for a ``seed``."""
+def _scene(scene: Scene, rng):
     import open3d as o3d
 
-    rng = np.random.default_rng(seed)
     rc = o3d.t.geometry.RaycastingScene()
     ids = {rc.add_triangles(_ground_mesh(scene, rng)): GROUND,
            rc.add_triangles(_container_mesh(scene)): CONTAINER}
     for x, y, r in scene.rocks:
         ids[rc.add_triangles(_rock_mesh(x, y, r))] = ROCK
+    return rc, ids
+
+
+def simulate(scene: Scene = Scene(), camera: Camera = Camera(), seed: int = 0,
+             noise: bool = True, artefacts: bool = False) -> Frame:
+    """Ray-cast one frame of ``scene`` seen by ``camera``; deterministic for a ``seed``.
+
+    ``artefacts=True`` simulates the time-of-flight effects the paper blamed for false
+    obstacles: each pixel integrates ``supersample``^2 sub-rays, so pixels on a depth step
+    mix both surfaces (amplitude-weighted range: flying pixels in the obstacle's shadow);
+    amplitude falls with albedo x cos(incidence) / range^2 and the range noise grows as
+    1 / sqrt(amplitude); pixels below ``min_amplitude`` drop out; ranges beyond the
+    unambiguous range wrap around (phase ambiguity), weak but present.
+    """
+    if artefacts:
+        return _simulate_tof(scene, camera, seed, noise)
+    import open3d as o3d
+
+    rng = np.random.default_rng(seed)
+    rc, ids = _scene(scene, rng)
     rot, t = camera.camera_to_world()
     dirs_cam = camera.rays()
     dirs = dirs_cam @ rot.T
@@ -148,3 +190,64 @@ def simulate(scene: Scene = Scene(), camera: Camera = Camera(), seed: int = 0,
     dist = np.where(ok, dist, np.nan)
     xyz = dirs_cam * dist[..., None]
     return Frame(xyz, dist, label, camera, scene)
+
+
+def _simulate_tof(scene: Scene, camera: Camera, seed: int, noise: bool) -> Frame:
+    import open3d as o3d
+
+    rng = np.random.default_rng(seed)
+    rc, ids = _scene(scene, rng)
+    rot, t = camera.camera_to_world()
+    ss = camera.supersample
+    offsets = (np.arange(ss) + 0.5) / ss - 0.5
+    subs = [(du, dv) for dv in offsets for du in offsets]
+    h, w = camera.height, camera.width
+    dist = np.full((len(subs), h, w), np.inf)
+    amp = np.zeros((len(subs), h, w))
+    lab = np.full((len(subs), h, w), INVALID, np.int8)
+    albedo = np.zeros(max(ids) + 2)
+    for g, k in ids.items():
+        albedo[g] = ALBEDO[k]
+    for s, (du, dv) in enumerate(subs):
+        dirs = camera.rays(du, dv) @ rot.T
+        rays = np.concatenate([np.broadcast_to(t, dirs.shape), dirs], -1).astype(np.float32)
+        hit = rc.cast_rays(o3d.core.Tensor(rays))
+        d = hit["t_hit"].numpy().astype(np.float64)
+        gid = hit["geometry_ids"].numpy().astype(np.int64)
+        ok = np.isfinite(d)
+        normal = hit["primitive_normals"].numpy().astype(np.float64)
+        cos = np.abs(np.einsum("hwk,hwk->hw", normal, dirs))
+        gid = np.where(ok, gid, len(albedo) - 1)
+        dist[s] = d
+        amp[s] = np.where(ok, camera.amplitude_1m * albedo[gid] * cos / np.maximum(d, 1e-6)
+                          ** 2, 0.0)
+        for g, k in ids.items():
+            lab[s][gid == g] = k
+    total = amp.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        measured = np.where(np.isfinite(dist), dist, 0.0)
+        mix = (amp * measured).sum(axis=0) / total  # amplitude-weighted range (phase mixing)
+    pixel_amp = total / len(subs)
+    hits = np.isfinite(dist)
+    span = np.where(hits, dist, np.nan)
+    none = ~hits.any(axis=0)
+    span[:, none] = 0.0  # pixels with no hit at all: keep nan-reductions quiet
+    spread = np.nanmax(span, axis=0) - np.nanmin(span, axis=0)
+    mixed = (hits.any(axis=0) & ~hits.all(axis=0)) | (spread > 0.1)
+    counts = np.stack([(lab == k).sum(axis=0) for k in (GROUND, CONTAINER, ROCK)])
+    label = np.where(hits.any(axis=0), np.array([GROUND, CONTAINER, ROCK])[counts.argmax(0)],
+                     INVALID).astype(np.int8)
+    true = np.where(none, np.nan, np.nanmedian(span, axis=0))
+    d = mix.copy()
+    if noise:
+        nominal = camera.amplitude_1m * ALBEDO[GROUND] / 4.0  # ground at 2 m, square-on
+        with np.errstate(divide="ignore", invalid="ignore"):
+            gain = np.clip(np.sqrt(nominal / pixel_amp), 0.5, 30.0)
+        sigma = (camera.noise_floor + camera.noise_rel * np.nan_to_num(d)) * gain
+        d = d + rng.standard_normal(d.shape) * np.nan_to_num(sigma)
+    d = np.where(d > camera.unambiguous_range, d % camera.unambiguous_range, d)  # wraps
+    ok = (pixel_amp >= camera.min_amplitude) & np.isfinite(d) & (d >= camera.min_range)
+    label[~ok] = INVALID
+    d = np.where(ok, d, np.nan)
+    xyz = camera.rays() * d[..., None]
+    return Frame(xyz, d, label, camera, scene, np.where(ok, pixel_amp, 0.0), true, mixed)
