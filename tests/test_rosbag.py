@@ -72,6 +72,18 @@ def test_info_lists_topics_and_score_works(bag, tmp_path):
         assert z["score"].shape == (4, 5)
 
 
+def test_score_bag_topic_default_output_name(tmp_path):
+    a, _ = _frames()
+    bag = write_bag(tmp_path / "run.bag", 1, [("/lidar/points", cloud_msg(a))])
+    run = subprocess.run([sys.executable, "-m", "tt3d", "score", f"{bag}:/lidar/points",
+                          "--radii", "1,10", "--no-map", "--json"], capture_output=True,
+                         text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    rec = json.loads(run.stdout)
+    assert rec["format"] == "rosbag" and rec["outputs"] == [str(tmp_path /
+                                                               "run_lidar_points.tt3d.ply")]
+
+
 def test_not_a_bag(tmp_path):
     (tmp_path / "junk.bag").write_bytes(b"nothing here")
     with pytest.raises(InputError, match="not a readable ROS bag"):

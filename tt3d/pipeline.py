@@ -83,7 +83,7 @@ def score_file(src: Path, out: Path, png: Path | None, params: ScoreParams,
                     "up": topdown.frame.up.tolist(), "up_from": topdown.frame.method}
     io_stages = ("load", "write")
     return {
-        "input": str(src), "format": fmt or io.format_of(src, io.READERS),
+        "input": str(src), "format": io.input_format(src, fmt),
         "points": cloud.size, "shape": list(cloud.shape),
         "valid_points": int(result.valid.sum()),
         "scored_points": int((result.label >= 0).sum()),
@@ -110,7 +110,7 @@ def describe(src: Path, fmt: str | None = None, read: ReadOptions | None = None)
     pts = cloud.xyz[valid]
     bounds = [pts.min(axis=0).tolist(), pts.max(axis=0).tolist()] if len(pts) else None
     return {
-        "input": str(src), "format": fmt or io.format_of(src, io.READERS),
+        "input": str(src), "format": io.input_format(src, fmt),
         "points": cloud.size, "shape": list(cloud.shape), "organized": cloud.organized,
         "valid": int(valid.sum()), "invalid": int(cloud.size - valid.sum()),
         "fields": ["x", "y", "z"] + list(cloud.fields),

@@ -88,6 +88,11 @@ def format_of(path, registry: dict, override: str | None = None) -> str:
     return fmt
 
 
+def input_format(path, fmt: str | None = None) -> str:
+    """The reader's format name for an input path or ``BAG:TOPIC`` address."""
+    return format_of(rosbag.split_address(str(path))[0], READERS, fmt)
+
+
 def load(path, fmt: str | None = None, opts: ReadOptions | None = None) -> Cloud:
     """Read a cloud; any failure is an InputError naming the file and the problem.
 
@@ -139,4 +144,4 @@ def save_cloud(path, cloud: Cloud, fmt: str | None = None, force: bool = False) 
 
 
 __all__ = ["FORMATS", "READERS", "WRITERS", "CLOUD_WRITERS", "ReadOptions", "load", "save",
-           "save_cloud", "format_of"]
+           "save_cloud", "format_of", "input_format"]
