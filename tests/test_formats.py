@@ -224,3 +224,17 @@ def test_laz_is_compressed_and_broken_las_is_refused(tmp_path, data_dir):
     (tmp_path / "junk.las").write_bytes(b"not a las file at all" * 20)
     with pytest.raises(InputError, match="not a readable LAS/LAZ file"):
         io.load(tmp_path / "junk.las")
+
+
+def test_npz_named_columns_and_a_colour_png(tmp_path, data_dir):
+    rng = np.random.default_rng(3)
+    cols = {k: rng.normal(size=7) for k in ("x", "y", "z", "intensity")}
+    np.savez(tmp_path / "c.npz", **cols)
+    c = io.load(tmp_path / "c.npz")
+    np.testing.assert_array_equal(c.xyz[:, 1], cols["y"])
+    assert set(c.fields) == {"intensity"}
+    from PIL import Image
+
+    Image.fromarray(np.zeros((6, 8, 3), np.uint8)).save(tmp_path / "colour.png")
+    with pytest.raises(InputError, match="not a depth image: mode RGB"):
+        io.load(tmp_path / "colour.png", opts=_opts(data_dir))

@@ -4,8 +4,9 @@ NPY: an (N, 3) or (H, W, 3) array of x, y, z in metres (extra trailing columns k
 ``c3``, ``c4``, ...); a structured array with fields x, y, z (others kept); or an (H, W)
 depth image (float metres, integer camera units; needs a camera, see ``tt3d.io.depth``).
 NPZ: an ``xyz`` array plus per-point arrays of the same leading shape (tt3d's own scored
-output reads back this way); or a structured ``cloud`` array with x, y, z fields; or a ToF
-frame: ``distance`` (H, W) metres with optional ``amplitude`` and ``flags``.
+output reads back this way); or named columns ``x``, ``y``, ``z`` (and any others of the
+same shape); or a structured ``cloud`` array with x, y, z fields; or a ToF frame:
+``distance`` (H, W) metres with optional ``amplitude`` and ``flags``.
 """
 
 from __future__ import annotations
@@ -56,8 +57,15 @@ def read_npz(path, opts) -> Cloud:
                   {"x", "y", "z"} <= set(a.dtype.names)]
     if structured:
         return _from_structured(path, arrays[structured[0]])
-    raise InputError(path, f"NPZ has no 'xyz', 'distance' or structured x/y/z array; arrays "
-                           f"are {', '.join(arrays) or 'none'}")
+    if {"x", "y", "z"} <= set(arrays):  # named columns: x, y, z and more, one array each
+        shape = arrays["x"].shape
+        if any(arrays[a].shape != shape for a in "yz"):
+            raise InputError(path, "NPZ columns x, y, z differ in shape")
+        xyz = np.stack([arrays[a].astype(np.float64) for a in "xyz"], axis=-1)
+        return _cloud_from_array(path, xyz, {k: v for k, v in arrays.items()
+                                             if k not in ("x", "y", "z")}, None)
+    raise InputError(path, f"NPZ has no 'xyz', x/y/z columns, 'distance' or structured x/y/z "
+                           f"array; arrays are {', '.join(arrays) or 'none'}")
 
 
 def _from_structured(path, arr) -> Cloud:
