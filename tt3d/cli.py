@@ -350,6 +350,65 @@ def convert(
 
 
 @app.command()
+def simulate(
+    spec: Path = typer.Argument(..., metavar="SCENE", help="Scene file (YAML), e.g. "
+                                "data/scenes/container_rocks.yaml."),
+    outdir: Path = typer.Option(Path("."), "-o", "--out", help="Folder for the outputs."),
+    seed: int | None = typer.Option(None, "--seed", help="Overrides the scene's seed."),
+    force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
+    traceback: bool = TRACEBACK,
+):
+    """Simulate a ToF frame with ground truth: NAME.npz (distance, amplitude, label),
+    NAME.camera.yaml, NAME.pcd (cloud + label), NAME.scene.yaml."""
+    from tt3d.pipeline import simulate_to
+
+    rec = _run(lambda: simulate_to(spec, outdir, seed, force), traceback)
+    if as_json:
+        typer.echo(json.dumps(rec))
+        return
+    typer.echo(f"{rec['name']} (seed {rec['seed']}): {rec['shape'][0]} x {rec['shape'][1]}, "
+               + ", ".join(f"{k} {v}" for k, v in rec["labels"].items()))
+    for p in rec["outputs"]:
+        typer.echo(f"  wrote {p}")
+
+
+@app.command("eval")
+def evaluate_cmd(
+    scored: Path = typer.Argument(..., metavar="SCORED", help="A scored cloud (tt3d score "
+                                  "output)."),
+    labels: Path = typer.Argument(..., metavar="LABELS", help="Truth: tt3d simulate's NPZ "
+                                  "or any cloud with a label field."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
+    traceback: bool = TRACEBACK,
+):
+    """Precision, recall, F1, IoU, ROC AUC of the obstacle class, by range, and the
+    false-obstacle rates at shadow edges and beyond 6 m."""
+    from tt3d.pipeline import evaluate_files
+
+    rec = _run(lambda: evaluate_files(scored, labels), traceback)
+    if as_json:
+        typer.echo(json.dumps(rec))
+        return
+
+    def f(x):
+        return "n/a" if x is None else f"{x:.3f}"
+
+    typer.echo(f"{rec['scored']} against {rec['labels']}: {rec['points']} points, "
+               f"{rec['obstacles']} obstacles")
+    typer.echo(f"  precision {f(rec['precision'])}  recall {f(rec['recall'])}  F1 "
+               f"{f(rec['f1'])}  IoU {f(rec['iou'])}  ROC AUC {f(rec['roc_auc'])}")
+    for name, m in rec["by_range"].items():
+        typer.echo(f"  {name:>9}: {m['points']:6d} points  F1 {f(m['f1'])}  precision "
+                   f"{f(m['precision'])}  recall {f(m['recall'])}")
+    for key in ("false_obstacles_shadow_edges", "false_obstacles_beyond_6m"):
+        if key in rec:
+            r = rec[key]
+            typer.echo(f"  {key.replace('_', ' ')}: {f(r['rate'])} of {r['points']} ground "
+                       "points")
+
+
+@app.command()
 def formats(as_json: bool = typer.Option(False, "--json", help="JSON to stdout.")):
     """The formats tt3d reads and writes."""
     from tt3d import io

@@ -132,3 +132,92 @@ def convert_file(src: Path, dst: Path, fmt: str | None = None, out_fmt: str | No
 
 def _num(x: float):
     return None if x is None or not np.isfinite(x) else float(x)
+
+
+def simulate_to(spec_path: Path, outdir: Path, seed: int | None = None,
+                force: bool = False) -> dict:
+    """``tt3d simulate``: a scene file -> a ToF frame (NPZ + camera file), the organized
+    cloud with labels (PCD) and the scene as used (YAML), in ``outdir``."""
+    import dataclasses
+
+    import yaml
+
+    from tt3d import sim
+    from tt3d.io import pcd
+
+    spec = sim.load_spec(spec_path)
+    if seed is not None:
+        spec = dataclasses.replace(spec, seed=seed)
+    outdir = Path(outdir)
+    if not outdir.is_dir():
+        raise OutputError(outdir, "folder does not exist")
+    base = outdir / spec.name
+    paths = {k: base.with_name(f"{spec.name}{ext}") for k, ext in (
+        ("frame", ".npz"), ("camera", ".camera.yaml"), ("cloud", ".pcd"),
+        ("scene", ".scene.yaml"))}
+    for p in paths.values():
+        check_writable(p, force)
+    f = sim.simulate(spec.scene, spec.camera, spec.seed, spec.noise, spec.artefacts)
+    cam = spec.camera.model()
+    from tt3d.io.atomic import atomic_path
+
+    with atomic_path(paths["frame"], force) as tmp, open(tmp, "wb") as fh:
+        arrays = {"distance": np.nan_to_num(f.distance), "label": f.label}
+        if f.amplitude is not None:
+            arrays |= {"amplitude": f.amplitude, "true_distance": f.true_distance,
+                       "mixed": f.mixed}
+        np.savez_compressed(fh, **arrays)
+    with atomic_path(paths["camera"], force) as tmp:
+        keys = ("width", "height", "fx", "fy", "cx", "cy", "depth")
+        tmp.write_text("".join(f"{k}: {getattr(cam, k)}\n" for k in keys) +
+                       f"max_range: {spec.camera.max_range}\n")
+    n = f.label.size
+    xyz = f.xyz.reshape(n, 3).astype(np.float32)
+    with atomic_path(paths["cloud"], force) as tmp:
+        pcd.write(tmp, {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2],
+                        "label": f.label.reshape(n)}, f.label.shape, (0.0, 0.0, 0.0))
+    with atomic_path(paths["scene"], force) as tmp:
+        used = yaml.safe_load(Path(spec_path).read_text()) | {"seed": spec.seed}
+        tmp.write_text(yaml.safe_dump(used, sort_keys=False))
+    counts = {sim.LABEL_NAMES.get(int(k), "invalid"): int((f.label == k).sum())
+              for k in np.unique(f.label)}
+    return {"scene": str(spec_path), "name": spec.name, "seed": spec.seed,
+            "artefacts": spec.artefacts, "shape": list(f.label.shape), "labels": counts,
+            "outputs": [str(p) for p in paths.values()]}
+
+
+def evaluate_files(scored: Path, labels: Path) -> dict:
+    """``tt3d eval``: a scored cloud against a truth file (tt3d simulate's NPZ or any cloud
+    with a ``label`` field)."""
+    from tt3d.errors import InputError
+    from tt3d.evaluate import evaluate
+
+    s = io.load(scored)
+    if "score" not in s.fields or "label" not in s.fields:
+        raise InputError(scored, "not a scored cloud: no score and label fields")
+    truth, distance = _truth(labels)
+    score = np.asarray(s.fields["score"], np.float64)
+    if truth.shape != score.shape:
+        raise InputError(labels, f"truth has shape {truth.shape}, the scored cloud "
+                                 f"{score.shape}")
+    if distance is None:
+        distance = np.linalg.norm(s.xyz - s.origin, axis=-1)
+    rec = evaluate(score, np.asarray(s.fields["label"]), truth, distance)
+    return {"scored": str(scored), "labels": str(labels)} | rec
+
+
+def _truth(path: Path):
+    from tt3d.errors import InputError
+
+    if Path(path).suffix == ".npz":
+        with np.load(path, allow_pickle=False) as z:
+            if "label" in z.files and "xyz" not in z.files:
+                key = "true_distance" if "true_distance" in z.files else "distance"
+                dist = z[key] if key in z.files else None
+                dist = None if dist is None else np.where(dist > 0, dist, np.nan)
+                return z["label"].astype(np.int64), dist
+    c = io.load(path)
+    if "label" not in c.fields:
+        raise InputError(path, "no label field to evaluate against")
+    return np.asarray(c.fields["label"]).astype(np.int64), np.linalg.norm(
+        c.xyz - c.origin, axis=-1)

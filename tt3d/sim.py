@@ -12,11 +12,13 @@ World: X forward, Y left, Z up, ground near Z = 0.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-GROUND, CONTAINER, ROCK = 0, 1, 2
-LABEL_NAMES = {GROUND: "ground", CONTAINER: "container", ROCK: "rock"}
+GROUND, CONTAINER, ROCK, DITCH, STEP, POLE = 0, 1, 2, 3, 4, 5
+LABEL_NAMES = {GROUND: "ground", CONTAINER: "box", ROCK: "rock", DITCH: "ditch",
+               STEP: "step", POLE: "pole"}
 INVALID = -1
 
 
@@ -70,18 +72,26 @@ class Camera:
 
 @dataclass(frozen=True)
 class Scene:
-    """Ground undulation and roughness (m), container and rocks (world frame, metres)."""
+    """World frame, metres. Ground: undulation and roughness (1 sigma), a slope rising
+    ahead; a container (``container_size`` None: none) and more ``boxes`` (cx, cy, w, d, h,
+    yaw_deg); ``rocks`` (x, y, radius); a ``ditch`` across the view (x_from, x_to, depth);
+    a ``step`` (x, height: the ground is higher beyond x); ``poles`` (x, y, radius, height)."""
 
     undulation: float = 0.05
     roughness: float = 0.01
     container_center: tuple = (4.6, 1.2)
-    container_size: tuple = (1.6, 1.5, 2.4)
+    container_size: tuple | None = (1.6, 1.5, 2.4)
     container_yaw_deg: float = 20.0
     rocks: tuple = field(default=((2.2, -0.6, 0.18), (3.0, 0.9, 0.12), (3.6, -1.4, 0.25),
                                   (5.5, -0.3, 0.2), (2.8, -1.8, 0.15)))
+    boxes: tuple = ()
+    slope_deg: float = 0.0
+    ditch: tuple | None = None
+    step: tuple | None = None
+    poles: tuple = ()
 
 
-ALBEDO = {GROUND: 0.5, CONTAINER: 0.8, ROCK: 0.3}
+ALBEDO = {GROUND: 0.5, CONTAINER: 0.8, ROCK: 0.3, DITCH: 0.5, STEP: 0.5, POLE: 0.6}
 
 
 @dataclass(frozen=True)
@@ -110,6 +120,13 @@ def _ground_mesh(scene: Scene, rng, extent=(-0.5, 10.0, -6.0, 6.0), step=0.04):
     gx, gy = np.meshgrid(x, y, indexing="ij")
     z = scene.undulation * np.sin(0.9 * gx + 0.3) * np.cos(0.6 * gy)
     z += scene.roughness * rng.standard_normal(gx.shape)
+    z += np.tan(np.radians(scene.slope_deg)) * gx
+    if scene.ditch is not None:
+        x0, x1, depth = scene.ditch
+        z -= np.where((gx > x0) & (gx < x1), depth, 0.0)
+    if scene.step is not None:
+        xs, height = scene.step
+        z += np.where(gx > xs, height, 0.0)
     verts = np.stack([gx, gy, z], axis=-1).reshape(-1, 3)
     nx, ny = gx.shape
     idx = np.arange(nx * ny).reshape(nx, ny)
@@ -120,26 +137,44 @@ def _ground_mesh(scene: Scene, rng, extent=(-0.5, 10.0, -6.0, 6.0), step=0.04):
                                        o3d.core.Tensor(tris.astype(np.int32)))
 
 
-def _container_mesh(scene: Scene):
+def _base(scene: Scene, x: float) -> float:
+    """The ground's deterministic height at forward position x: slope, ditch and step."""
+    z = np.tan(np.radians(scene.slope_deg)) * x
+    if scene.ditch is not None and scene.ditch[0] < x < scene.ditch[1]:
+        z -= scene.ditch[2]
+    if scene.step is not None and x > scene.step[0]:
+        z += scene.step[1]
+    return float(z)
+
+
+def _box_mesh(cx, cy, w, d, h, yaw_deg, z0=0.0):
     import open3d as o3d
 
-    w, d, h = scene.container_size
     box = o3d.geometry.TriangleMesh.create_box(w, d, h)
     box.translate((-w / 2, -d / 2, -0.1))
-    yaw = np.radians(scene.container_yaw_deg)
+    yaw = np.radians(yaw_deg)
     rot = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
     box.rotate(rot, center=(0, 0, 0))
-    box.translate((*scene.container_center, 0.0))
+    box.translate((cx, cy, z0))
     return o3d.t.geometry.TriangleMesh.from_legacy(box)
 
 
-def _rock_mesh(x, y, r):
+def _pole_mesh(x, y, radius, height, z0=0.0):
+    import open3d as o3d
+
+    pole = o3d.geometry.TriangleMesh.create_cylinder(radius=radius, height=height + 0.2,
+                                                     resolution=24)
+    pole.translate((x, y, z0 + height / 2 - 0.1))
+    return o3d.t.geometry.TriangleMesh.from_legacy(pole)
+
+
+def _rock_mesh(x, y, r, z0=0.0):
     import open3d as o3d
 
     rock = o3d.geometry.TriangleMesh.create_sphere(radius=r, resolution=20)
     rock.scale(1.0, center=(0, 0, 0))
     verts = np.asarray(rock.vertices) * np.array([1.3, 1.0, 0.8])
-    rock.vertices = o3d.utility.Vector3dVector(verts + [x, y, 0.2 * r])
+    rock.vertices = o3d.utility.Vector3dVector(verts + [x, y, z0 + 0.2 * r])
     return o3d.t.geometry.TriangleMesh.from_legacy(rock)
 
 
@@ -147,11 +182,31 @@ def _scene(scene: Scene, rng):
     import open3d as o3d
 
     rc = o3d.t.geometry.RaycastingScene()
-    ids = {rc.add_triangles(_ground_mesh(scene, rng)): GROUND,
-           rc.add_triangles(_container_mesh(scene)): CONTAINER}
+    ids = {rc.add_triangles(_ground_mesh(scene, rng)): GROUND}
+    boxes = list(scene.boxes)
+    if scene.container_size is not None:
+        boxes.insert(0, (*scene.container_center, *scene.container_size,
+                         scene.container_yaw_deg))
+    for b in boxes:
+        ids[rc.add_triangles(_box_mesh(*b, z0=_base(scene, b[0])))] = CONTAINER
     for x, y, r in scene.rocks:
-        ids[rc.add_triangles(_rock_mesh(x, y, r))] = ROCK
+        ids[rc.add_triangles(_rock_mesh(x, y, r, _base(scene, x)))] = ROCK
+    for p in scene.poles:
+        ids[rc.add_triangles(_pole_mesh(*p, z0=_base(scene, p[0])))] = POLE
     return rc, ids
+
+
+def _ground_labels(scene: Scene, label, hit_world):
+    """Relabel ground hits in the ditch (walls and rim) and on the step's face."""
+    x = hit_world[..., 0]
+    ground = label == GROUND
+    if scene.ditch is not None:
+        x0, x1, _ = scene.ditch
+        label[ground & (x > x0 - 0.05) & (x < x1 + 0.05)] = DITCH
+    if scene.step is not None:
+        xs, _ = scene.step
+        label[ground & (np.abs(x - xs) < 0.05)] = STEP
+    return label
 
 
 def simulate(scene: Scene = Scene(), camera: Camera = Camera(), seed: int = 0,
@@ -181,6 +236,7 @@ def simulate(scene: Scene = Scene(), camera: Camera = Camera(), seed: int = 0,
     label = np.full(dist.shape, INVALID, np.int8)
     for g, lab in ids.items():
         label[gid == g] = lab
+    label = _ground_labels(scene, label, t + dirs * np.nan_to_num(dist)[..., None])
     hit_any = np.isfinite(dist)
     if noise:
         sigma = camera.noise_floor + camera.noise_rel * np.where(hit_any, dist, 0.0)
@@ -208,6 +264,7 @@ def _simulate_tof(scene: Scene, camera: Camera, seed: int, noise: bool) -> Frame
     albedo = np.zeros(max(ids) + 2)
     for g, k in ids.items():
         albedo[g] = ALBEDO[k]
+    albedo[-1] = 0.0
     for s, (du, dv) in enumerate(subs):
         dirs = camera.rays(du, dv) @ rot.T
         rays = np.concatenate([np.broadcast_to(t, dirs.shape), dirs], -1).astype(np.float32)
@@ -223,6 +280,7 @@ def _simulate_tof(scene: Scene, camera: Camera, seed: int, noise: bool) -> Frame
                           ** 2, 0.0)
         for g, k in ids.items():
             lab[s][gid == g] = k
+        lab[s] = _ground_labels(scene, lab[s], t + dirs * np.where(ok, d, 0.0)[..., None])
     total = amp.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
         measured = np.where(np.isfinite(dist), dist, 0.0)
@@ -234,9 +292,9 @@ def _simulate_tof(scene: Scene, camera: Camera, seed: int, noise: bool) -> Frame
     span[:, none] = 0.0  # pixels with no hit at all: keep nan-reductions quiet
     spread = np.nanmax(span, axis=0) - np.nanmin(span, axis=0)
     mixed = (hits.any(axis=0) & ~hits.all(axis=0)) | (spread > 0.1)
-    counts = np.stack([(lab == k).sum(axis=0) for k in (GROUND, CONTAINER, ROCK)])
-    label = np.where(hits.any(axis=0), np.array([GROUND, CONTAINER, ROCK])[counts.argmax(0)],
-                     INVALID).astype(np.int8)
+    kinds = np.array(sorted(LABEL_NAMES))
+    counts = np.stack([(lab == k).sum(axis=0) for k in kinds])
+    label = np.where(hits.any(axis=0), kinds[counts.argmax(0)], INVALID).astype(np.int8)
     true = np.where(none, np.nan, np.nanmedian(span, axis=0))
     d = mix.copy()
     if noise:
@@ -251,3 +309,76 @@ def _simulate_tof(scene: Scene, camera: Camera, seed: int, noise: bool) -> Frame
     d = np.where(ok, d, np.nan)
     xyz = camera.rays() * d[..., None]
     return Frame(xyz, d, label, camera, scene, np.where(ok, pixel_amp, 0.0), true, mixed)
+
+
+@dataclass(frozen=True)
+class SimSpec:
+    """A scene file: what to simulate and how (see ``load_spec``)."""
+
+    name: str
+    scene: Scene
+    camera: Camera
+    seed: int = 0
+    noise: bool = True
+    artefacts: bool = True
+
+
+_SPEC_KEYS = {"name", "seed", "noise", "artefacts", "camera", "ground", "boxes", "rocks",
+              "ditch", "step", "poles"}
+_CAMERA_KEYS = {"width", "height", "fov_deg", "min_range", "max_range", "mount_height",
+                "pitch_deg", "noise_floor", "noise_rel", "supersample", "amplitude_1m",
+                "min_amplitude", "unambiguous_range"}
+_GROUND_KEYS = {"undulation", "roughness", "slope_deg"}
+
+
+def spec_from_dict(d: dict, where: str = "scene") -> SimSpec:
+    """Build a SimSpec from a scene file's mapping; ParameterError names unknown keys."""
+    from tt3d.errors import ParameterError
+
+    def check(obj, allowed, what):
+        if not isinstance(obj, dict):
+            raise ParameterError(f"{where}: {what} must be a mapping")
+        bad = sorted(set(obj) - allowed)
+        if bad:
+            raise ParameterError(f"{where}: unknown {what} key(s) {bad}; allowed: "
+                                 f"{sorted(allowed)}")
+
+    check(d, _SPEC_KEYS, "scene")
+    cam = d.get("camera", {})
+    check(cam, _CAMERA_KEYS, "camera")
+    ground = d.get("ground", {})
+    check(ground, _GROUND_KEYS, "ground")
+    try:
+        boxes = tuple((*b["center"], *b["size"], float(b.get("yaw_deg", 0.0)))
+                      for b in d.get("boxes", []))
+        rocks = tuple((*r["center"], float(r["radius"])) for r in d.get("rocks", []))
+        poles = tuple((*p["center"], float(p["radius"]), float(p["height"]))
+                      for p in d.get("poles", []))
+        ditch = d.get("ditch")
+        ditch = None if ditch is None else (float(ditch["from"]), float(ditch["to"]),
+                                            float(ditch["depth"]))
+        step = d.get("step")
+        step = None if step is None else (float(step["at"]), float(step["height"]))
+    except (KeyError, TypeError, ValueError) as e:
+        raise ParameterError(f"{where}: an object lacks or mangles a key ({e})") from None
+    scene = Scene(undulation=float(ground.get("undulation", 0.05)),
+                  roughness=float(ground.get("roughness", 0.01)),
+                  slope_deg=float(ground.get("slope_deg", 0.0)), container_size=None,
+                  rocks=rocks, boxes=boxes, ditch=ditch, step=step, poles=poles)
+    camera = Camera(**{k: (int(v) if k in ("width", "height", "supersample") else float(v))
+                       for k, v in cam.items()})
+    return SimSpec(str(d.get("name", "scene")), scene, camera, int(d.get("seed", 0)),
+                   bool(d.get("noise", True)), bool(d.get("artefacts", True)))
+
+
+def load_spec(path) -> SimSpec:
+    """Read a scene file (YAML)."""
+    import yaml
+
+    from tt3d.errors import InputError
+
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except yaml.YAMLError as e:
+        raise InputError(path, f"not valid YAML: {str(e).splitlines()[0]}") from None
+    return spec_from_dict(data or {}, str(path))
