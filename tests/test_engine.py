@@ -212,3 +212,25 @@ def test_pca_normals_match_lapack(shape):
     tol = 1e-9 if shape == "round" else 1e-12  # Jacobi branch: gap 1e-4, ill-conditioned
     np.testing.assert_allclose(got * sign[:, None], want, rtol=0, atol=tol)
     assert (np.einsum("ij,j->i", got, [5.0, 7, 9]) > 0).all()  # toward the origin given
+
+
+@pytest.mark.parametrize("method", ["don", "slope", "unevenness"])
+def test_other_methods_match_brute_force(method):
+    pts, is_box = box_on_ground(350, 150, seed=12)
+    radii = (0.2, 3.0)
+    got = score_cloud(Cloud.from_xyz(pts, origin=ORIGIN),
+                      ScoreParams(method=method, radii=radii, normal_k=10))
+    if method == "unevenness":
+        n = bf.knn_normals(pts, 10, ORIGIN)
+        has = np.isfinite(n).all(axis=1)
+        want = np.array([1 - np.linalg.norm(n[bf.in_ball(pts, i, radii[0]) & has].mean(axis=0))
+                         for i in range(len(pts))])
+    else:
+        nf = bf.radius_normals(pts, radii[0], ORIGIN)
+        nc = bf.radius_normals(pts, radii[1], ORIGIN)
+        want = np.linalg.norm(nf - nc, axis=1) / 2
+        if method == "slope":
+            want = np.degrees(2 * np.arcsin(np.minimum(want, 1)))
+    tol = 1e-7 if method == "slope" else 1e-9  # arcsin near 0 amplifies rounding
+    np.testing.assert_allclose(got.score, want, rtol=0, atol=tol)
+    assert np.nanmedian(got.score[is_box]) > 3 * np.nanmedian(got.score[~is_box])

@@ -170,6 +170,8 @@ def score(
                                            "grid and .json sidecar go beside it). Default "
                                            "IN-stem.tt3d.map.png."),
     no_map: bool = typer.Option(False, "--no-map", help="Write no map."),
+    method: str = typer.Option("paper", help="paper (eqs. 1-5), don, slope (degrees) or "
+                               "unevenness; docs/accuracy.md compares them."),
     scales: str = typer.Option("6,12", help="Fine,coarse scales c of r_c = 2^c/sqrt(m*n)."),
     radii: str | None = typer.Option(None, help="Fine,coarse radii in metres "
                                         "(replaces --scales), e.g. 0.3,20."),
@@ -215,7 +217,7 @@ def score(
         from tt3d.pipeline import MapOptions, default_outputs, score_file
 
         params = ScoreParams(
-            scales=_pair(scales, int, "scales"),
+            method=method, scales=_pair(scales, int, "scales"),
             radii=None if radii is None else _pair(radii, float, "radii"),
             normals=normals, normal_k=normal_k, normal_radius=normal_radius,
             min_points=min_points, threshold=_threshold(threshold), workers=workers,

@@ -9,6 +9,7 @@ from dataclasses import asdict, dataclass
 from tt3d.errors import ParameterError
 
 NORMAL_MODES = ("scale", "base")
+METHODS = ("paper", "don", "slope", "unevenness")
 THRESHOLD_RULES = ("auto",)
 
 
@@ -16,6 +17,10 @@ THRESHOLD_RULES = ("auto",)
 class ScoreParams:
     """Parameters of the score (eqs. 1-5) and its classification.
 
+    method : "paper" (eqs. 1-5), "don" (difference of normals at the two radii, PCL's DoN
+        magnitude, 0..1), "slope" (the angle in degrees between the fine and the coarse
+        normal: DoN as an angle) or "unevenness" (1 - length of the mean base normal in the
+        fine ball); see docs/accuracy.md.
     scales : (fine, coarse) scale indices c of eq. 2, r_c = 2**c / sqrt(m * n).
     radii : (fine, coarse) radii in metres; when given they replace ``scales`` in eq. 2.
     normals : "scale" (PCA normals recomputed in the ball of each scale's radius) or
@@ -27,6 +32,7 @@ class ScoreParams:
     workers : threads for the engine; 0 means every core.
     """
 
+    method: str = "paper"
     scales: tuple[int, int] = (6, 12)
     radii: tuple[float, float] | None = None
     normals: str = "scale"
@@ -53,6 +59,8 @@ class ScoreParams:
                 raise ParameterError(f"radii must be positive metres, got {self.radii}")
             if not self.radii[0] < self.radii[1]:
                 raise ParameterError(f"radii must be increasing (fine < coarse), got {self.radii}")
+        if self.method not in METHODS:
+            raise ParameterError(f"method must be one of {list(METHODS)}, got {self.method!r}")
         if self.normals not in NORMAL_MODES:
             raise ParameterError(
                 f"normals must be one of {list(NORMAL_MODES)}, got {self.normals!r}")

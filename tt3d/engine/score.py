@@ -1,4 +1,5 @@
-"""The traversability score of every point: eqs. 1-5 of the paper, exactly.
+"""The traversability score of every point: eqs. 1-5 of the paper, exactly, and the
+alternative scores measured against it (``ScoreParams.method``).
 
 1. ball neighbours: all x_j with ||x_j - x_i|| <= r_c;
 2. r_c = 2**c / sqrt(m * n) (or radii given in metres);
@@ -102,13 +103,21 @@ def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams()) -> ScoreResul
         origin = cloud.origin - centre
         with watch.stage("tree"):
             tree = kdtree.build_tree(pts)
-        tau_t, normals_t = _tau_per_scale(tree, origin, radii, params, watch, scales)
-        flat_tau[:, tree.perm] = tau_t
+        if params.method == "paper":
+            tau_t, normals_t = _tau_per_scale(tree, origin, radii, params, watch, scales)
+            flat_tau[:, tree.perm] = tau_t
+        else:
+            score_t, normals_t = _other_method(tree, origin, radii, params, watch, scales)
         flat_normals[tree.perm] = normals_t
 
     with watch.stage("score"):
-        flat_tau_i = np.abs(flat_tau[0] - flat_tau[1])  # eq. 4
-        flat_score = flat_tau_i.std(axis=1)  # eq. 5, population std
+        if params.method == "paper":
+            flat_tau_i = np.abs(flat_tau[0] - flat_tau[1])  # eq. 4
+            flat_score = flat_tau_i.std(axis=1)  # eq. 5, population std
+        else:
+            flat_score = np.full(m, np.nan)
+            if m:
+                flat_score[tree.perm] = score_t
     with watch.stage("classify"):
         threshold, flat_label = classify(flat_score, params.threshold, params.auto_mads)
 
@@ -144,6 +153,28 @@ def _tau_per_scale(tree, origin, radii, params, watch, scales):
                     used_normals = normals
             taus[k] = ball_std(tree, normals, r, params.min_points)
     return taus, used_normals
+
+
+def _other_method(tree, origin, radii, params, watch, scales):
+    """Scores of the non-paper methods in tree order, and the fine-scale normals."""
+    if params.method == "unevenness":
+        with watch.stage("normals"):
+            normals = base_normals(tree, origin, params)
+        with watch.stage(_stage_name(scales, radii, 0)):
+            has = np.isfinite(normals).all(axis=1)
+            ball = kdtree.ball_moments(tree, np.where(has[:, None], normals, 0.0),
+                                       has.astype(np.float64), radii[0], full=False)
+            score = 1.0 - np.linalg.norm(ball.mean, axis=1)
+            score[ball.count < params.min_points] = np.nan
+        return score, normals
+    fine_coarse = []
+    for k, r in enumerate(radii):
+        with watch.stage(_stage_name(scales, radii, k)):
+            fine_coarse.append(radius_normals(tree, origin, r, params.min_points))
+    don = np.linalg.norm(fine_coarse[0] - fine_coarse[1], axis=1) / 2  # in [0, 1]
+    if params.method == "slope":
+        return np.degrees(2 * np.arcsin(np.minimum(don, 1.0))), fine_coarse[0]
+    return don, fine_coarse[0]
 
 
 def base_normals(tree, origin, params: ScoreParams) -> np.ndarray:
