@@ -82,7 +82,8 @@ def main():
         m = np.mean(vals, axis=0)
         print(f"| {name} | {m[0]:.0f} | {100 * m[1]:.1f} % | {100 * m[2]:.1f} % | "
               f"{100 * m[3]:.1f} % |")
-    print("\nmeans over seeds 0, 1, 2 (204 x 204 frames); default score (--normals scale)")
+    print("\nmeans over seeds 0, 1, 2 (204 x 204 frames, the container scene); default score "
+          "(--method slope)")
 
 
 if __name__ == "__main__":

@@ -42,7 +42,7 @@ def main():
             vals = []
             for seed in (0, 1, 2):
                 f = simulate(camera=cam, seed=seed, noise=k > 0)
-                r = score_cloud(Cloud.from_xyz(f.xyz), ScoreParams(normals=mode))
+                r = score_cloud(Cloud.from_xyz(f.xyz), ScoreParams(method="paper", normals=mode))
                 ok = f.label >= 0
                 s, lab = r.score[ok], f.label[ok]
                 vals.append((auc(s, lab > 0), auc(s[lab != ROCK], lab[lab != ROCK] == CONTAINER),

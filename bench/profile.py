@@ -1,5 +1,5 @@
-"""Where the time of one default score goes: the 204 x 204 simulated CamCube frame, each
-engine step timed alone (medians of 15 runs, all cores).
+"""Where the time of a score goes: the 204 x 204 simulated CamCube frame, each engine step
+timed alone (medians of 15 runs, all cores), for the default slope score and the paper's.
 
     .venv/bin/python bench/profile.py
 """
@@ -33,7 +33,8 @@ def median_ms(fn, repeats=15):
 
 def main():
     cloud = Cloud.from_xyz(simulate(seed=0).xyz)
-    r6, r12 = ScoreParams().radii_for(cloud.size)
+    r5 = ScoreParams().radii_for(cloud.size)[0]
+    r6, r12 = ScoreParams(method="paper").radii_for(cloud.size)
     pts = cloud.xyz[cloud.valid]
     pts = pts - pts.mean(axis=0)
     origin = -pts.mean(axis=0)
@@ -43,13 +44,16 @@ def main():
     n12 = radius_normals(tree, origin, r12, 3)
     steps = {
         "k-d tree build": lambda: kdtree.build_tree(pts),
-        "c=6: ball sums of positions (10 sums)": lambda: kdtree.ball_moments(
+        "slope: c=5 PCA normals incl. ball sums": lambda: radius_normals(tree, origin, r5, 3),
+        "slope: c=12 PCA normals incl. ball sums": lambda: radius_normals(tree, origin, r12,
+                                                                          3),
+        "whole default score (slope)": lambda: score_cloud(cloud, ScoreParams()),
+        "paper: c=6 ball sums of positions (10 sums)": lambda: kdtree.ball_moments(
             tree, tree.points, ones, r6),
-        "c=6: PCA normals incl. ball sums": lambda: radius_normals(tree, origin, r6, 3),
-        "c=6: ball std of normals (eq. 3, 7 sums)": lambda: ball_std(tree, n6, r6, 3),
-        "c=12: PCA normals incl. ball sums": lambda: radius_normals(tree, origin, r12, 3),
-        "c=12: ball std of normals": lambda: ball_std(tree, n12, r12, 3),
-        "whole default score": lambda: score_cloud(cloud, ScoreParams()),
+        "paper: c=6 PCA normals incl. ball sums": lambda: radius_normals(tree, origin, r6, 3),
+        "paper: c=6 ball std of normals (eq. 3, 7 sums)": lambda: ball_std(tree, n6, r6, 3),
+        "paper: c=12 ball std of normals": lambda: ball_std(tree, n12, r12, 3),
+        "whole paper score": lambda: score_cloud(cloud, ScoreParams(method="paper")),
     }
     print("| step | median ms |\n|---|---|")
     for name, fn in steps.items():

@@ -79,8 +79,13 @@ def run_cloud(name: str, repeats: int, workers: int) -> list[dict]:
                      "min_s": min(times), "max_s": max(times), "repeats": len(times),
                      "workers": workers, **extra})
 
-    for mode in ("scale", "base"):
-        params = ScoreParams(normals=mode, workers=workers)
+    configs = {"default": ScoreParams(workers=workers),
+               "paper": ScoreParams(method="paper", workers=workers),
+               "paper-base": ScoreParams(method="paper", normals="base", workers=workers)}
+    labels = {"default": "full score (default: --method slope)",
+              "paper": "full score, --method paper",
+              "paper-base": "full score, --method paper --normals base"}
+    for mode, params in configs.items():
         stages: dict[str, list[float]] = {}
 
         def once(params=params, stages=stages):
@@ -89,15 +94,14 @@ def run_cloud(name: str, repeats: int, workers: int) -> list[dict]:
                 stages.setdefault(k, []).append(v)
 
         times = _time(once, repeats)
-        label = "full score" + (" (default)" if mode == "scale" else "")
-        row(f"{label}, --normals {mode}", times, points=cloud.size)
+        row(labels[mode], times, points=cloud.size)
         for k, v in stages.items():
             row(f"  {mode}: {k}", v[1:])
     if name == "camcube_204x204":
         import open3d as o3d
 
         pts = cloud.xyz[cloud.valid]
-        r6 = ScoreParams().radii_for(cloud.size)[0]
+        r6 = ScoreParams(method="paper").radii_for(cloud.size)[0]
         pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(pts)))
         for stage, param in ((f"Open3D estimate_normals radius r_6 = {r6:.3f} m",
                               o3d.geometry.KDTreeSearchParamRadius(r6)),
@@ -160,19 +164,13 @@ def run_sweeps(workers: int) -> dict:
     by_n = []
     for side in (102, 144, 204, 288, 408, 576):
         cloud = Cloud.from_xyz(simulate(camera=Camera(width=side, height=side), seed=0).xyz)
-        for mode in ("scale", "base"):
-            stages: dict[str, list[float]] = {}
-
-            def once(cloud=cloud, mode=mode, stages=stages):
-                r = score_cloud(cloud, ScoreParams(normals=mode, workers=workers))
-                for k, v in r.timings.items():
-                    stages.setdefault(k, []).append(v)
+        for mode in ("slope", "paper"):
+            def once(cloud=cloud, mode=mode):
+                score_cloud(cloud, ScoreParams(method=mode, workers=workers))
 
             times = _time(once, 3)
-            by_n.append({"side": side, "points": int(cloud.valid.sum()), "normals": mode,
-                         "median_s": statistics.median(times),
-                         "scale_6_s": statistics.median(stages["scale_6"][1:]),
-                         "scale_12_s": statistics.median(stages["scale_12"][1:])})
+            by_n.append({"side": side, "points": int(cloud.valid.sum()), "method": mode,
+                         "median_s": statistics.median(times)})
     cloud = Cloud.from_xyz(simulate(seed=0).xyz)
     pts = cloud.xyz[cloud.valid]
     pts = pts - pts.mean(axis=0)
@@ -198,11 +196,12 @@ def plot_sweeps(sweeps: dict, folder: Path) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     out = []
     fig, ax = plt.subplots(figsize=(6, 4))
-    for mode, marker in (("scale", "o"), ("base", "s")):
-        rows = [r for r in sweeps["time_vs_n"] if r["normals"] == mode]
+    for mode, marker in (("slope", "o"), ("paper", "s")):
+        rows = [r for r in sweeps["time_vs_n"] if r["method"] == mode]
         ax.loglog([r["points"] for r in rows], [r["median_s"] for r in rows], marker + "-",
-                  label=f"full score, --normals {mode}")
-    rows = [r for r in sweeps["time_vs_n"] if r["normals"] == "scale"]
+                  label=f"full score, --method {mode}" + (" (default)" if mode == "slope"
+                                                          else ""))
+    rows = [r for r in sweeps["time_vs_n"] if r["method"] == "slope"]
     n0, t0 = rows[0]["points"], rows[0]["median_s"]
     ns = np.array([r["points"] for r in rows])
     ax.loglog(ns, t0 * ns / n0, "k:", label="linear in N")
@@ -238,8 +237,9 @@ def ratios(rows: list[dict]) -> list[str]:
     """The issue's ratios, from medians measured in this run."""
     med = {(r["cloud"], r["stage"]): r["median_s"] for r in rows}
     cam = "camcube_204x204"
-    full = med.get((cam, "full score (default), --normals scale"))
-    base = med.get((cam, "full score, --normals base"))
+    full = med.get((cam, "full score (default: --method slope)"))
+    paper = med.get((cam, "full score, --method paper"))
+    base = med.get((cam, "full score, --method paper --normals base"))
     o3d_r = next((v for (c, s), v in med.items() if c == cam and "radius r_6" in s), None)
     o3d_k = med.get((cam, "Open3D estimate_normals KNN-30"))
     out = []
@@ -249,8 +249,11 @@ def ratios(rows: list[dict]) -> list[str]:
     if full and o3d_k:
         out.append(f"ratio: tt3d full default score / Open3D KNN-30 normals = "
                    f"{full / o3d_k:.2f} (target <= 1)")
-    if full and base:
-        out.append(f"ratio: --normals scale / --normals base = {full / base:.2f}")
+    if paper and base:
+        out.append(f"ratio: paper --normals scale / --normals base = {paper / base:.2f}")
+    if full and o3d_r and paper:
+        out.append(f"ratio: Open3D radius-r_6 normals / tt3d --method paper = "
+                   f"{o3d_r / paper:.1f}")
     return out
 
 

@@ -45,26 +45,32 @@ def main():
             print(f"skip {path}: not present")
             continue
         cloud = io.load(path)
-        result = score_cloud(cloud, ScoreParams())
-        print(f"{tag}: radii {result.radii}, threshold {result.threshold:.4g}, "
-              f"obstacle fraction {result.obstacle_fraction:.3f}, timings "
-              + ", ".join(f"{k} {v:.3f} s" for k, v in result.timings.items()))
-        scale = 2 if cloud.shape[0] < 300 else 1
-        save(score_colors(result.score, result.threshold), f"{tag}_score.png", scale)
-        labels = np.full(cloud.shape + (3,), 235, np.uint8)
-        labels[result.label == 0] = TRAVERSABLE
-        labels[result.label == 1] = OBSTACLE
-        save(labels, f"{tag}_labels.png", scale)
-        if "label" in cloud.fields:  # simulated frames carry ground truth
-            truth = np.full(cloud.shape + (3,), 235, np.uint8)
-            truth[cloud.fields["label"] == 0] = TRAVERSABLE
-            truth[cloud.fields["label"] > 0] = OBSTACLE
-            save(truth, f"{tag}_truth.png", scale)
-        m = top_down_map(cloud.xyz, result.score, result.valid, cloud.origin, result.threshold,
-                         0.05 if tag == "demo" else 0.02)
-        save(render_png(m), f"{tag}_map.png")
-        parts = [f"{tag}_truth.png"] if "label" in cloud.fields else []
-        strip([*parts, f"{tag}_score.png", f"{tag}_labels.png"], f"{tag}_strip.png")
+        for method in ("slope", "paper"):
+            figures(cloud, tag if method == "slope" else f"{tag}_paper", method)
+
+
+def figures(cloud, tag, method):
+    """Score, labels, truth (simulated frames), map and a strip of them, for one method."""
+    result = score_cloud(cloud, ScoreParams(method=method))
+    print(f"{tag}: radii {result.radii}, threshold {result.threshold:.4g}, "
+          f"obstacle fraction {result.obstacle_fraction:.3f}, timings "
+          + ", ".join(f"{k} {v:.3f} s" for k, v in result.timings.items()))
+    scale = 2 if cloud.shape[0] < 300 else 1
+    save(score_colors(result.score, result.threshold), f"{tag}_score.png", scale)
+    labels = np.full(cloud.shape + (3,), 235, np.uint8)
+    labels[result.label == 0] = TRAVERSABLE
+    labels[result.label == 1] = OBSTACLE
+    save(labels, f"{tag}_labels.png", scale)
+    if "label" in cloud.fields:  # simulated frames carry ground truth
+        truth = np.full(cloud.shape + (3,), 235, np.uint8)
+        truth[cloud.fields["label"] == 0] = TRAVERSABLE
+        truth[cloud.fields["label"] > 0] = OBSTACLE
+        save(truth, f"{tag}_truth.png", scale)
+    m = top_down_map(cloud.xyz, result.score, result.valid, cloud.origin, result.threshold,
+                     0.05 if tag.startswith("demo") else 0.02)
+    save(render_png(m), f"{tag}_map.png")
+    parts = [f"{tag}_truth.png"] if "label" in cloud.fields else []
+    strip([*parts, f"{tag}_score.png", f"{tag}_labels.png"], f"{tag}_strip.png")
 
 
 def strip(names, out):

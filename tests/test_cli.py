@@ -58,7 +58,7 @@ def test_existing_outputs_are_not_overwritten_without_force(frame):
     (["--scales", "6"], "--scales takes two comma-separated ints"),
     (["--radii", "0,1"], "radii must be positive"),
     (["--normals", "sideways"], "normals must be one of ['scale', 'base']"),
-    (["--threshold", "high"], "--threshold must be 'auto' or a number"),
+    (["--threshold", "high"], "--threshold must be 'default', 'auto' or a number"),
     (["--up", "w"], "--up must be"),
     (["--cell", "-1"], "--cell must be positive"),
 ])
@@ -92,8 +92,9 @@ def test_output_format_from_suffix_and_unknown_suffix(frame, tmp_path):
     with np.load(tmp_path / "d.npz") as z:
         params = json.loads(str(z["params"]))
     n = len(np.load(frame))
-    assert params["radii"] == rec["radii"] == pytest.approx([64 / n**0.5, 4096 / n**0.5])
-    assert params["radii_from"] == "scales" and params["scales"] == [6, 12]
+    assert params["radii"] == rec["radii"] == pytest.approx([32 / n**0.5, 4096 / n**0.5])
+    assert params["radii_from"] == "scales" and params["scales"] == [5, 12]
+    assert params["method"] == "slope" and params["threshold"] == 20.0
     bad = tt3d("score", frame, "-o", tmp_path / "s.txt", "--no-map")
     assert bad.returncode == 1
     assert f"unknown format; known: {', '.join(sorted(io.WRITERS))}" in bad.stderr

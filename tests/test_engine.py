@@ -62,7 +62,7 @@ def test_ball_moments_match_brute_force(radius):
 def test_score_matches_brute_force(normals, radii):
     pts, _ = box_on_ground(350, 150, seed=3)
     got = score_cloud(Cloud.from_xyz(pts, origin=ORIGIN),
-                      ScoreParams(radii=radii, normals=normals, normal_k=10))
+                      ScoreParams(method="paper", radii=radii, normals=normals, normal_k=10))
     want, want_tau, want_n = bf.score(pts, ORIGIN, radii, normals, k=10)
     assert np.isfinite(want).mean() > 0.7
     assert np.array_equal(np.isnan(got.score), np.isnan(want))
@@ -73,7 +73,7 @@ def test_score_matches_brute_force(normals, radii):
 
 def test_base_normals_from_a_radius_match_brute_force():
     pts = rough_ground(300, seed=4)
-    p = ScoreParams(radii=(0.3, 2.0), normals="base", normal_radius=0.2)
+    p = ScoreParams(method="paper", radii=(0.3, 2.0), normals="base", normal_radius=0.2)
     got = score_cloud(Cloud.from_xyz(pts, origin=ORIGIN), p)
     n = bf.radius_normals(pts, 0.2, ORIGIN)
     taus = [bf.ball_std(pts, n, r) for r in p.radii]
@@ -180,10 +180,11 @@ def test_point_order_does_not_matter(seed, normals):
 def test_translation_does_not_matter(seed, offset):
     pts, _ = box_on_ground(250, 100, seed=seed)
     shift = np.array([offset, -offset / 2, offset / 10])
-    p = ScoreParams(radii=(0.25, 4.0))
-    a = score_cloud(Cloud.from_xyz(pts, origin=ORIGIN), p)
-    b = score_cloud(Cloud.from_xyz(pts + shift, origin=ORIGIN + shift), p)
-    np.testing.assert_allclose(a.score, b.score, rtol=0, atol=1e-6)
+    for method, tol in (("paper", 1e-6), ("slope", 1e-4)):  # slope: degrees
+        p = ScoreParams(method=method, radii=(0.25, 4.0))
+        a = score_cloud(Cloud.from_xyz(pts, origin=ORIGIN), p)
+        b = score_cloud(Cloud.from_xyz(pts + shift, origin=ORIGIN + shift), p)
+        np.testing.assert_allclose(a.score, b.score, rtol=0, atol=tol)
 
 
 @pytest.mark.parametrize("shape", ["plane", "round", "line", "blob"])

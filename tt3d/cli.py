@@ -152,12 +152,13 @@ def _pair(text: str, kind, name: str):
 
 
 def _threshold(text: str):
-    if text == "auto":
-        return "auto"
+    if text in ("auto", "default"):
+        return text
     try:
         return float(text)
     except ValueError:
-        raise ParameterError(f"--threshold must be 'auto' or a number, got {text!r}") from None
+        raise ParameterError(f"--threshold must be 'default', 'auto' or a number, got "
+                             f"{text!r}") from None
 
 
 @app.command()
@@ -170,9 +171,11 @@ def score(
                                            "grid and .json sidecar go beside it). Default "
                                            "IN-stem.tt3d.map.png."),
     no_map: bool = typer.Option(False, "--no-map", help="Write no map."),
-    method: str = typer.Option("paper", help="paper (eqs. 1-5), don, slope (degrees) or "
-                               "unevenness; docs/accuracy.md compares them."),
-    scales: str = typer.Option("6,12", help="Fine,coarse scales c of r_c = 2^c/sqrt(m*n)."),
+    method: str = typer.Option("slope", help="slope (degrees between fine and coarse "
+                               "normals), paper (eqs. 1-5), don or unevenness; "
+                               "docs/accuracy.md compares them."),
+    scales: str | None = typer.Option(None, help="Fine,coarse scales c of r_c = "
+                                      "2^c/sqrt(m*n); default 5,12 (paper: 6,12)."),
     radii: str | None = typer.Option(None, help="Fine,coarse radii in metres "
                                         "(replaces --scales), e.g. 0.3,20."),
     normals: str = typer.Option("scale", help="'scale': PCA normals in each scale's ball; "
@@ -181,7 +184,8 @@ def score(
     normal_radius: float | None = typer.Option(None, help="Base normals from a ball of "
                                                   "this radius (m) instead of --normal-k."),
     min_points: int = typer.Option(3, help="Fewest points for a normal or a deviation."),
-    threshold: str = typer.Option("auto", help="'auto' (median + 2 MAD) or a score."),
+    threshold: str = typer.Option("default", help="'default' (slope: 20 degrees; paper: "
+                                  "auto), 'auto' (median + 2 MAD) or a score."),
     up: str | None = typer.Option(None, help="Map up axis: x, y, z, -x, -y, -z or a,b,c. "
                                      "Default: normal of the dominant plane."),
     cell: float = typer.Option(0.05, help="Map cell size, metres."),
@@ -217,7 +221,7 @@ def score(
         from tt3d.pipeline import MapOptions, default_outputs, score_file
 
         params = ScoreParams(
-            method=method, scales=_pair(scales, int, "scales"),
+            method=method, scales=None if scales is None else _pair(scales, int, "scales"),
             radii=None if radii is None else _pair(radii, float, "radii"),
             normals=normals, normal_k=normal_k, normal_radius=normal_radius,
             min_points=min_points, threshold=_threshold(threshold), workers=workers,

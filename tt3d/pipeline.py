@@ -57,7 +57,7 @@ def score_file(src: Path, out: Path, png: Path | None, params: ScoreParams,
     from tt3d.engine.score import score_cloud
     from tt3d.maps import top_down_map
 
-    params.validate()
+    params = params.validate()
     check_outputs(out, png, force)
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()

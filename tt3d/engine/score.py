@@ -85,7 +85,7 @@ def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams()) -> ScoreResul
     >>> float(np.nanmax(r.score)) < 1e-12
     True
     """
-    params.validate()
+    params = params.validate()
     _set_threads(params.thread_count())
     watch = _Stopwatch()
     shape = cloud.shape
