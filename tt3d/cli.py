@@ -415,6 +415,60 @@ def evaluate_cmd(
 
 
 @app.command()
+def sweep(
+    src: Path = typer.Argument(..., metavar="IN"),
+    output: Path = typer.Option(..., "-o", "--output", help="The picture (.png)."),
+    scales: str = typer.Option("1..12", help="Scales c: 'a..b' or 'a,b,c'."),
+    normals: str = typer.Option("scale", help="'scale' or 'base' normals (as --method paper)."),
+    cell: float = typer.Option(0.05, help="Cell size, metres."),
+    up: str | None = typer.Option(None, help="Up axis (as tt3d score)."),
+    fmt: str | None = FORMAT,
+    camera: str | None = CAMERA,
+    shape: str | None = SHAPE,
+    force: bool = typer.Option(False, "--force", help="Overwrite OUT."),
+    traceback: bool = TRACEBACK,
+):
+    """The per-scale deviation of the normals, tau^c, as top-down panels (the paper's Fig. 2)."""
+    from tt3d.maps import parse_up
+    from tt3d.pipeline import parse_scales, sweep_file
+
+    def tool():
+        read = _read_options(camera, shape, None, None, None, None, 0.05, False)
+        return sweep_file(src, output, parse_scales(scales), normals, cell,
+                          None if up is None else parse_up(up), fmt, read, force)
+
+    rec = _run(tool, traceback)
+    typer.echo(f"wrote {rec['output']}: scales {rec['scales'][0]}..{rec['scales'][-1]}")
+
+
+@app.command("view")
+def view_cmd(
+    src: Path = typer.Argument(..., metavar="IN", help="A scored cloud, or any cloud (scored "
+                               "with the defaults)."),
+    output: Path = typer.Option(..., "-o", "--output", help="The picture (.png)."),
+    kind: str = typer.Option("oblique", "--view", help="'oblique' (behind and above the "
+                             "sensor) or 'sensor'."),
+    up: str | None = typer.Option(None, help="Up axis (as tt3d score)."),
+    fmt: str | None = FORMAT,
+    camera: str | None = CAMERA,
+    shape: str | None = SHAPE,
+    force: bool = typer.Option(False, "--force", help="Overwrite OUT."),
+    traceback: bool = TRACEBACK,
+):
+    """The scored cloud in 3D, blue traversable to red obstacle (the paper's Fig. 4)."""
+    from tt3d.maps import parse_up
+    from tt3d.pipeline import view_file
+
+    def tool():
+        read = _read_options(camera, shape, None, None, None, None, 0.05, False)
+        return view_file(src, output, kind, None, None if up is None else parse_up(up), fmt,
+                         read, force)
+
+    rec = _run(tool, traceback)
+    typer.echo(f"wrote {rec['output']} ({rec['view']} view, scores from {rec['scores']})")
+
+
+@app.command()
 def formats(as_json: bool = typer.Option(False, "--json", help="JSON to stdout.")):
     """The formats tt3d reads and writes."""
     from tt3d import io

@@ -134,16 +134,25 @@ def ground_frame(points: np.ndarray, origin: np.ndarray, up: np.ndarray | None) 
     return GroundFrame(up, fwd, right / np.linalg.norm(right), method)
 
 
-def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: np.ndarray,
-                 threshold: float, cell: float = 0.05, up: np.ndarray | None = None) -> TopDownMap:
-    """Rasterize per-point ``score`` (shape S) of ``xyz`` (S + (3,)) into a top-down grid.
+@dataclass(frozen=True)
+class Grid:
+    """Where the valid points fall in a top-down grid: ``flat`` (M,) cell index of each
+    valid point (row * cols + col), the grid's shape, its corner and the frame."""
 
-    Each cell holds the maximum score of its points; cells with no scored point are unknown.
-    """
+    flat: np.ndarray
+    rows: int
+    cols: int
+    corner: np.ndarray
+    cell: float
+    frame: GroundFrame
+
+
+def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray, cell: float = 0.05,
+            up: np.ndarray | None = None) -> Grid:
+    """The top-down grid of the valid points of ``xyz``; see the module doc for orientation."""
     if not (np.isfinite(cell) and cell > 0):
         raise ParameterError(f"--cell must be positive metres, got {cell}")
     pts = xyz[valid]
-    s = score[valid]
     if len(pts) < 3:
         raise ValueError("too few valid points for a map")
     centre = pts.mean(axis=0)
@@ -159,15 +168,25 @@ def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: 
                              f"(over {MAX_CELLS} cells); use a larger --cell")
     c = np.minimum(((a - a0) / cell).astype(np.int64), cols - 1)
     r = np.minimum(((b1 - b) / cell).astype(np.int64), rows - 1)
-    flat = r * cols + c
-    grid = np.full(rows * cols, -np.inf)
+    corner = centre + a0 * frame.right + b1 * frame.forward + h.min() * frame.up
+    return Grid(r * cols + c, rows, cols, corner, float(cell), frame)
+
+
+def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: np.ndarray,
+                 threshold: float, cell: float = 0.05, up: np.ndarray | None = None) -> TopDownMap:
+    """Rasterize per-point ``score`` (shape S) of ``xyz`` (S + (3,)) into a top-down grid.
+
+    Each cell holds the maximum score of its points; cells with no scored point are unknown.
+    """
+    g = grid_of(xyz, valid, origin, cell, up)
+    s = score[valid]
+    grid = np.full(g.rows * g.cols, -np.inf)
     scored = np.isfinite(s)
-    np.maximum.at(grid, flat[scored], s[scored])
+    np.maximum.at(grid, g.flat[scored], s[scored])
     grid[np.isinf(grid)] = np.nan
-    count = np.bincount(flat, minlength=rows * cols).reshape(rows, cols)
-    grid = grid.reshape(rows, cols)
+    count = np.bincount(g.flat, minlength=g.rows * g.cols).reshape(g.rows, g.cols)
+    grid = grid.reshape(g.rows, g.cols)
     label = np.full(grid.shape, -1, np.int8)
     known = np.isfinite(grid)
     label[known] = (grid[known] > threshold).astype(np.int8)
-    corner = centre + a0 * frame.right + b1 * frame.forward + h.min() * frame.up
-    return TopDownMap(grid, label, count, corner, float(cell), frame, float(threshold))
+    return TopDownMap(grid, label, count, g.corner, g.cell, g.frame, float(threshold))
