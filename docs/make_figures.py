@@ -1,9 +1,10 @@
 """Regenerate the pictures in docs/ from real runs of tt3d.
 
-    .venv/bin/python docs/make_figures.py
+    .venv/bin/python docs/make_figures.py             # method.md and README pictures
+    .venv/bin/python docs/make_figures.py --gallery   # docs/gallery.md pictures
 
-Scores the bundled demo frame and, when ../shared/data is present, the PCL organized frame,
-and writes docs/images/*.png: top-down maps, per-pixel score images, ground truth.
+Scores the bundled demo frame and, when ../shared/data is present, real frames, and writes
+docs/images/*.png: top-down maps, per-pixel score images, ground truth, 3D views, sweeps.
 """
 
 import sys
@@ -85,5 +86,52 @@ def strip(names, out):
     print(f"wrote docs/images/{out}")
 
 
-if __name__ == "__main__":
+if __name__ == "__main__" and "--gallery" not in sys.argv:
     main()
+
+
+GALLERY = {  # tag: (path or scene, reading options, score parameters, sweep scales)
+    "sim_ditch": ("data/scenes/ditch_curb_poles.yaml", {}, {}, range(1, 13)),
+    "pcl_floor_box": (FRAMES["pcl_frame"], {}, {}, range(2, 12)),
+    "azure_kinect": (ROOT.parent / "shared" / "data" / "azure_kinect_pyk4a" /
+                     "depth_nfov_unbinned_640x576_mm.png", {}, {}, range(2, 12)),
+    "forest_lidar": (ROOT.parent / "shared" / "data" / "monoforce_offroad" /
+                     "DERIVED_marv_organized_128x1024_xyzi.pcd", {}, {"radii": (0.5, 30.0)},
+                     range(2, 12)),
+}
+
+
+def gallery():
+    """docs/gallery.md's pictures: map, 3D view and scale sweep of each frame."""
+    import tempfile
+
+    from tt3d.pipeline import simulate_to
+    from tt3d.render import sweep, view
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for tag, (src, _read, kw, scales) in GALLERY.items():
+            src = Path(src) if Path(src).is_absolute() else ROOT / src
+            if src.suffix == ".yaml":
+                rec = simulate_to(src, Path(tmp), force=True)
+                src = Path(rec["outputs"][0])
+            if not src.exists():
+                print(f"skip {tag}: {src} not present")
+                continue
+            cloud = io.load(src)
+            result = score_cloud(cloud, ScoreParams(**kw))
+            print(f"gallery {tag}: {cloud.size} points, radii {result.radii}, obstacle "
+                  f"fraction {result.obstacle_fraction:.3f}")
+            cell = 0.02 if tag in ("pcl_floor_box", "azure_kinect") else 0.05
+            m = top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
+                             result.threshold, cell if tag != "forest_lidar" else 0.2)
+            save(render_png(m), f"gallery_{tag}_map.png")
+            save(view(cloud, result.score, result.threshold, "oblique"),
+                 f"gallery_{tag}_view.png")
+            save(view(cloud, result.score, result.threshold, "sensor"),
+                 f"gallery_{tag}_sensor.png")
+            save(sweep(cloud, list(scales), cell=cell if tag != "forest_lidar" else 0.2),
+                 f"gallery_{tag}_sweep.png")
+
+
+if __name__ == "__main__" and "--gallery" in sys.argv:
+    gallery()
