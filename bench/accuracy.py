@@ -27,14 +27,16 @@ from tt3d.sim import load_spec, simulate  # noqa: E402
 from tt3d.tof import ToFCleaning  # noqa: E402
 
 METHODS = {  # name: (params, polarity: +1 high score = obstacle, -1 inverted)
-    "paper, scale normals (tt3d's literal default)": (ScoreParams(), 1),
-    "paper, base normals": (ScoreParams(normals="base"), 1),
-    "paper, base normals, polarity flipped": (ScoreParams(normals="base"), -1),
-    "DoN r_6 / r_12 (PCL's difference of normals)": (ScoreParams(method="don"), 1),
-    "unevenness r_6 (1 - length of mean normal)": (ScoreParams(method="unevenness"), 1),
+    "paper, scale normals": (ScoreParams(method="paper"), 1),
+    "paper, scale normals, polarity flipped": (ScoreParams(method="paper"), -1),
+    "paper, base normals": (ScoreParams(method="paper", normals="base"), 1),
+    "paper, base normals, polarity flipped": (ScoreParams(method="paper", normals="base"), -1),
+    "DoN r_6 / r_12 (PCL's difference of normals)": (ScoreParams(method="don",
+                                                                  scales=(6, 12)), 1),
+    "unevenness r_6 (1 - length of mean normal)": (ScoreParams(method="unevenness",
+                                                                scales=(6, 12)), 1),
     "DoN r_5 / r_12": (ScoreParams(method="don", scales=(5, 12)), 1),
-    "slope r_5 / r_12, threshold 20 degrees": (ScoreParams(method="slope", scales=(5, 12),
-                                                          threshold=20.0), 1),
+    "slope r_5 / r_12, threshold 20 degrees (tt3d's default)": (ScoreParams(), 1),
 }
 CLEAN = {"raw": ToFCleaning(flying=0),
          "cleaned": ToFCleaning(flying=0.05, min_amplitude=20, max_range=6.0)}
