@@ -428,6 +428,8 @@ def _ball_moments_grouped(xyz, r2, start, end, left, right, box, v, w, nodes, sh
                     v0 = v[0, t]
                     v1 = v[1, t]
                     v2 = v[2, t]
+                    # two copies of the lane loop, each a straight vector loop: a test of ``full``
+                    # inside one loop stops LLVM from vectorizing it
                     if full:
                         for j in range(L):
                             dx = px - q0[j]
