@@ -144,3 +144,13 @@ def test_stdin_needs_format(frame):
     run = subprocess.run([sys.executable, "-m", "tt3d", "score", "-"], input="",
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 2 and "needs --format" in run.stderr
+
+
+def test_traceback_and_min_points(frame, data_dir):
+    run = tt3d("score", data_dir / "lying_points.pcd", "--no-map", "--traceback")
+    assert run.returncode != 0 and "Traceback" in run.stderr and "InputError" in run.stderr
+    a = json.loads(tt3d("score", frame, "--radii", "0.05,10", "--no-map", "--json",
+                        "-o", frame.parent / "a.npz").stdout)
+    b = json.loads(tt3d("score", frame, "--radii", "0.05,10", "--no-map", "--json",
+                        "--min-points", "8", "-o", frame.parent / "b.npz").stdout)
+    assert b["scored_points"] < a["scored_points"]  # sparser balls give NaN with 8

@@ -238,3 +238,16 @@ def test_npz_named_columns_and_a_colour_png(tmp_path, data_dir):
     Image.fromarray(np.zeros((6, 8, 3), np.uint8)).save(tmp_path / "colour.png")
     with pytest.raises(InputError, match="not a depth image: mode RGB"):
         io.load(tmp_path / "colour.png", opts=_opts(data_dir))
+
+
+def test_depth_override_and_no_flags(data_dir):
+    z = io.load(data_dir / "tiny_depth.png", opts=_opts(data_dir, cleaning=ToFCleaning(
+        flying=0)))
+    radial = io.load(data_dir / "tiny_depth.png", opts=_opts(data_dir, depth="radial",
+                                                           cleaning=ToFCleaning(flying=0)))
+    # the same values read as radial distance lie on spheres: shorter z off the axis
+    assert radial.xyz[1, 1, 2] < z.xyz[1, 1, 2] == pytest.approx(2.0)
+    assert np.linalg.norm(radial.xyz[1, 1]) == pytest.approx(2.0)
+    flagged = io.load(data_dir / "tiny_tof.npz", opts=_opts(data_dir, cleaning=ToFCleaning(
+        flying=0, use_flags=False)))
+    assert flagged.valid[2, 1] and "flags" not in flagged.meta["cleaning"]

@@ -80,14 +80,6 @@ def build_tree(points: np.ndarray, leaf_size: int = LEAF_SIZE) -> KDTree:
     return KDTree(tp, np.ascontiguousarray(tp.T), perm, start, end, left, right, box)
 
 
-def node_moments(tree: KDTree, values: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Packed (K, 10) moments of ``values`` ((M, 3), tree order) over each node, counting
-    points by ``weights`` ((M,), 0 or 1)."""
-    return _node_moments(tree.start, tree.end, tree.left, tree.right,
-                         np.ascontiguousarray(values, dtype=np.float64).T.copy(),
-                         np.ascontiguousarray(weights, dtype=np.float64))
-
-
 def ball_moments(tree: KDTree, values: np.ndarray, weights: np.ndarray, radius: float,
                  shifts: np.ndarray | None = None, full: bool = True) -> Moments:
     """Moments of ``values`` over the ball of ``radius`` metres around every tree point.
