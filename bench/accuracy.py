@@ -19,6 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from tt3d import io  # noqa: E402
+from tt3d.camera import camera_yaml  # noqa: E402
 from tt3d.engine.score import score_cloud  # noqa: E402
 from tt3d.evaluate import classification, roc_auc, shadow_edges  # noqa: E402
 from tt3d.io.options import ReadOptions  # noqa: E402
@@ -62,10 +63,8 @@ def simulated(tmp):
             f = simulate(spec.scene, spec.camera, seed, True, True)
             path = Path(tmp) / f"{spec.name}{seed}.npz"
             np.savez(path, distance=np.nan_to_num(f.distance), amplitude=f.amplitude)
-            cam = spec.camera.model()
-            Path(tmp, f"{spec.name}{seed}.camera.yaml").write_text("".join(
-                f"{k}: {getattr(cam, k)}\n" for k in ("width", "height", "fx", "fy", "cx",
-                                                       "cy", "depth")))
+            Path(tmp, f"{spec.name}{seed}.camera.yaml").write_text(
+                camera_yaml(spec.camera.model()))
             truth = np.where(np.isfinite(f.distance), f.label, -1)
             ok = truth >= 0
             near = ok & (f.true_distance < 5)

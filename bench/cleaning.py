@@ -15,12 +15,13 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tt3d import io  # noqa: E402
+from tt3d.camera import camera_yaml  # noqa: E402
 from tt3d.engine.score import score_cloud  # noqa: E402
+from tt3d.evaluate import shadow_edges  # noqa: E402
 from tt3d.io.options import ReadOptions  # noqa: E402
 from tt3d.params import ScoreParams  # noqa: E402
 from tt3d.sim import GROUND, simulate  # noqa: E402
@@ -39,15 +40,9 @@ STEPS = {
 
 
 def regions(frame):
-    """Masks of the raw frame: shadow-edge ground, far ground, wrapped, obstacles."""
+    """Masks of the raw frame: shadow-edge ground, far ground, obstacles."""
     valid = np.isfinite(frame.distance)
-    true = np.nan_to_num(frame.true_distance, nan=100.0)
-    step = np.zeros(true.shape, bool)
-    step[:, 1:] |= np.abs(np.diff(true, axis=1)) > 0.3
-    step[:, :-1] |= np.abs(np.diff(true, axis=1)) > 0.3
-    step[1:] |= np.abs(np.diff(true, axis=0)) > 0.3
-    step[:-1] |= np.abs(np.diff(true, axis=0)) > 0.3
-    near_step = ndimage.binary_dilation(step, iterations=2)
+    near_step = shadow_edges(frame.true_distance)
     ground = frame.label == GROUND
     return {
         "shadow edges": valid & near_step & (ground | frame.mixed) & (frame.label != 1),
@@ -61,12 +56,9 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for seed in (0, 1, 2):
             f = simulate(seed=seed, artefacts=True)
-            cam = f.camera.model()
             path = Path(tmp) / f"frame{seed}.npz"
             np.savez(path, distance=np.nan_to_num(f.distance), amplitude=f.amplitude)
-            (Path(tmp) / f"frame{seed}.camera.yaml").write_text(
-                "".join(f"{k}: {getattr(cam, k)}\n" for k in
-                        ("width", "height", "fx", "fy", "cx", "cy", "depth")))
+            (Path(tmp) / f"frame{seed}.camera.yaml").write_text(camera_yaml(f.camera.model()))
             masks = regions(f)
             for name, cleaning in STEPS.items():
                 cloud = io.load(path, opts=ReadOptions(cleaning=cleaning))

@@ -251,3 +251,14 @@ def test_depth_override_and_no_flags(data_dir):
     flagged = io.load(data_dir / "tiny_tof.npz", opts=_opts(data_dir, cleaning=ToFCleaning(
         flying=0, use_flags=False)))
     assert flagged.valid[2, 1] and "flags" not in flagged.meta["cleaning"]
+
+
+def test_camera_yaml_round_trips(tmp_path):
+    from tt3d.camera import camera_yaml
+
+    for cam in (load_camera("camcube3"), CameraModel(8, 6, 10.0, 11.0, 3.5, 2.5, (), "z")):
+        (tmp_path / "c.yaml").write_text(camera_yaml(cam))
+        back = load_camera(str(tmp_path / "c.yaml"))
+        for key in ("width", "height", "fx", "fy", "cx", "cy", "distortion", "depth",
+                    "depth_scale", "max_range"):
+            assert getattr(back, key) == getattr(cam, key)

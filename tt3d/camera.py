@@ -133,6 +133,15 @@ PRESETS = {
 }
 
 
+def camera_yaml(cam: CameraModel) -> str:
+    """The camera file text (tt3d's own keys) that ``load_camera`` reads back."""
+    keys = ("width", "height", "fx", "fy", "cx", "cy", "depth", "depth_scale", "max_range")
+    lines = [f"{k}: {getattr(cam, k)}" for k in keys if getattr(cam, k) is not None]
+    if cam.distortion:
+        lines.append(f"distortion: {list(cam.distortion)}")
+    return "\n".join(lines) + "\n"
+
+
 def load_camera(spec: str) -> CameraModel:
     """A preset name (``camcube2``, ``camcube3``) or a camera file (YAML or JSON)."""
     if spec in PRESETS:

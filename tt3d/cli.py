@@ -214,8 +214,6 @@ def score(
     IN or OUT '-' read stdin or write stdout (give --format, and --to for the output)."""
 
     def tool():
-        import numpy as np
-
         from tt3d.maps import parse_up
         from tt3d.params import ScoreParams
         from tt3d.pipeline import MapOptions, default_outputs, score_file
@@ -227,8 +225,6 @@ def score(
             min_points=min_points, threshold=_threshold(threshold), workers=workers,
         ).validate()
         map_opts = MapOptions(cell=cell, up=None if up is None else parse_up(up))
-        if not (np.isfinite(cell) and cell > 0):
-            raise ParameterError(f"--cell must be positive metres, got {cell}")
         read = _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying,
                              no_flags, topic, index)
         piped_in = str(src) == "-"

@@ -9,9 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from tt3d import io
-from tt3d.errors import OutputError
+from tt3d.camera import camera_yaml
+from tt3d.errors import InputError, OutputError, ParameterError
 from tt3d.io import mapfiles
-from tt3d.io.atomic import check_writable
+from tt3d.io.atomic import atomic_path, check_writable
 from tt3d.io.options import ReadOptions
 from tt3d.params import ScoreParams
 
@@ -22,6 +23,11 @@ class MapOptions:
 
     cell: float = 0.05
     up: np.ndarray | None = None
+
+    def validate(self) -> MapOptions:
+        if not (np.isfinite(self.cell) and self.cell > 0):
+            raise ParameterError(f"--cell must be positive metres, got {self.cell}")
+        return self
 
 
 def default_outputs(src: Path, output: Path | None, map_png: Path | None, want_map: bool):
@@ -58,6 +64,7 @@ def score_file(src: Path, out: Path, png: Path | None, params: ScoreParams,
     from tt3d.maps import top_down_map
 
     params = params.validate()
+    map_options.validate()
     check_outputs(out, png, force)
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -159,8 +166,6 @@ def simulate_to(spec_path: Path, outdir: Path, seed: int | None = None,
         check_writable(p, force)
     f = sim.simulate(spec.scene, spec.camera, spec.seed, spec.noise, spec.artefacts)
     cam = spec.camera.model()
-    from tt3d.io.atomic import atomic_path
-
     with atomic_path(paths["frame"], force) as tmp, open(tmp, "wb") as fh:
         arrays = {"distance": np.nan_to_num(f.distance), "label": f.label}
         if f.amplitude is not None:
@@ -168,9 +173,7 @@ def simulate_to(spec_path: Path, outdir: Path, seed: int | None = None,
                        "mixed": f.mixed}
         np.savez_compressed(fh, **arrays)
     with atomic_path(paths["camera"], force) as tmp:
-        keys = ("width", "height", "fx", "fy", "cx", "cy", "depth")
-        tmp.write_text("".join(f"{k}: {getattr(cam, k)}\n" for k in keys) +
-                       f"max_range: {spec.camera.max_range}\n")
+        tmp.write_text(camera_yaml(cam))
     n = f.label.size
     xyz = f.xyz.reshape(n, 3).astype(np.float32)
     with atomic_path(paths["cloud"], force) as tmp:
@@ -189,7 +192,6 @@ def simulate_to(spec_path: Path, outdir: Path, seed: int | None = None,
 def evaluate_files(scored: Path, labels: Path) -> dict:
     """``tt3d eval``: a scored cloud against a truth file (tt3d simulate's NPZ or any cloud
     with a ``label`` field)."""
-    from tt3d.errors import InputError
     from tt3d.evaluate import evaluate
 
     s = io.load(scored)
@@ -207,8 +209,6 @@ def evaluate_files(scored: Path, labels: Path) -> dict:
 
 
 def _truth(path: Path):
-    from tt3d.errors import InputError
-
     if Path(path).suffix == ".npz":
         with np.load(path, allow_pickle=False) as z:
             if "label" in z.files and "xyz" not in z.files:
@@ -223,25 +223,12 @@ def _truth(path: Path):
         c.xyz - c.origin, axis=-1)
 
 
-def _save_png(path: Path, image: np.ndarray, force: bool) -> None:
-    from PIL import Image
-
-    from tt3d.io.atomic import atomic_path
-
-    if Path(path).suffix.lower() != ".png":
-        raise OutputError(path, "the picture must be a .png path")
-    with atomic_path(Path(path), force) as tmp:
-        Image.fromarray(image).save(tmp, format="PNG")
-
-
 def parse_scales(text: str) -> list[int]:
     """'1..12' or '5,6,8' -> scale indices.
 
     >>> parse_scales("3..6"), parse_scales("5,7")
     ([3, 4, 5, 6], [5, 7])
     """
-    from tt3d.errors import ParameterError
-
     try:
         if ".." in text:
             lo, hi = (int(v) for v in text.split(".."))
@@ -259,7 +246,6 @@ def parse_scales(text: str) -> list[int]:
 def sweep_file(src: Path, out: Path, scales: list[int], normals: str = "scale",
                cell: float = 0.05, up=None, fmt=None, read=None, force=False) -> dict:
     """``tt3d sweep``: the paper's Fig. 2 for a frame."""
-    from tt3d.errors import ParameterError
     from tt3d.render import sweep
 
     if normals not in ("scale", "base"):
@@ -267,7 +253,7 @@ def sweep_file(src: Path, out: Path, scales: list[int], normals: str = "scale",
     check_writable(out, force)
     cloud = io.load(src, fmt, read)
     image = sweep(cloud, scales, normals, cell, up)
-    _save_png(out, image, force)
+    mapfiles.write_png(out, image, force)
     return {"input": str(src), "output": str(out), "scales": scales,
             "radii": [2.0 ** c / np.sqrt(cloud.size) for c in scales]}
 
@@ -275,7 +261,6 @@ def sweep_file(src: Path, out: Path, scales: list[int], normals: str = "scale",
 def view_file(src: Path, out: Path, kind: str = "oblique", params: ScoreParams | None = None,
               up=None, fmt=None, read=None, force=False) -> dict:
     """``tt3d view``: the scored cloud in 3D (Fig. 4); IN scored already or scored now."""
-    from tt3d.errors import ParameterError
     from tt3d.render import VIEWS, view
 
     if kind not in VIEWS:
@@ -294,5 +279,5 @@ def view_file(src: Path, out: Path, kind: str = "oblique", params: ScoreParams |
         result = score_cloud(cloud, params or ScoreParams())
         score, threshold, scored_by = result.score, result.threshold, "tt3d score defaults"
     image = view(cloud, score, threshold, kind, up=up)
-    _save_png(out, image, force)
+    mapfiles.write_png(out, image, force)
     return {"input": str(src), "output": str(out), "view": kind, "scores": scored_by}

@@ -25,20 +25,20 @@ def sweep_taus(cloud: Cloud, scales, normals: str = "scale", normal_k: int = 16,
                min_points: int = 3):
     """tau^c for each scale c: list of (c, radius m, (M, 3) over the valid points)."""
     from tt3d.engine import kdtree
-    from tt3d.engine.normals import knn_normals, radius_normals
-    from tt3d.engine.score import ball_std
+    from tt3d.engine.score import tau_per_radius
+    from tt3d.params import ScoreParams
 
     pts = cloud.xyz[cloud.valid]
     centre = pts.mean(axis=0)
     tree = kdtree.build_tree(pts - centre)
-    origin = cloud.origin - centre
-    base = knn_normals(tree, origin, normal_k, min_points) if normals == "base" else None
+    radii = [2.0 ** c / np.sqrt(cloud.size) for c in scales]
+    params = ScoreParams(method="paper", normals=normals, normal_k=normal_k,
+                         min_points=min_points)
+    taus, _ = tau_per_radius(tree, cloud.origin - centre, radii, params)
     out = []
-    for c in scales:
-        r = 2.0 ** c / np.sqrt(cloud.size)
-        n = base if base is not None else radius_normals(tree, origin, r, min_points)
+    for c, r, t in zip(scales, radii, taus):
         tau = np.full(pts.shape, np.nan)
-        tau[tree.perm] = ball_std(tree, n, r, min_points)
+        tau[tree.perm] = t
         out.append((c, r, tau))
     return out
 

@@ -49,8 +49,8 @@ class Camera:
 
         f = (self.width / 2) / np.tan(np.radians(self.fov_deg) / 2)
         return CameraModel(self.width, self.height, f, f, self.width / 2 - 0.5,
-                           self.height / 2 - 0.5, (), "radial", 0.001, None, "simulated",
-                           "tt3d.sim")
+                           self.height / 2 - 0.5, (), "radial", 0.001, self.max_range,
+                           "simulated", "tt3d.sim")
 
     def rays(self, du: float = 0.0, dv: float = 0.0) -> np.ndarray:
         """Unit ray directions, camera frame, (H, W, 3), through pixel centres + (du, dv)."""

@@ -92,10 +92,11 @@ def ball_moments(tree: KDTree, values: np.ndarray, weights: np.ndarray, radius: 
     """
     vals = np.ascontiguousarray(values, dtype=np.float64)
     w = np.ascontiguousarray(weights, dtype=np.float64)
-    nodes = _node_moments(tree.start, tree.end, tree.left, tree.right, vals.T.copy(), w)
+    rows = vals.T.copy()  # x, y, z rows: contiguous in the leaf loops
+    nodes = _node_moments(tree.start, tree.end, tree.left, tree.right, rows, w)
     shifts = vals if shifts is None else np.ascontiguousarray(shifts, dtype=np.float64)
     out = _ball_moments_grouped(tree.xyz, float(radius) * float(radius), tree.start,
-                                tree.end, tree.left, tree.right, tree.box, vals.T.copy(), w,
+                                tree.end, tree.left, tree.right, tree.box, rows, w,
                                 nodes, shifts, query_groups(tree), full)
     return Moments.from_packed(out)
 

@@ -104,7 +104,7 @@ def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams()) -> ScoreResul
         with watch.stage("tree"):
             tree = kdtree.build_tree(pts)
         if params.method == "paper":
-            tau_t, normals_t = _tau_per_scale(tree, origin, radii, params, watch, scales)
+            tau_t, normals_t = tau_per_radius(tree, origin, radii, params, watch, scales)
             flat_tau[:, tree.perm] = tau_t
         else:
             score_t, normals_t = _other_method(tree, origin, radii, params, watch, scales)
@@ -137,8 +137,11 @@ def _stage_name(scales, radii, k):
     return f"scale_{scales[k]}" if scales[k] is not None else f"radius_{radii[k]:g}"
 
 
-def _tau_per_scale(tree, origin, radii, params, watch, scales):
-    """tau^c for each radius, in tree order: (2, M, 3), and the fine scale's normals."""
+def tau_per_radius(tree, origin, radii, params, watch=None, scales=None):
+    """tau^c (eq. 3) for each radius, in tree order: (len(radii), M, 3), and the first
+    radius's normals. ``watch`` (a _Stopwatch) records seconds per stage if given."""
+    watch = watch or _Stopwatch()
+    scales = scales or (None,) * len(radii)
     taus = np.full((len(radii), tree.points.shape[0], 3), np.nan)
     used_normals = None
     if params.normals == "base":
@@ -161,9 +164,7 @@ def _other_method(tree, origin, radii, params, watch, scales):
         with watch.stage("normals"):
             normals = base_normals(tree, origin, params)
         with watch.stage(_stage_name(scales, radii, 0)):
-            has = np.isfinite(normals).all(axis=1)
-            ball = kdtree.ball_moments(tree, np.where(has[:, None], normals, 0.0),
-                                       has.astype(np.float64), radii[0], full=False)
+            ball = normal_ball(tree, normals, radii[0])
             score = 1.0 - np.linalg.norm(ball.mean, axis=1)
             score[ball.count < params.min_points] = np.nan
         return score, normals
@@ -184,15 +185,20 @@ def base_normals(tree, origin, params: ScoreParams) -> np.ndarray:
     return knn_normals(tree, origin, params.normal_k, params.min_points)
 
 
+def normal_ball(tree, normals: np.ndarray, radius: float) -> kdtree.Moments:
+    """Count, mean and variances of the normals in each ball; NaN normals left out."""
+    has = np.isfinite(normals).all(axis=1)
+    return kdtree.ball_moments(tree, np.where(has[:, None], normals, 0.0),
+                               has.astype(np.float64), radius, full=False)
+
+
 def ball_std(tree, normals: np.ndarray, radius: float, min_points: int) -> np.ndarray:
     """Eq. 3: per-component population std of the normals in each ball, tree order (M, 3).
 
     Points without a normal (NaN) are left out of every ball; a ball with fewer than
     ``min_points`` normals gives NaN.
     """
-    has = np.isfinite(normals).all(axis=1)
-    values = np.where(has[:, None], normals, 0.0)
-    ball = kdtree.ball_moments(tree, values, has.astype(np.float64), radius, full=False)
+    ball = normal_ball(tree, normals, radius)
     out = np.sqrt(ball.comoment[:, [0, 3, 5]])
     out[ball.count < min_points] = np.nan
     return out

@@ -54,10 +54,20 @@ def render_png(topdown) -> np.ndarray:
     return np.asarray(canvas)
 
 
-def write_map(png: Path, topdown, force: bool = False) -> list[Path]:
-    """Write the PNG, the NPY grid (float32 max score, NaN unknown) and the JSON sidecar."""
+def write_png(path: Path, image: np.ndarray, force: bool = False) -> None:
+    """Write an (h, w, 3) uint8 picture as PNG, atomically; the path must end in .png."""
     from PIL import Image
 
+    from tt3d.errors import OutputError
+
+    if Path(path).suffix.lower() != ".png":
+        raise OutputError(path, "the picture must be a .png path")
+    with atomic_path(Path(path), force) as tmp:
+        Image.fromarray(image).save(tmp, format="PNG")
+
+
+def write_map(png: Path, topdown, force: bool = False) -> list[Path]:
+    """Write the PNG, the NPY grid (float32 max score, NaN unknown) and the JSON sidecar."""
     png_path, npy_path, json_path = map_paths(png)
     for p in (png_path, npy_path, json_path):
         check_writable(p, force)
@@ -67,6 +77,5 @@ def write_map(png: Path, topdown, force: bool = False) -> list[Path]:
     with atomic_path(json_path, force) as tmp:
         side = topdown.sidecar() | {"grid": npy_path.name, "picture": png_path.name}
         tmp.write_text(json.dumps(side, indent=2) + "\n")
-    with atomic_path(png_path, force) as tmp:
-        Image.fromarray(render_png(topdown)).save(tmp, format="PNG")
+    write_png(png_path, render_png(topdown), force)
     return [png_path, npy_path, json_path]
