@@ -150,11 +150,18 @@ def load_camera(spec: str) -> CameraModel:
     if not path.is_file():
         raise ParameterError(f"--camera must be a file or one of {sorted(PRESETS)}, "
                              f"got {spec!r}")
-    text = path.read_text()
+    return parse_camera(path.read_text(), path, json_text=path.suffix.lower() == ".json")
+
+
+def parse_camera(text: str, source, json_text: bool = False) -> CameraModel:
+    """A camera file's text (YAML, or JSON if ``json_text``) -> CameraModel; errors name
+    ``source`` (a file, or where the text came from)."""
+    path = source
     try:
-        data = json.loads(text) if path.suffix.lower() == ".json" else _yaml(text)
+        data = json.loads(text) if json_text else _yaml(text)
     except ValueError as e:
-        raise InputError(path, f"camera file is not valid {path.suffix[1:]}: {e}") from None
+        kind = "json" if json_text else "yaml"
+        raise InputError(path, f"camera file is not valid {kind}: {e}") from None
     if not isinstance(data, dict):
         raise InputError(path, "camera file must hold a mapping of keys")
     try:

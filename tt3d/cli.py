@@ -85,6 +85,25 @@ FORMAT = typer.Option(None, "--format", help="Input format, if the suffix does n
                       "(tt3d formats).")
 TRACEBACK = typer.Option(False, "--traceback", help="Show tracebacks.")
 
+# The score's options (``score`` and ``batch``).
+METHOD = typer.Option("slope", help="slope (degrees between fine and coarse normals), paper "
+                      "(eqs. 1-5), don or unevenness; docs/accuracy.md compares them.")
+SCALES = typer.Option(None, help="Fine,coarse scales c of r_c = 2^c/sqrt(m*n); default 5,12 "
+                      "(paper: 6,12).")
+RADII = typer.Option(None, help="Fine,coarse radii in metres (replaces --scales), e.g. "
+                     "0.3,20.")
+NORMALS = typer.Option("scale", help="'scale': PCA normals in each scale's ball; 'base': one "
+                       "set of small-neighbourhood normals.")
+NORMAL_K = typer.Option(16, help="Neighbours of the base normals (--normals base).")
+NORMAL_RADIUS = typer.Option(None, help="Base normals from a ball of this radius (m) instead "
+                             "of --normal-k.")
+MIN_POINTS = typer.Option(3, help="Fewest points for a normal or a deviation.")
+THRESHOLD = typer.Option("default", help="'default' (slope: 20 degrees; paper: auto), 'auto' "
+                         "(median + 2 MAD) or a score.")
+UP = typer.Option(None, help="Map up axis: x, y, z, -x, -y, -z or a,b,c. Default: normal of "
+                  "the dominant plane.")
+CELL = typer.Option(0.05, help="Map cell size, metres.")
+
 
 def _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying, no_flags,
                   topic=None, index=0):
@@ -151,6 +170,18 @@ def _pair(text: str, kind, name: str):
     return vals
 
 
+def _score_params(method, scales, radii, normals, normal_k, normal_radius, min_points,
+                  threshold, workers=0):
+    from tt3d.params import ScoreParams
+
+    return ScoreParams(
+        method=method, scales=None if scales is None else _pair(scales, int, "scales"),
+        radii=None if radii is None else _pair(radii, float, "radii"),
+        normals=normals, normal_k=normal_k, normal_radius=normal_radius,
+        min_points=min_points, threshold=_threshold(threshold), workers=workers,
+    ).validate()
+
+
 def _threshold(text: str):
     if text in ("auto", "default"):
         return text
@@ -171,24 +202,16 @@ def score(
                                            "grid and .json sidecar go beside it). Default "
                                            "IN-stem.tt3d.map.png."),
     no_map: bool = typer.Option(False, "--no-map", help="Write no map."),
-    method: str = typer.Option("slope", help="slope (degrees between fine and coarse "
-                               "normals), paper (eqs. 1-5), don or unevenness; "
-                               "docs/accuracy.md compares them."),
-    scales: str | None = typer.Option(None, help="Fine,coarse scales c of r_c = "
-                                      "2^c/sqrt(m*n); default 5,12 (paper: 6,12)."),
-    radii: str | None = typer.Option(None, help="Fine,coarse radii in metres "
-                                        "(replaces --scales), e.g. 0.3,20."),
-    normals: str = typer.Option("scale", help="'scale': PCA normals in each scale's ball; "
-                                "'base': one set of small-neighbourhood normals."),
-    normal_k: int = typer.Option(16, help="Neighbours of the base normals (--normals base)."),
-    normal_radius: float | None = typer.Option(None, help="Base normals from a ball of "
-                                                  "this radius (m) instead of --normal-k."),
-    min_points: int = typer.Option(3, help="Fewest points for a normal or a deviation."),
-    threshold: str = typer.Option("default", help="'default' (slope: 20 degrees; paper: "
-                                  "auto), 'auto' (median + 2 MAD) or a score."),
-    up: str | None = typer.Option(None, help="Map up axis: x, y, z, -x, -y, -z or a,b,c. "
-                                     "Default: normal of the dominant plane."),
-    cell: float = typer.Option(0.05, help="Map cell size, metres."),
+    method: str = METHOD,
+    scales: str | None = SCALES,
+    radii: str | None = RADII,
+    normals: str = NORMALS,
+    normal_k: int = NORMAL_K,
+    normal_radius: float | None = NORMAL_RADIUS,
+    min_points: int = MIN_POINTS,
+    threshold: str = THRESHOLD,
+    up: str | None = UP,
+    cell: float = CELL,
     workers: int = typer.Option(0, help="Engine threads; 0 = every core."),
     fmt: str | None = FORMAT,
     out_fmt: str | None = typer.Option(None, "--to", help="Output format when OUT is '-' "
@@ -215,15 +238,10 @@ def score(
 
     def tool():
         from tt3d.maps import parse_up
-        from tt3d.params import ScoreParams
         from tt3d.pipeline import MapOptions, default_outputs, score_file
 
-        params = ScoreParams(
-            method=method, scales=None if scales is None else _pair(scales, int, "scales"),
-            radii=None if radii is None else _pair(radii, float, "radii"),
-            normals=normals, normal_k=normal_k, normal_radius=normal_radius,
-            min_points=min_points, threshold=_threshold(threshold), workers=workers,
-        ).validate()
+        params = _score_params(method, scales, radii, normals, normal_k, normal_radius,
+                               min_points, threshold, workers)
         map_opts = MapOptions(cell=cell, up=None if up is None else parse_up(up))
         read = _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying,
                              no_flags, topic, index)
@@ -357,20 +375,34 @@ def simulate(
                                 "data/scenes/container_rocks.yaml."),
     outdir: Path = typer.Option(Path("."), "-o", "--out", help="Folder for the outputs."),
     seed: int | None = typer.Option(None, "--seed", help="Overrides the scene's seed."),
+    frames: int = typer.Option(1, "--frames", help="More than 1: a sequence (NAME.h5 + "
+                               "NAME.poses.txt), the camera driving forward."),
+    step: float = typer.Option(0.05, "--step", help="Sequences: metres driven per frame."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
     traceback: bool = TRACEBACK,
 ):
     """Simulate a ToF frame with ground truth: NAME.npz (distance, amplitude, label),
-    NAME.camera.yaml, NAME.pcd (cloud + label), NAME.scene.yaml."""
-    from tt3d.pipeline import simulate_to
+    NAME.camera.yaml, NAME.pcd (cloud + label), NAME.scene.yaml. With --frames N: an HDF5
+    sequence NAME.h5 and its trajectory NAME.poses.txt (TUM) for tt3d batch."""
+    from tt3d.pipeline import simulate_sequence_to, simulate_to
 
-    rec = _run(lambda: simulate_to(spec, outdir, seed, force), traceback)
+    def tool():
+        if frames > 1:
+            return simulate_sequence_to(spec, outdir, frames, step, seed, force)
+        return simulate_to(spec, outdir, seed, force)
+
+    rec = _run(tool, traceback)
     if as_json:
         typer.echo(json.dumps(rec))
         return
-    typer.echo(f"{rec['name']} (seed {rec['seed']}): {rec['shape'][0]} x {rec['shape'][1]}, "
-               + ", ".join(f"{k} {v}" for k, v in rec["labels"].items()))
+    if "frames" in rec:
+        typer.echo(f"{rec['name']} (seed {rec['seed']}): {rec['frames']} frames of "
+                   f"{rec['shape'][0]} x {rec['shape'][1]}, {rec['step_m']:g} m apart")
+    else:
+        typer.echo(f"{rec['name']} (seed {rec['seed']}): {rec['shape'][0]} x "
+                   f"{rec['shape'][1]}, "
+                   + ", ".join(f"{k} {v}" for k, v in rec["labels"].items()))
     for p in rec["outputs"]:
         typer.echo(f"  wrote {p}")
 
@@ -462,6 +494,210 @@ def view_cmd(
 
     rec = _run(tool, traceback)
     typer.echo(f"wrote {rec['output']} ({rec['view']} view, scores from {rec['scores']})")
+
+
+class _Progress:
+    """tqdm on stderr: frames done, frames per second, ETA, failures so far."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.bar = None
+        self.failed = 0
+
+    def start(self, total: int, done: int) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, initial=done, unit="frame", file=sys.stderr,
+                        disable=self.quiet, dynamic_ncols=True, smoothing=0.05,
+                        desc="tt3d batch")
+
+    def __call__(self, n: int, failed: int) -> None:
+        self.failed += failed
+        if failed:
+            self.bar.set_postfix(failed=self.failed, refresh=False)
+        self.bar.update(n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+@app.command()
+def batch(
+    inputs: list[str] = typer.Argument(..., metavar="IN...", help="Frames: files, folders, "
+                                       "globs ('run/*.pcd'), HDF5 sequences, ROS bags "
+                                       "(BAG or BAG:TOPIC)."),
+    output: Path = typer.Option(..., "-o", "--output", help="The HDF5 results file (.h5)."),
+    per_frame: Path | None = typer.Option(None, "--per-frame", help="Also write each "
+                                          "frame's scored cloud and map into this folder."),
+    per_frame_format: str = typer.Option("ply", "--per-frame-format", help="Format of the "
+                                         "per-frame clouds: ply, pcd, npz, npy, las."),
+    workers: int = typer.Option(0, help="Worker processes; 0 = one per core."),
+    threads: int = typer.Option(0, help="Engine threads per worker; 0 = cores / workers."),
+    scheduler: str | None = typer.Option(None, help="Dask scheduler address "
+                                         "(tcp://HOST:PORT): score on that cluster."),
+    resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run: "
+                                "frames already scored are skipped."),
+    no_map: bool = typer.Option(False, "--no-map", help="Store no per-frame maps."),
+    tau: bool = typer.Option(False, "--tau", help="Also store tau (--method paper)."),
+    fuse: bool = typer.Option(False, "--fuse", help="Build one world-frame map of the "
+                              "sequence (needs --poses)."),
+    poses: Path | None = typer.Option(None, "--poses", help="Trajectory: TUM (key tx ty tz "
+                                      "qx qy qz qw) or key + 3x4 matrix rows."),
+    pose_key: str = typer.Option("auto", "--pose-key", help="Match poses by 'time' "
+                                 "(frame timestamps) or 'index'; auto: time when every "
+                                 "frame has a timestamp."),
+    pose_tolerance: float = typer.Option(0.1, "--pose-tolerance", help="Seconds (or "
+                                         "frames) a frame may lie past the trajectory's "
+                                         "ends."),
+    fuse_cell: float = typer.Option(0.1, "--fuse-cell", help="World map cell, metres."),
+    fuse_map: Path | None = typer.Option(None, "--fuse-map", help="World map PNG; default "
+                                         "OUT-stem.fused.png."),
+    csv_path: Path | None = typer.Option(None, "--csv", help="Per-frame CSV; default "
+                                         "OUT-stem.frames.csv."),
+    plot: Path | None = typer.Option(None, "--plot", help="Per-frame plot PNG; default "
+                                     "OUT-stem.frames.png."),
+    method: str = METHOD,
+    scales: str | None = SCALES,
+    radii: str | None = RADII,
+    normals: str = NORMALS,
+    normal_k: int = NORMAL_K,
+    normal_radius: float | None = NORMAL_RADIUS,
+    min_points: int = MIN_POINTS,
+    threshold: str = THRESHOLD,
+    up: str | None = UP,
+    cell: float = CELL,
+    fmt: str | None = FORMAT,
+    camera: str | None = CAMERA,
+    shape: str | None = SHAPE,
+    depth: str | None = DEPTH,
+    columns: str | None = COLUMNS,
+    min_amplitude: float | None = MIN_AMPLITUDE,
+    max_range: float | None = MAX_RANGE,
+    flying: float = FLYING,
+    no_flags: bool = NO_FLAGS,
+    topic: str | None = TOPIC,
+    force: bool = typer.Option(False, "--force", help="Start anew over existing outputs."),
+    as_json: bool = typer.Option(False, "--json", help="Print the run's record as JSON."),
+    quiet: bool = typer.Option(False, "-q", "--quiet", help="No progress bar; errors and "
+                               "the failure count only."),
+    traceback: bool = TRACEBACK,
+):
+    """Score every frame of a sequence into one HDF5 results file; resumable and parallel.
+
+    Exit 0 when every frame scored, 1 when any frame failed (each is recorded with its
+    error), 130 when interrupted (finished frames are kept; continue with --resume)."""
+    from tt3d.batch.runner import BatchConfig, run_batch
+    from tt3d.maps import parse_up
+    from tt3d.pipeline import MapOptions
+
+    progress = _Progress(quiet)
+
+    def tool():
+        cfg = BatchConfig(
+            tuple(inputs), output,
+            _score_params(method, scales, radii, normals, normal_k, normal_radius, min_points,
+                          threshold),
+            _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying,
+                          no_flags, topic, 0),
+            fmt, None if no_map else MapOptions(cell, None if up is None else parse_up(up)),
+            tau, per_frame, per_frame_format, workers, threads, scheduler, resume, force,
+            fuse, poses, pose_key, pose_tolerance, fuse_cell, fuse_map, csv_path, plot)
+        try:
+            return run_batch(cfg, progress)
+        finally:
+            progress.close()
+
+    rec = _run(tool, traceback)
+    if as_json:
+        typer.echo(json.dumps(rec))
+    else:
+        rate = rec["frames_per_second"]
+        typer.echo(f"tt3d batch: {rec['frames']} frames: {rec['scored']} scored, "
+                   f"{rec['failed_now']} failed, {rec['skipped']} done before; "
+                   f"{rec['seconds']:.1f} s"
+                   + (f" ({rate:.2f} frames/s)" if rate else "") + f"; {rec['results']}",
+                   err=True)
+        if rec["failed"]:
+            typer.echo(f"  {rec['failed']} failed frames in the file (tt3d report "
+                       f"{rec['results']} lists them)", err=True)
+    if rec["interrupted"]:
+        typer.echo(f"tt3d: interrupted; {rec['frames'] - rec['missing']} frames saved in "
+                   f"{rec['results']}; continue with --resume", err=True)
+        raise typer.Exit(130)
+    if rec["failed"]:
+        raise typer.Exit(1)
+
+
+@app.command()
+def report(
+    results: Path = typer.Argument(..., metavar="RESULTS", help="A tt3d batch results file."),
+    maps: Path | None = typer.Option(None, "--maps", help="Render every frame's map into "
+                                     "this folder."),
+    frames: str | None = typer.Option(None, "--frames", help="With --maps: only these "
+                                      "frames, e.g. 0,10,20 or 100..200."),
+    csv_path: Path | None = typer.Option(None, "--csv", help="Write the per-frame CSV."),
+    plot: Path | None = typer.Option(None, "--plot", help="Write the per-frame plot PNG."),
+    fuse_map: Path | None = typer.Option(None, "--fuse-map", help="Write the fused world map "
+                                         "(runs made with --fuse)."),
+    force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+    traceback: bool = TRACEBACK,
+):
+    """The summary of a results file: counts, failures, timings; renders maps from it."""
+    from tt3d.batch import report as rep
+
+    def tool():
+        rec = rep.summary(results)
+        written = []
+        if csv_path is not None:
+            written.append(str(rep.write_csv(results, csv_path, force)))
+        if plot is not None:
+            written.append(str(rep.write_plot(results, plot, force)))
+        if maps is not None:
+            pick = None if frames is None else set(_frame_list(frames))
+            written += [str(p) for p in rep.write_maps(results, maps, force, pick)]
+        if fuse_map is not None:
+            fused = rep.write_fused(results, fuse_map, force)
+            if fused is None:
+                raise ParameterError(f"{results}: no frame has fuse data (run batch --fuse)")
+            written += fused["outputs"]
+        return rec | {"outputs": written}
+
+    rec = _run(tool, traceback)
+    if as_json:
+        typer.echo(json.dumps(rec))
+        return
+    s = rec["seconds_per_frame"]
+    o = rec["obstacle_fraction"]
+    typer.echo(f"{rec['results']} (tt3d {rec['tt3d_version']}, {rec['created']}): "
+               f"{rec['frames']} frames, {rec['ok']} scored, {rec['failed']} failed, "
+               f"{rec['missing']} not done")
+    if s:
+        typer.echo(f"  compute per frame: median {1e3 * s['median']:.1f} ms, mean "
+                   f"{1e3 * s['mean']:.1f} ms, max {1e3 * s['max']:.1f} ms")
+    if o:
+        typer.echo(f"  obstacle fraction: median {_pct(o['median'])}, min {_pct(o['min'])}, "
+                   f"max {_pct(o['max'])}")
+    if rec["fused_frames"]:
+        typer.echo(f"  fused frames: {rec['fused_frames']}")
+    for f in rec["failures"][:20]:
+        typer.echo(f"  failed frame {f['frame']}: {f['error']}")
+    if len(rec["failures"]) > 20:
+        typer.echo(f"  ... and {len(rec['failures']) - 20} more (--json lists all)")
+    for p in rec["outputs"]:
+        typer.echo(f"  wrote {p}")
+
+
+def _frame_list(text: str) -> list[int]:
+    """'0,10,20' or '100..200' (inclusive) -> frame indices."""
+    try:
+        if ".." in text:
+            a, b = (int(v) for v in text.split(".."))
+            return list(range(a, b + 1))
+        return [int(v) for v in text.split(",")]
+    except ValueError:
+        raise ParameterError(f"--frames must be 'a,b,c' or 'a..b', got {text!r}") from None
 
 
 @app.command()

@@ -49,6 +49,10 @@ class Cloud:
         return cls(xyz, MappingProxyType(fields), origin, str(source),
                    MappingProxyType(dict(meta or {})))
 
+    def __reduce__(self):  # MappingProxyType does not pickle: send plain dicts
+        return (Cloud.from_xyz, (self.xyz, dict(self.fields), self.origin, self.source,
+                                 dict(self.meta)))
+
     @property
     def shape(self) -> tuple[int, ...]:
         """(H, W) for an organized cloud, (N,) otherwise."""

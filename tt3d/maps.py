@@ -45,6 +45,29 @@ class TopDownMap:
     frame: GroundFrame
     threshold: float
 
+    def npy(self) -> np.ndarray:
+        """The grid saved beside the PNG: float32 max score, NaN unknown."""
+        return self.score.astype(np.float32)
+
+    def caption(self) -> str:
+        rows, cols = self.score.shape
+        return (f"cell {self.cell:g} m, {rows} x {cols}; top = ahead; "
+                f"threshold {self.threshold:.3g}")
+
+    @classmethod
+    def from_sidecar(cls, score: np.ndarray, side: dict) -> TopDownMap:
+        """Rebuild a map from its grid and sidecar (``tt3d report`` from a results file)."""
+        score = np.asarray(score, np.float64)
+        threshold = side["threshold"]
+        threshold = np.nan if threshold is None else float(threshold)
+        label = np.full(score.shape, -1, np.int8)
+        known = np.isfinite(score)
+        label[known] = (score[known] > threshold).astype(np.int8)
+        frame = GroundFrame(np.array(side["up"]), -np.array(side["row_axis"]),
+                            np.array(side["col_axis"]), side["up_from"])
+        return cls(score, label, np.zeros(score.shape, np.int64), np.array(side["corner"]),
+                   float(side["cell_m"]), frame, threshold)
+
     def sidecar(self) -> dict:
         """Everything needed to place the grid in the cloud's frame, JSON-ready."""
         rows, cols = self.score.shape

@@ -189,6 +189,56 @@ def simulate_to(spec_path: Path, outdir: Path, seed: int | None = None,
             "outputs": [str(p) for p in paths.values()]}
 
 
+def simulate_sequence_to(spec_path: Path, outdir: Path, frames: int, step: float,
+                         seed: int | None = None, force: bool = False) -> dict:
+    """``tt3d simulate --frames N``: the camera drives ``step`` m forward per frame. Writes
+    NAME.h5 (an HDF5 sequence: distance, amplitude, label, timestamp at 10 Hz; camera as an
+    attribute), NAME.poses.txt (TUM, world from camera) and NAME.scene.yaml."""
+    import dataclasses
+
+    import yaml
+
+    from tt3d import sim
+    from tt3d.batch.poses import tum_text
+    from tt3d.io import h5seq
+
+    if frames < 1 or not (np.isfinite(step) and step >= 0):
+        raise ParameterError(f"--frames must be >= 1 and --step >= 0 m, got {frames}, {step}")
+    spec = sim.load_spec(spec_path)
+    if seed is not None:
+        spec = dataclasses.replace(spec, seed=seed)
+    outdir = Path(outdir)
+    if not outdir.is_dir():
+        raise OutputError(outdir, "folder does not exist")
+    paths = {k: outdir / f"{spec.name}{ext}" for k, ext in (
+        ("sequence", ".h5"), ("poses", ".poses.txt"), ("scene", ".scene.yaml"))}
+    for p in paths.values():
+        check_writable(p, force)
+    h, w = spec.camera.height, spec.camera.width
+    distance = np.zeros((frames, h, w), np.float32)
+    amplitude = np.zeros((frames, h, w), np.float32) if spec.artefacts else None
+    label = np.zeros((frames, h, w), np.int8)
+    poses = np.zeros((frames, 4, 4))
+    for k, (f, pose) in enumerate(sim.simulate_sequence(spec, frames, step)):
+        distance[k] = np.nan_to_num(f.distance)
+        label[k] = f.label
+        if amplitude is not None:
+            amplitude[k] = f.amplitude
+        poses[k] = pose
+    stamps = 0.1 * np.arange(frames)
+    h5seq.write_sequence(paths["sequence"], distance=distance, amplitude=amplitude,
+                         camera_text=camera_yaml(spec.camera.model()), timestamp=stamps,
+                         extra={"label": label}, force=force)
+    with atomic_path(paths["poses"], force) as tmp:
+        tmp.write_text(tum_text(stamps, poses))
+    with atomic_path(paths["scene"], force) as tmp:
+        used = yaml.safe_load(Path(spec_path).read_text()) | {"seed": spec.seed,
+                                                             "frames": frames, "step": step}
+        tmp.write_text(yaml.safe_dump(used, sort_keys=False))
+    return {"scene": str(spec_path), "name": spec.name, "seed": spec.seed, "frames": frames,
+            "step_m": step, "shape": [h, w], "outputs": [str(p) for p in paths.values()]}
+
+
 def evaluate_files(scored: Path, labels: Path) -> dict:
     """``tt3d eval``: a scored cloud against a truth file (tt3d simulate's NPZ or any cloud
     with a ``label`` field)."""

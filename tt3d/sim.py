@@ -42,6 +42,7 @@ class Camera:
     amplitude_1m: float = 2000.0
     min_amplitude: float = 15.0
     unambiguous_range: float = 7.5
+    x: float = 0.0  # position along world x, metres (sequences drive forward along x)
 
     def model(self):
         """This camera as a ``tt3d.camera.CameraModel`` (radial distance, no distortion)."""
@@ -67,7 +68,7 @@ class Camera:
         z = np.array([np.cos(p), 0.0, -np.sin(p)])
         x = np.array([0.0, -1.0, 0.0])
         y = np.cross(z, x)
-        return np.stack([x, y, z], axis=1), np.array([0.0, 0.0, self.mount_height])
+        return np.stack([x, y, z], axis=1), np.array([self.x, 0.0, self.mount_height])
 
 
 @dataclass(frozen=True)
@@ -246,6 +247,19 @@ def simulate(scene: Scene = Scene(), camera: Camera = Camera(), seed: int = 0,
     dist = np.where(ok, dist, np.nan)
     xyz = dirs_cam * dist[..., None]
     return Frame(xyz, dist, label, camera, scene)
+
+
+def simulate_sequence(spec: SimSpec, frames: int, step: float):
+    """Frames of ``spec`` with the camera driving forward ``step`` metres along world x per
+    frame (seeds ``spec.seed + k``): yields (Frame, (4, 4) world-from-camera pose)."""
+    from dataclasses import replace
+
+    for k in range(frames):
+        cam = replace(spec.camera, x=spec.camera.x + k * step)
+        rot, t = cam.camera_to_world()
+        pose = np.eye(4)
+        pose[:3, :3], pose[:3, 3] = rot, t
+        yield simulate(spec.scene, cam, spec.seed + k, spec.noise, spec.artefacts), pose
 
 
 def _simulate_tof(scene: Scene, camera: Camera, seed: int, noise: bool) -> Frame:

@@ -17,7 +17,7 @@ import numpy as np
 
 from tt3d.cloud import Cloud
 from tt3d.errors import InputError, OutputError
-from tt3d.io import depth, kitti, las, npy, pcd, ply, rosbag, text
+from tt3d.io import depth, h5seq, kitti, las, npy, pcd, ply, rosbag, text
 from tt3d.io.atomic import atomic_path
 from tt3d.io.columns import cloud_columns, scored_columns
 from tt3d.io.options import ReadOptions
@@ -57,6 +57,8 @@ FORMATS = {f.name: f for f in (
            las.read, _table_writer(las), _cloud_writer(las)),
     Format("rosbag", (".bag",), "ROS 1 .bag or ROS 2 bag folder: PointCloud2, depth Image",
            rosbag.read),
+    Format("hdf5", (".h5", ".hdf5"), "HDF5 frame sequence: /frames/xyz or /frames/distance "
+           "(--index T)", h5seq.read),
     Format("bin", (".bin",), "KITTI-style float32 rows (x y z intensity; --columns)",
            kitti.read),
     Format("xyz", (".xyz", ".txt", ".csv", ".asc"), "text: one point per line, header or "

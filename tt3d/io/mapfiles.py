@@ -26,7 +26,8 @@ def check_map_writable(png: Path, force: bool) -> None:
 
 
 def render_png(topdown) -> np.ndarray:
-    """(rows, cols) map -> uint8 RGB picture with a legend strip, as an (h, w, 3) array."""
+    """A map (``label`` (rows, cols), ``caption()``) -> uint8 RGB picture with a legend
+    strip, as an (h, w, 3) array. Maps: maps.TopDownMap, batch.fuse.FusedMap."""
     from PIL import Image, ImageDraw, ImageFont
 
     rows, cols = topdown.label.shape
@@ -48,9 +49,7 @@ def render_png(topdown) -> np.ndarray:
         draw.rectangle([x, y, x + 12, y + 12], fill=colour, outline=(0, 0, 0))
         draw.text((x + 17, y), name, fill=(0, 0, 0), font=font)
         x += 22 + int(draw.textlength(name, font=font)) + 14
-    note = (f"cell {topdown.cell:g} m, {rows} x {cols}; top = ahead; "
-            f"threshold {topdown.threshold:.3g}")
-    draw.text((6, y + 18), note, fill=(60, 60, 60), font=font)
+    draw.text((6, y + 18), topdown.caption(), fill=(60, 60, 60), font=font)
     return np.asarray(canvas)
 
 
@@ -67,13 +66,14 @@ def write_png(path: Path, image: np.ndarray, force: bool = False) -> None:
 
 
 def write_map(png: Path, topdown, force: bool = False) -> list[Path]:
-    """Write the PNG, the NPY grid (float32 max score, NaN unknown) and the JSON sidecar."""
+    """Write the PNG, the NPY grid (``topdown.npy()``: for a frame, float32 max score, NaN
+    unknown) and the JSON sidecar."""
     png_path, npy_path, json_path = map_paths(png)
     for p in (png_path, npy_path, json_path):
         check_writable(p, force)
     with atomic_path(npy_path, force) as tmp:
         with open(tmp, "wb") as f:
-            np.save(f, topdown.score.astype(np.float32))
+            np.save(f, topdown.npy())
     with atomic_path(json_path, force) as tmp:
         side = topdown.sidecar() | {"grid": npy_path.name, "picture": png_path.name}
         tmp.write_text(json.dumps(side, indent=2) + "\n")

@@ -67,31 +67,37 @@ def topics(path) -> list[dict]:
                 for c in sorted(reader.connections, key=lambda c: c.topic)]
 
 
-def read(path, opts) -> Cloud:
-    topic = opts.topic
+def _topic(path, conns, topic):
+    """The connections of ``topic`` (None: the first cloud, else depth-image topic)."""
+    if topic is None:
+        pick = [c for c in conns if c.msgtype in CLOUD_TYPES] or \
+            [c for c in conns if c.msgtype in IMAGE_TYPES]
+        if not pick:
+            raise InputError(path, "no PointCloud2 or Image topic in the bag; topics: "
+                                   + ", ".join(sorted({c.topic for c in conns})))
+        topic = sorted(pick, key=lambda c: c.topic)[0].topic
+    chosen = [c for c in conns if c.topic == topic]
+    if not chosen:
+        raise InputError(path, f"no topic {topic!r}; topics: "
+                               + ", ".join(sorted({c.topic for c in conns})))
+    msgtype = chosen[0].msgtype
+    if msgtype not in CLOUD_TYPES + IMAGE_TYPES:
+        raise InputError(path, f"topic {topic} is {msgtype}, not a PointCloud2 or Image")
+    return topic, chosen
+
+
+def _decode(path, reader, conns, topic, chosen, raw, opts) -> Cloud:
+    msg = reader.deserialize(raw, chosen[0].msgtype)
+    if chosen[0].msgtype in CLOUD_TYPES:
+        return _cloud(path, topic, msg)
+    info = _camera_info(reader, conns, topic) if opts.camera is None else None
+    return _depth(path, topic, msg, info, opts)
+
+
+@contextmanager
+def _errors(path, topic):
     try:
-        with _reader(path) as reader:
-            conns = reader.connections
-            if topic is None:
-                pick = [c for c in conns if c.msgtype in CLOUD_TYPES] or \
-                    [c for c in conns if c.msgtype in IMAGE_TYPES]
-                if not pick:
-                    raise InputError(path, "no PointCloud2 or Image topic in the bag; topics: "
-                                           + ", ".join(sorted({c.topic for c in conns})))
-                topic = sorted(pick, key=lambda c: c.topic)[0].topic
-            chosen = [c for c in conns if c.topic == topic]
-            if not chosen:
-                raise InputError(path, f"no topic {topic!r}; topics: "
-                                       + ", ".join(sorted({c.topic for c in conns})))
-            msgtype = chosen[0].msgtype
-            if msgtype not in CLOUD_TYPES + IMAGE_TYPES:
-                raise InputError(path, f"topic {topic} is {msgtype}, not a PointCloud2 or "
-                                       "Image")
-            msg = _nth(reader, chosen, opts.index, path, topic)
-            if msgtype in CLOUD_TYPES:
-                return _cloud(path, topic, msg)
-            info = _camera_info(reader, conns, topic) if opts.camera is None else None
-            return _depth(path, topic, msg, info, opts)
+        yield
     except InputError:
         raise
     except Exception as e:
@@ -99,11 +105,43 @@ def read(path, opts) -> Cloud:
             from None
 
 
-def _nth(reader, conns, index, path, topic):
-    for k, (conn, _, raw) in enumerate(reader.messages(connections=conns)):
-        if k == index:
-            return reader.deserialize(raw, conn.msgtype)
-    raise InputError(path, f"topic {topic} has no message {index} (it has {k + 1 if conns else 0})")
+def read(path, opts) -> Cloud:
+    with _errors(path, opts.topic), _reader(path) as reader:
+        topic, chosen = _topic(path, reader.connections, opts.topic)
+        for k, (_, _, raw) in enumerate(reader.messages(connections=chosen)):
+            if k == opts.index:
+                return _decode(path, reader, reader.connections, topic, chosen, raw, opts)
+        raise InputError(path, f"topic {topic} has no message {opts.index} (it has "
+                               f"{sum(c.msgcount for c in chosen)})")
+
+
+def message_count(path, topic: str | None) -> tuple[str, int]:
+    """(the topic read, how many messages it has)."""
+    with _errors(path, topic), _reader(path) as reader:
+        topic, chosen = _topic(path, reader.connections, topic)
+        return topic, sum(c.msgcount for c in chosen)
+
+
+def iter_frames(path, opts, skip=frozenset()):
+    """Every message of the topic, in bag order, read once: yields (index, stamp seconds,
+    sha256 of the raw message, Cloud or the InputError that message gave). Messages whose
+    index is in ``skip`` are passed over undecoded (yielding None for the cloud)."""
+    import hashlib
+
+    with _errors(path, opts.topic), _reader(path) as reader:
+        topic, chosen = _topic(path, reader.connections, opts.topic)
+        for k, (_, stamp, raw) in enumerate(reader.messages(connections=chosen)):
+            if k in skip:
+                yield k, stamp * 1e-9, None, None
+                continue
+            digest = hashlib.sha256(bytes(raw)).hexdigest()
+            try:
+                with _errors(path, topic):
+                    cloud = _decode(path, reader, reader.connections, topic, chosen, raw,
+                                    opts)
+            except InputError as e:
+                cloud = e
+            yield k, stamp * 1e-9, digest, cloud
 
 
 def _cloud(path, topic, msg) -> Cloud:

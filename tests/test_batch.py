@@ -1,0 +1,416 @@
+"""tt3d batch: results equal tt3d score's, for any worker count, through kills and resumes,
+failures isolated, on a Dask cluster too; the results file readable with plain h5py."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from tests import sequences
+from tt3d import io
+from tt3d.batch import poses as poses_mod
+from tt3d.batch.frames import expand, natural_key, stamp_from_name
+from tt3d.batch.runner import BatchConfig, run_batch
+from tt3d.engine.score import score_cloud
+from tt3d.errors import InputError, ParameterError
+from tt3d.io.options import ReadOptions
+from tt3d.params import ScoreParams
+from tt3d.pipeline import MapOptions
+
+TT3D = [sys.executable, "-m", "tt3d"]
+# timings and the creation time are not data; everything else must match
+TIMING_ATTRS = {"seconds", "seconds_total", "created"}
+
+
+def frames_of(path) -> dict:
+    """Every dataset and every non-timing attribute of a results file, by HDF5 path."""
+    out = {}
+    with h5py.File(path, "r") as f:
+        def visit(name, obj):
+            for k, v in obj.attrs.items():
+                if k not in TIMING_ATTRS:
+                    out[f"{name}@{k}"] = v
+            if isinstance(obj, h5py.Dataset):
+                out[name] = obj[()]
+        f.visititems(visit)
+        for k, v in f.attrs.items():
+            if k not in TIMING_ATTRS:
+                out[f"/@{k}"] = v
+    return out
+
+
+def assert_same(a: dict, b: dict):
+    assert sorted(a) == sorted(b)
+    for k in a:
+        va, vb = a[k], b[k]
+        if isinstance(va, np.ndarray) and va.dtype.kind == "f":
+            np.testing.assert_array_equal(va, vb, err_msg=k)
+        elif isinstance(va, np.ndarray):
+            assert va.tolist() == vb.tolist(), k
+        elif isinstance(va, float) and np.isnan(va):
+            assert np.isnan(vb), k
+        else:
+            assert va == vb, k
+
+
+@pytest.fixture(scope="module")
+def seq(tmp_path_factory):
+    return sequences.write(tmp_path_factory.mktemp("seq") / "seq.h5", 12)
+
+
+@pytest.fixture(scope="module")
+def reference(seq, tmp_path_factory):
+    """One uninterrupted 2-worker run of ``seq``: the results everything else must equal."""
+    out = tmp_path_factory.mktemp("ref") / "ref.h5"
+    rec = run_batch(BatchConfig((str(seq),), out, map_options=MapOptions(0.1), workers=2))
+    assert rec["scored"] == 12 and rec["failed"] == 0
+    return out
+
+
+def test_results_equal_tt3d_score_frame_by_frame(seq, reference):
+    with h5py.File(reference, "r") as f:
+        assert f.attrs["format"] == "tt3d-results" and f.attrs["frames"] == 12
+        assert [a.decode() for a in f["sequence/address"][()]][3] == f"{seq}[3]"
+        for t in range(12):
+            g = f[f"results/{t:06d}"]
+            cloud = io.load(seq, None, ReadOptions(index=t))
+            r = score_cloud(cloud, ScoreParams())
+            np.testing.assert_array_equal(g["score"][()], r.score.astype(np.float32))
+            np.testing.assert_array_equal(g["label"][()], r.label)
+            assert g.attrs["status"] == "ok" and g.attrs["valid_points"] == r.valid.sum()
+            assert g.attrs["obstacle_fraction"] == pytest.approx(r.obstacle_fraction)
+            assert len(g.attrs["sha256"]) == 64
+            assert g["map/score"].ndim == 2
+            assert json.loads(g["map/score"].attrs["sidecar"])["cell_m"] == 0.1
+            assert g["score"].compression == "gzip" and g["score"].chunks is not None
+
+
+def test_any_worker_count_gives_the_same_file_contents(seq, reference, tmp_path):
+    one = tmp_path / "one.h5"
+    run_batch(BatchConfig((str(seq),), one, map_options=MapOptions(0.1), workers=1))
+    assert_same(frames_of(one), frames_of(reference))
+
+
+def test_resume_of_a_finished_run_recomputes_nothing(seq, reference, tmp_path):
+    copy = tmp_path / "r.h5"
+    copy.write_bytes(reference.read_bytes())
+    rec = run_batch(BatchConfig((str(seq),), copy, map_options=MapOptions(0.1), resume=True,
+                                workers=1))
+    assert rec["scored"] == 0 and rec["skipped"] == 12
+    assert_same(frames_of(copy), frames_of(reference))
+    assert not list(tmp_path.glob(".r.h5.*"))  # no shadow left behind
+
+
+def test_resume_refuses_other_options_and_other_inputs(seq, reference, tmp_path):
+    copy = tmp_path / "r.h5"
+    copy.write_bytes(reference.read_bytes())
+    with pytest.raises(ParameterError, match="made with other options.*score"):
+        run_batch(BatchConfig((str(seq),), copy, ScoreParams(method="paper"),
+                              map_options=MapOptions(0.1), resume=True))
+    other = sequences.write(tmp_path / "other.h5", 5)
+    with pytest.raises(ParameterError, match="not the run's sequence.*12 frames then, 5 now"):
+        run_batch(BatchConfig((str(other),), copy, map_options=MapOptions(0.1), resume=True))
+
+
+def test_existing_outputs_are_refused_before_any_work(seq, reference, tmp_path):
+    copy = tmp_path / "r.h5"
+    copy.write_bytes(reference.read_bytes())
+    before = copy.read_bytes()
+    with pytest.raises(Exception, match="exists; use --force"):
+        run_batch(BatchConfig((str(seq),), copy))
+    assert copy.read_bytes() == before
+    assert not (tmp_path / "r.frames.csv").exists()
+
+
+def test_a_corrupted_frame_fails_alone_and_is_recorded(tmp_path):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for k in range(6):
+        cloud = io.load(sequences.write(tmp_path / f"s{k}.h5", 1), None, ReadOptions())
+        np.save(folder / f"f_{k}.npy", cloud.xyz)
+    (folder / "f_3.npy").write_bytes(b"\x93NUMPY garbage")
+    out = tmp_path / "r.h5"
+    p = subprocess.run(TT3D + ["batch", str(folder), "-o", str(out), "--workers", "2", "-q"],
+                       capture_output=True, text=True)
+    assert p.returncode == 1, p.stderr
+    assert "5 scored, 1 failed" in p.stderr and "Traceback" not in p.stderr
+    with h5py.File(out, "r") as f:
+        bad = f["results/000003"]
+        assert bad.attrs["status"] == "failed" and "f_3.npy" in bad.attrs["error"]
+        assert "score" not in bad
+        assert all(f[f"results/{k:06d}"].attrs["status"] == "ok" for k in (0, 1, 2, 4, 5))
+    rows = (tmp_path / "r.frames.csv").read_text().splitlines()
+    assert rows[0].startswith("frame,address,status") and len(rows) == 7
+    assert ",failed," in rows[4]
+    assert (tmp_path / "r.frames.png").stat().st_size > 1000
+    rep = subprocess.run(TT3D + ["report", str(out), "--json"], capture_output=True, text=True)
+    summary = json.loads(rep.stdout)
+    assert summary["ok"] == 5 and summary["failed"] == 1
+    assert summary["failures"][0]["frame"] == 3
+
+
+def _count_done(path: Path) -> int:
+    try:
+        with h5py.File(path, "r") as f:
+            return len(f["results"])
+    except (OSError, KeyError):
+        return -1
+
+
+@pytest.mark.parametrize("kill_after", [0, 3, 9])
+def test_sigkill_at_any_point_then_resume_gives_the_uninterrupted_results(
+        seq, reference, tmp_path, kill_after):
+    """Real kills: when the file holds ``kill_after`` frames (0: as soon as it exists), plus
+    a random delay; the file must open and hold those frames; resume must finish it equal to
+    the uninterrupted run."""
+    out = tmp_path / "r.h5"
+    cmd = TT3D + ["batch", str(seq), "-o", str(out), "--cell", "0.1", "--workers", "2", "-q"]
+    p = subprocess.Popen(cmd + ["--threads", "1"], stderr=subprocess.DEVNULL,
+                         start_new_session=True)
+    deadline = time.time() + 60
+    while _count_done(out) < kill_after and p.poll() is None and time.time() < deadline:
+        time.sleep(0.01)
+    time.sleep(np.random.default_rng(kill_after).uniform(0, 0.05))
+    os.killpg(p.pid, signal.SIGKILL)  # the client and its workers
+    p.wait()
+    if out.exists():
+        n = _count_done(out)
+        assert n >= kill_after, "the results file must open and keep every committed frame"
+    r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert_same(frames_of(out), frames_of(reference))
+    assert not list(tmp_path.glob(".r.h5.*"))
+
+
+def test_ctrl_c_stops_cleanly_and_keeps_finished_frames(tmp_path):
+    seq = sequences.write(tmp_path / "long.h5", 300)
+    out = tmp_path / "r.h5"
+    p = subprocess.Popen(TT3D + ["batch", str(seq), "-o", str(out), "--workers", "1", "-q",
+                                 "--no-map"], stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while _count_done(out) < 5 and time.time() < deadline:
+        time.sleep(0.02)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert "interrupted" in err and "--resume" in err and "Traceback" not in err
+    n = _count_done(out)
+    assert 5 <= n < 300
+    assert not list(tmp_path.glob(".r.h5.*"))
+
+
+def _die_on_frame_2(job):
+    """A worker function that kills its process on frame 2 (a segfault, an OOM kill)."""
+    from tt3d.batch.work import score_frame
+
+    if job.ref.index == 2:
+        os._exit(9)
+    return score_frame(job)
+
+
+def test_a_frame_that_kills_its_worker_fails_alone(seq, tmp_path):
+    from tt3d.batch.pools import DIED, LocalPool
+    from tt3d.batch.runner import _jobs
+    from tt3d.batch.work import Job
+
+    refs = expand([str(seq)])[:6]
+    base = Job(refs[0], ScoreParams(workers=1).validate(), ReadOptions())
+    pool = LocalPool(2, _die_on_frame_2)
+    results = {}
+    for job in _jobs(refs, set(), base, None, None, 0.0):
+        pool.submit(job)
+    while pool.busy():
+        for r in pool.results(1.0):
+            results[r.index] = r
+    pool.close()
+    assert sorted(results) == list(range(6))
+    assert results[2].status == "failed" and DIED in results[2].error
+    assert all(results[k].status == "ok" for k in (0, 1, 3, 4, 5))
+
+
+def test_per_frame_outputs_are_the_files_tt3d_score_writes(tmp_path):
+    seq = sequences.write(tmp_path / "s.h5", 3)
+    per = tmp_path / "per"
+    per.mkdir()
+    run_batch(BatchConfig((str(seq),), tmp_path / "r.h5", map_options=MapOptions(0.1),
+                          per_frame=per, workers=1))
+    names = sorted(p.name for p in per.iterdir())
+    assert "s_000001.tt3d.ply" in names and "s_000001.tt3d.map.png" in names
+    subprocess.run(TT3D + ["score", str(seq), "--index", "1", "-o", str(tmp_path / "one.ply"),
+                           "--map", str(tmp_path / "one.png"), "--cell", "0.1"], check=True,
+                   capture_output=True)
+    assert (per / "s_000001.tt3d.ply").read_bytes() == (tmp_path / "one.ply").read_bytes()
+    assert (per / "s_000001.tt3d.map.npy").read_bytes() == (tmp_path / "one.npy").read_bytes()
+
+
+def test_report_renders_the_stored_maps_as_tt3d_score_does(seq, reference, tmp_path):
+    p = subprocess.run(TT3D + ["report", str(reference), "--maps", str(tmp_path), "--frames",
+                               "4..5"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert "12 frames, 12 scored, 0 failed" in p.stdout
+    assert sorted(q.name for q in tmp_path.glob("*.png")) == [
+        "seq_000004.tt3d.map.png", "seq_000005.tt3d.map.png"]
+    subprocess.run(TT3D + ["score", str(seq), "--index", "4", "-o", str(tmp_path / "x.npz"),
+                           "--map", str(tmp_path / "x.png"), "--cell", "0.1"], check=True,
+                   capture_output=True)
+    assert (tmp_path / "seq_000004.tt3d.map.npy").read_bytes() == \
+        (tmp_path / "x.npy").read_bytes()
+
+
+def test_fused_map_equals_a_brute_force_accumulation(tmp_path):
+    n = 6
+    seq = sequences.write(tmp_path / "s.h5", n)
+    traj = sequences.tum(tmp_path / "poses.txt", n)
+    out = tmp_path / "r.h5"
+    rec = run_batch(BatchConfig((str(seq),), out, map_options=None, workers=2, fuse=True,
+                                poses=traj, fuse_cell=0.2))
+    assert rec["fused"]["frames"] == n
+    grid = np.load(tmp_path / "r.fused.npy")
+    side = json.loads((tmp_path / "r.fused.json").read_text())
+    # brute force: every scored point of every frame, through its pose, into its cell
+    best, count, last = {}, {}, {}
+    for k in range(n):
+        cloud = io.load(seq, None, ReadOptions(index=k))
+        r = score_cloud(cloud, ScoreParams())
+        pose = sequences.POSE.copy()
+        pose[0, 3] = 0.05 * k
+        seen = set()
+        for p, s in zip(cloud.xyz.reshape(-1, 3), r.score.reshape(-1)):
+            if not np.isfinite(s):
+                continue
+            w = pose[:3, :3] @ p + pose[:3, 3]
+            c = (int(np.floor(w[0] / 0.2)), int(np.floor(w[1] / 0.2)))
+            best[c] = max(best.get(c, -np.inf), np.float32(s))
+            seen.add(c)
+        for c in seen:
+            count[c] = count.get(c, 0) + 1
+            last[c] = k
+    x0, y1 = side["corner"][0], side["corner"][1]
+    assert np.isfinite(grid["score"]).sum() == len(best)
+    for (i, j), s in best.items():
+        row = int(round(y1 / 0.2)) - 1 - j
+        col = i - int(round(x0 / 0.2))
+        assert grid["score"][row, col] == np.float32(s)
+        assert grid["count"][row, col] == count[(i, j)]
+        assert grid["last_frame"][row, col] == last[(i, j)]
+        assert grid["last_time"][row, col] == pytest.approx(0.1 * last[(i, j)])
+    assert (tmp_path / "r.fused.png").stat().st_size > 500
+
+
+def test_poses_tum_and_matrix_rows_agree_and_interpolate(tmp_path):
+    m = sequences.POSE
+    tum = tmp_path / "a.txt"
+    tum.write_text(poses_mod.tum_text([0.0, 1.0], [m, m @ _rot_z(90)]))
+    rows = tmp_path / "b.csv"
+    rows.write_text("stamp, T00, T01, T02, T03, T10, T11, T12, T13, T20, T21, T22, T23\n"
+                    + "\n".join(", ".join(str(v) for v in [k, *x[:3].ravel()])
+                                for k, x in ((0.0, m), (1.0, m @ _rot_z(90)))))
+    a, b = poses_mod.read_poses(tum), poses_mod.read_poses(rows)
+    for key in (0.0, 0.5, 1.0):
+        np.testing.assert_allclose(a.at(key, 0), b.at(key, 0), atol=1e-9)
+    np.testing.assert_allclose(a.at(0.5, 0), m @ _rot_z(45), atol=1e-9)  # slerp halfway
+    assert a.at(1.2, 0.1) is None and a.at(1.05, 0.1) is not None
+    bad = tmp_path / "bad.txt"
+    bad.write_text("0 1 2 3\n")
+    with pytest.raises(InputError, match="line 1: 4 columns"):
+        poses_mod.read_poses(bad)
+
+
+def _rot_z(deg):
+    c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+    r = np.eye(4)
+    r[:2, :2] = [[c, -s], [s, c]]
+    return r
+
+
+def test_monoforce_pose_file_reads_and_places_the_scan():
+    from tests.conftest import shared_file
+
+    p = poses_mod.read_poses(shared_file("monoforce_offroad/tradr_lidar_poses.csv"))
+    assert len(p.keys) == 57
+    pose = p.at(stamp_from_name("tradr_1725981157_851716757"), 0.5)
+    assert pose is not None
+    np.testing.assert_allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-9)
+    np.testing.assert_allclose(p.at(p.keys[3], 0), _rows(p.source)[3], atol=2e-3)
+    # the MARV scan was taken half an hour after its pose file ends: it has no pose
+    marv = poses_mod.read_poses(shared_file("monoforce_offroad/marv_lidar_poses.csv"))
+    assert marv.at(stamp_from_name("marv_1727353472_601360559"), 0.5) is None
+
+
+def _rows(path):
+    a = np.loadtxt(path, delimiter=",", skiprows=1)
+    m = np.tile(np.eye(4), (len(a), 1, 1))
+    m[:, :3, :] = a[:, 1:].reshape(-1, 3, 4)
+    return m
+
+
+def test_inputs_expand_in_natural_order_and_refuse_what_is_not_there(tmp_path):
+    for k in (10, 2, 1):
+        np.save(tmp_path / f"f{k}.npy", np.zeros((3, 3)))
+    (tmp_path / "f1.tt3d.ply").write_text("x")  # tt3d's own outputs are not frames
+    refs = expand([str(tmp_path)])
+    assert [Path(r.path).name for r in refs] == ["f1.npy", "f2.npy", "f10.npy"]
+    assert [r.address for r in expand([str(tmp_path / "f*.npy")])] == [r.address for r in refs]
+    with pytest.raises(InputError, match="matches no file"):
+        expand([str(tmp_path / "*.pcd")])
+    with pytest.raises(InputError, match="no such file"):
+        expand([str(tmp_path / "missing.npy")])
+    assert sorted(["a10", "a9"], key=natural_key) == ["a9", "a10"]
+
+
+def test_a_bag_topic_is_a_sequence(tmp_path):
+    from tests.rosbags_util import cloud_msg, write_bag
+
+    clouds = []
+    for k in range(4):
+        xyz = io.load(sequences.write(tmp_path / f"s{k}.h5", 1), None, ReadOptions()).xyz
+        clouds.append(np.concatenate([xyz, np.ones(xyz.shape[:2] + (1,))], axis=-1))
+    bag = tmp_path / "run.bag"
+    write_bag(bag, 1, [("/points", cloud_msg(c.astype(np.float32))) for c in clouds])
+    out = tmp_path / "r.h5"
+    rec = run_batch(BatchConfig((f"{bag}:/points",), out, map_options=None, workers=2))
+    assert rec["scored"] == 4
+    with h5py.File(out, "r") as f:
+        for k in range(4):
+            g = f[f"results/{k:06d}"]
+            assert g.attrs["address"] == f"{bag}:/points[{k}]"
+            cloud = io.load(f"{bag}:/points", None, ReadOptions(index=k))
+            np.testing.assert_array_equal(g["score"][()],
+                                          score_cloud(cloud).score.astype(np.float32))
+
+
+def test_dask_local_cluster_gives_the_local_results(seq, reference, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        out = tmp_path / "dask.h5"
+        rec = run_batch(BatchConfig((str(seq),), out, map_options=MapOptions(0.1),
+                                    scheduler=cluster.scheduler_address))
+    assert rec["scored"] == 12 and rec["workers"] == 0
+    assert_same(frames_of(out), frames_of(reference))
+
+
+def test_bad_options_are_refused_before_any_work(seq, tmp_path):
+    out = tmp_path / "r.h5"
+    cases = [
+        (replace(BatchConfig((str(seq),), out), tau=True), "--tau"),
+        (replace(BatchConfig((str(seq),), out), fuse=True), "--fuse needs --poses"),
+        (replace(BatchConfig((str(seq),), out), poses=Path("p.txt")), "add --fuse"),
+        (replace(BatchConfig((str(seq),), out), per_frame=tmp_path / "nope"), "does not exist"),
+        (replace(BatchConfig((str(seq),), tmp_path / "r.csv")), ".h5 or .hdf5"),
+    ]
+    for cfg, message in cases:
+        with pytest.raises(Exception, match=message):
+            run_batch(cfg)
+        assert not out.exists()
+    p = subprocess.run(TT3D + ["batch", str(seq), "-o", str(out), "--scheduler",
+                               "tcp://127.0.0.1:9"], capture_output=True, text=True)
+    assert p.returncode == 2 and "cannot connect" in p.stderr and "Traceback" not in p.stderr

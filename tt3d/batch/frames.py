@@ -1,0 +1,145 @@
+"""What the inputs of ``tt3d batch`` expand to: an ordered list of frames.
+
+An input is a file, a folder (every readable file in it, not recursive), a glob (``'*.pcd'``,
+``'run/**/*.npz'``), an HDF5 sequence (every frame) or a ROS bag (every message of the topic).
+Frames are numbered in input order; within a folder or glob, in natural order
+(``frame_2`` before ``frame_10``).
+"""
+
+from __future__ import annotations
+
+import glob
+import math
+import re
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+from tt3d import io
+from tt3d.errors import InputError, ParameterError
+from tt3d.io import h5seq, rosbag
+from tt3d.io.options import ReadOptions
+
+
+@dataclass(frozen=True)
+class FrameRef:
+    """One frame of the sequence.
+
+    index : position in the sequence (0-based). address : how ``tt3d score`` would name it
+    (a path, ``seq.h5[12]``, ``run.bag:/points[3]``). path : the file or bag. item : frame
+    number inside a sequence file or bag topic (None for one-frame files). kind : "file",
+    "hdf5" or "rosbag". name : base name for per-frame outputs. timestamp : seconds (NaN when
+    unknown; bag stamps are known once the message is read).
+    """
+
+    index: int
+    address: str
+    path: str
+    item: int | None
+    kind: str
+    name: str
+    timestamp: float = math.nan
+    topic: str | None = None
+
+
+def natural_key(text: str):
+    """Sort key that orders embedded numbers by value.
+
+    >>> sorted(["f10", "f2", "f1"], key=natural_key)
+    ['f1', 'f2', 'f10']
+    """
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", text)]
+
+
+def stamp_from_name(name: str) -> float:
+    """Seconds since the epoch from a file name, NaN if it holds none: ``<sec>_<nsec>``,
+    ``<sec>.<frac>`` (9-10 digit seconds) or an ISO basic stamp ``20121214T142255.814212``.
+
+    >>> stamp_from_name("marv_1727353472_601360559")
+    1727353472.601360559
+    >>> stamp_from_name("frame_20121214T142255.814212")
+    1355495175.814212
+    >>> stamp_from_name("scan_0042")
+    nan
+    """
+    m = re.search(r"(?<!\d)(\d{9,10})[._](\d{1,9})$", name)
+    if m:
+        return int(m.group(1)) + int(m.group(2)) / 10 ** len(m.group(2))
+    m = re.search(r"(\d{8}T\d{6})(\.\d+)?", name)
+    if m:
+        t = datetime.strptime(m.group(1), "%Y%m%dT%H%M%S").replace(tzinfo=timezone.utc)
+        return t.timestamp() + float(m.group(2) or 0)
+    return math.nan
+
+
+def _stem(path: Path) -> str:
+    return path.name[: -len(path.suffix)] if path.suffix else path.name
+
+
+def _is_frame_file(p: Path) -> bool:
+    if p.name.startswith(".") or ".tt3d." in p.name or not p.is_file():
+        return False
+    return p.suffix.lower() in {s for f in io.FORMATS.values() if f.read for s in f.suffixes}
+
+
+def _paths(text: str) -> list[Path]:
+    """One input argument -> the paths it names, in order."""
+    p = Path(text)
+    bag, topic = rosbag.split_address(text)
+    if topic is not None or rosbag.is_bag(p):
+        return [Path(text)]
+    if p.is_dir():
+        found = sorted((q for q in p.iterdir() if _is_frame_file(q)),
+                       key=lambda q: natural_key(q.name))
+        if not found:
+            raise InputError(p, "folder holds no file tt3d reads (tt3d formats)")
+        return found
+    if not p.exists() and glob.has_magic(text):
+        found = sorted((Path(q) for q in glob.glob(text, recursive=True)
+                        if _is_frame_file(Path(q))), key=lambda q: natural_key(str(q)))
+        if not found:
+            raise InputError(text, "the pattern matches no file tt3d reads")
+        return found
+    if not p.exists():
+        raise InputError(p, "no such file or folder")
+    return [p]
+
+
+def expand(inputs, fmt: str | None = None, read: ReadOptions | None = None) -> list[FrameRef]:
+    """Every frame the inputs name, numbered in order. Sequence files and bags are opened
+    to count their frames (not read)."""
+    read = read or ReadOptions()
+    refs: list[FrameRef] = []
+    for text in inputs:
+        for p in _paths(str(text)):
+            kind = io.input_format(p, fmt)
+            if kind == "hdf5":
+                stamps = h5seq.timestamps(p)
+                for t in range(h5seq.frame_count(p)):
+                    refs.append(FrameRef(len(refs), f"{p}[{t}]", str(p), t, "hdf5",
+                                         f"{_stem(p)}_{t:06d}",
+                                         math.nan if stamps is None else float(stamps[t])))
+            elif kind == "rosbag":
+                bag, topic = rosbag.split_address(str(p))
+                topic, count = rosbag.message_count(bag, topic or read.topic)
+                tag = topic.strip("/").replace("/", "_")
+                for k in range(count):
+                    refs.append(FrameRef(len(refs), f"{bag}:{topic}[{k}]", str(bag), k,
+                                         "rosbag", f"{_stem(bag)}_{tag}_{k:06d}",
+                                         topic=topic))
+            else:
+                refs.append(FrameRef(len(refs), str(p), str(p), None, "file", _stem(p),
+                                     stamp_from_name(_stem(p))))
+    if not refs:
+        raise ParameterError("no frames: give files, folders, globs, HDF5 sequences or bags")
+    return refs
+
+
+def check_unique_names(refs: list[FrameRef]) -> None:
+    """Per-frame outputs are named after the frames: two frames must not share a name."""
+    seen: dict[str, str] = {}
+    for r in refs:
+        if r.name in seen:
+            raise ParameterError(f"--per-frame: {seen[r.name]} and {r.address} would both "
+                                 f"write {r.name}.tt3d.*; rename one or score them apart")
+        seen[r.name] = r.address

@@ -1,0 +1,149 @@
+"""One world-frame top-down map of a whole sequence (``tt3d batch --fuse``).
+
+Each frame's scored points go to world coordinates through its pose (p_world = R p + t);
+the world x-y plane (world +z is up) is cut into cells of ``cell`` metres anchored at the
+world origin, cell (i, j) = (floor(x / cell), floor(y / cell)). A frame contributes, per
+cell it sees, the max score of its points there. The fused map holds per cell: the max score
+over frames, how many frames saw it, and the last frame (highest index) that saw it. Every
+one of these is independent of the order frames finish in, so any worker count, and kill +
+resume, give the same map.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import numpy as np
+
+from tt3d.errors import ParameterError
+from tt3d.maps import MAX_CELLS
+
+NPY_FIELDS = [("score", "<f4"), ("count", "<u4"), ("last_frame", "<i8"),
+              ("last_time", "<f8")]
+
+
+def frame_cells(xyz: np.ndarray, score: np.ndarray, pose: np.ndarray, cell: float):
+    """(K, 2) int32 world cells seen by the scored points and (K,) float32 max score each.
+
+    xyz : S + (3,) metres, sensor frame. score : S, NaN where unscored. pose : (4, 4).
+    """
+    s = score.reshape(-1)
+    keep = np.isfinite(s)
+    p = xyz.reshape(-1, 3)[keep]
+    world = p @ pose[:3, :3].T + pose[:3, 3]
+    ij = np.floor(world[:, :2] / cell)
+    if len(ij) and np.abs(ij).max() >= 2 ** 31 - 1:
+        raise ParameterError(f"--fuse-cell {cell:g} m: the world coordinates are too far "
+                             "from the origin for the cell index")
+    ij = ij.astype(np.int64)
+    cells, inverse = np.unique(ij, axis=0, return_inverse=True)
+    best = np.full(len(cells), -np.inf)
+    np.maximum.at(best, inverse.reshape(-1), s[keep])
+    return cells.astype(np.int32), best.astype(np.float32)
+
+
+@dataclass(frozen=True)
+class FusedMap:
+    """score : (rows, cols) float32 max score, NaN where no frame saw the cell.
+    count : (rows, cols) frames that saw the cell. last_frame : (rows, cols) int64, -1 never.
+    last_time : (rows, cols) float64 seconds of that frame, NaN unknown.
+    i0, j1 : world cell index of column 0 and of row 0 (rows run toward -y: north up).
+    """
+
+    score: np.ndarray
+    count: np.ndarray
+    last_frame: np.ndarray
+    last_time: np.ndarray
+    i0: int
+    j1: int
+    cell: float
+    threshold: float
+    frames: int
+
+    @property
+    def label(self) -> np.ndarray:
+        lab = np.full(self.score.shape, -1, np.int8)
+        known = np.isfinite(self.score)
+        lab[known] = (self.score[known] > self.threshold).astype(np.int8)
+        return lab
+
+    def npy(self) -> np.ndarray:
+        """The grid as one structured array: score, count, last_frame, last_time."""
+        out = np.empty(self.score.shape, NPY_FIELDS)
+        out["score"], out["count"] = self.score, self.count
+        out["last_frame"], out["last_time"] = self.last_frame, self.last_time
+        return out
+
+    def caption(self) -> str:
+        rows, cols = self.score.shape
+        return (f"world map of {self.frames} frames; cell {self.cell:g} m, {rows} x {cols}; "
+                f"top = +y; threshold {self.threshold:.3g}")
+
+    def sidecar(self) -> dict:
+        rows, cols = self.score.shape
+        return {
+            "kind": "fused world map", "shape": [rows, cols], "cell_m": self.cell,
+            "frames": self.frames,
+            "corner": [self.i0 * self.cell, (self.j1 + 1) * self.cell, 0.0],
+            "col_axis": [1.0, 0.0, 0.0], "row_axis": [0.0, -1.0, 0.0], "up": [0.0, 0.0, 1.0],
+            "cell_center": "corner + (col + 0.5) * cell * col_axis + (row + 0.5) * cell * "
+                           "row_axis (world frame of the poses)",
+            "fields": {"score": "max score over frames; NaN where no frame saw the cell",
+                       "count": "frames that saw the cell",
+                       "last_frame": "highest frame index that saw it (-1: none)",
+                       "last_time": "that frame's timestamp, s (NaN unknown)"},
+            "threshold": self.threshold,
+            "label_rule": "obstacle where score > threshold, unknown where NaN",
+        }
+
+
+def fuse_results(f) -> FusedMap | None:
+    """The fused map of every ok frame with fuse data in an open results file; None if
+    no frame has any. Two streaming passes: bounds, then the cells."""
+    from tt3d.batch.results import config_of
+
+    frames = [g for g in f["results"].values()
+              if g.attrs["status"] == "ok" and "fuse" in g]
+    if not frames:
+        return None
+    lo, hi = np.full(2, np.iinfo(np.int64).max), np.full(2, np.iinfo(np.int64).min)
+    for g in frames:
+        c = g["fuse/cells"][()]
+        if len(c):
+            lo, hi = np.minimum(lo, c.min(axis=0)), np.maximum(hi, c.max(axis=0))
+    if lo[0] > hi[0]:
+        return None
+    cols, rows = int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1)
+    cell = float(config_of(f)["fuse"]["cell"])
+    if rows * cols > MAX_CELLS:
+        raise ParameterError(f"the fused map would be {rows} x {cols} cells (over "
+                             f"{MAX_CELLS}); use a larger --fuse-cell than {cell:g} m")
+    best = np.full(rows * cols, -np.inf)
+    count = np.zeros(rows * cols, np.uint32)
+    last = np.full(rows * cols, -1, np.int64)
+    thresholds = []
+    stamps = np.full(int(f.attrs["frames"]), np.nan)
+    for g in frames:
+        c, s = g["fuse/cells"][()].astype(np.int64), g["fuse/score"][()]
+        flat = (hi[1] - c[:, 1]) * cols + (c[:, 0] - lo[0])
+        np.maximum.at(best, flat, s)
+        count[flat] += 1  # a frame lists each cell once
+        np.maximum.at(last, flat, int(g.attrs["index"]))
+        thresholds.append(float(g.attrs["threshold"]))
+        stamps[int(g.attrs["index"])] = float(g.attrs["timestamp"])
+    last_time = np.where(last >= 0, stamps[np.maximum(last, 0)], np.nan)
+    best[np.isinf(best)] = np.nan
+    shape = (rows, cols)
+    threshold = float(np.nanmedian(thresholds)) if np.isfinite(thresholds).any() else np.nan
+    return FusedMap(best.reshape(shape).astype(np.float32), count.reshape(shape),
+                    last.reshape(shape), last_time.reshape(shape), int(lo[0]), int(hi[1]),
+                    cell, threshold, len(frames))
+
+
+def fuse_record(fused: FusedMap) -> dict:
+    known = np.isfinite(fused.score)
+    return {"frames": fused.frames, "shape": list(fused.score.shape), "cell_m": fused.cell,
+            "cells_seen": int(known.sum()),
+            "obstacle_cells": int((fused.label == 1).sum()),
+            "threshold": fused.threshold, "sidecar": json.loads(json.dumps(fused.sidecar()))}

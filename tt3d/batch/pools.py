@@ -1,0 +1,166 @@
+"""Where frames are scored: a local process pool or a Dask distributed cluster.
+
+Both take jobs (``submit``) while ``can_submit()`` (a bounded window, so memory does not grow
+with the sequence) and hand back finished FrameResults (``results``). A worker that dies
+(killed, out of memory) fails only the frame that killed it: the frames that were running
+beside it are rerun one at a time, and a frame that kills its worker when alone is recorded
+as failed.
+"""
+
+from __future__ import annotations
+
+import collections
+import multiprocessing
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+
+from tt3d.batch.work import failed, init_worker, score_frame, worker_version
+from tt3d.errors import ParameterError
+
+DIED = "the worker process died scoring this frame (killed, or out of memory)"
+
+
+class LocalPool:
+    """``workers`` processes (spawned: no state shared with the client) running ``fn``
+    (a module-level function of a Job, ``score_frame``)."""
+
+    def __init__(self, workers: int, fn=score_frame):
+        self.workers = workers
+        self.fn = fn
+        self.window = 2 * workers
+        self.running: dict = {}
+        self.suspects: collections.deque = collections.deque()
+        self.solo = False
+        self._new()
+
+    def _new(self) -> None:
+        self.ex = ProcessPoolExecutor(self.workers, multiprocessing.get_context("spawn"),
+                                      initializer=init_worker)
+
+    def can_submit(self) -> bool:
+        return not self.suspects and not self.solo and len(self.running) < self.window
+
+    def busy(self) -> int:
+        return len(self.running) + len(self.suspects)
+
+    def submit(self, job) -> None:
+        self.running[self.ex.submit(self.fn, job)] = job
+
+    def results(self, timeout: float) -> list:
+        if self.suspects and not self.running:  # rerun a frame that was beside a death
+            self.solo = True
+            self.submit(self.suspects.popleft())
+        done, _ = wait(list(self.running), timeout, FIRST_COMPLETED)
+        out, broken = [], False
+        for fut in done:
+            job = self.running.pop(fut)
+            try:
+                out.append(fut.result())
+            except BrokenProcessPool:
+                broken = True
+                if self.solo:
+                    out.append(failed(job, f"{job.ref.address}: {DIED}"))
+                else:
+                    self.suspects.append(job)
+            except Exception as e:  # pickling and the like: the frame fails, not the run
+                out.append(failed(job, f"{job.ref.address}: {type(e).__name__}: {e}"))
+        if broken:
+            self.suspects.extend(self.running.values())
+            self.running.clear()
+            self.ex.shutdown(wait=False, cancel_futures=True)
+            self._new()
+        if not self.running:
+            self.solo = False
+        return sorted(out, key=lambda r: r.index)
+
+    def stop(self) -> None:
+        """Stop now: running frames are abandoned (``--resume`` reruns them)."""
+        for p in list(getattr(self.ex, "_processes", {}).values()):
+            p.terminate()
+        self.ex.shutdown(wait=True, cancel_futures=True)
+
+    def close(self) -> None:
+        self.ex.shutdown(wait=True)
+
+
+class DaskPool:
+    """Frames sent to an existing Dask scheduler; results come back to this process, which
+    alone writes the results file."""
+
+    def __init__(self, address: str):
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ParameterError("--scheduler needs Dask: pip install 'tt3d[cluster]' "
+                                 "(dask[distributed])") from None
+        _reachable(address)
+        try:
+            self.client = Client(address, timeout="15s")
+        except (OSError, TimeoutError, ValueError) as e:
+            raise ParameterError(f"--scheduler {address}: cannot connect ({e})") from None
+        versions = self.client.run(worker_version)
+        mine = worker_version()
+        other = {w: v for w, v in versions.items() if v != mine}
+        if other:
+            self.client.close()
+            w, v = next(iter(other.items()))
+            raise ParameterError(f"--scheduler {address}: worker {w} runs tt3d {v}, this is "
+                                 f"tt3d {mine}; install the same version everywhere")
+        threads = sum(self.client.nthreads().values())
+        if not threads:
+            self.client.close()
+            raise ParameterError(f"--scheduler {address}: the cluster has no workers")
+        self.window = 2 * threads
+        self.running: dict = {}
+
+    def can_submit(self) -> bool:
+        return len(self.running) < self.window
+
+    def busy(self) -> int:
+        return len(self.running)
+
+    def submit(self, job) -> None:
+        fut = self.client.submit(score_frame, job, pure=False)
+        self.running[fut] = job
+
+    def results(self, timeout: float) -> list:
+        from distributed import wait as dask_wait
+
+        try:
+            done, _ = dask_wait(list(self.running), timeout=timeout,
+                                return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            return []
+        out = []
+        for fut in done:
+            job = self.running.pop(fut)
+            if fut.status == "finished":
+                out.append(fut.result())
+            else:  # the cluster lost it (KilledWorker, cancelled)
+                e = fut.exception()
+                out.append(failed(job, f"{job.ref.address}: {type(e).__name__}: {e}"))
+            fut.release()
+        return sorted(out, key=lambda r: r.index)
+
+    def stop(self) -> None:
+        self.client.cancel(list(self.running))
+        self.running.clear()
+        self.client.close()
+
+    def close(self) -> None:
+        self.client.close()
+
+
+def _reachable(address: str) -> None:
+    """Fail fast (not after Dask's connect timeout) when nothing listens at a tcp:// address."""
+    import socket
+    from urllib.parse import urlsplit
+
+    if not address.startswith("tcp://"):
+        return
+    u = urlsplit(address)
+    try:
+        socket.create_connection((u.hostname, u.port or 8786), timeout=5).close()
+    except (OSError, ValueError) as e:
+        raise ParameterError(f"--scheduler {address}: cannot connect "
+                             f"({getattr(e, 'strerror', None) or e})") from None

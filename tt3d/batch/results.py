@@ -1,0 +1,243 @@
+"""The HDF5 results file of ``tt3d batch``: its layout, and a writer that survives SIGKILL.
+
+Layout (plain h5py reads it; docs/formats.md has the full table)::
+
+    /                    attrs: format "tt3d-results", layout 1, tt3d_version, created,
+                         frames (T), config (JSON: score, read, map, tau, fuse parameters)
+    /sequence/address    (T,) str, every frame's address, in sequence order
+    /sequence/timestamp  (T,) float64 seconds, NaN unknown
+    /results/000042      one group per finished frame (ok or failed), named by index
+        attrs: index, address, name, timestamp, status ("ok" | "failed"), error, sha256, points,
+               valid_points, scored_points, obstacle_fraction, threshold, seconds (JSON),
+               seconds_total, record (JSON), outputs (JSON)
+        score (S) float32 · label (S) int8 · tau (2, S, 3) float32 (with --tau)
+        map/score (rows, cols) float32, attr sidecar (JSON, as the map's .json)
+        fuse/cells (K, 2) int32 · fuse/score (K,) float32 (with --fuse)
+
+Crash safety: the results file is only ever replaced whole, by a rename, and is never open
+for writing. New frames go into a shadow copy (``.NAME.shadow`` beside it), which is then
+renamed over the results file; the file it replaces (kept through a hard link) becomes the
+next shadow and catches up on the next commit. A SIGKILL at any moment leaves a results file
+that opens and holds every frame committed before the kill; ``--resume`` rebuilds the shadow.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from tt3d import __version__
+from tt3d.errors import InputError, OutputError, ParameterError
+from tt3d.io.atomic import atomic_path, check_writable
+
+FORMAT = "tt3d-results"
+LAYOUT = 1
+_COMPRESS = {"compression": "gzip", "compression_opts": 4, "shuffle": True,
+             "track_times": False}
+
+
+def frame_name(index: int, total: int) -> str:
+    """Group name of frame ``index``: zero-padded to at least 6 digits."""
+    return f"{index:0{max(6, len(str(max(total - 1, 0))))}d}"
+
+
+def open_results(path):
+    """Open a results file for reading; an InputError if it is not one."""
+    import h5py
+
+    try:
+        f = h5py.File(path, "r")
+    except (OSError, FileNotFoundError) as e:
+        raise InputError(path, f"cannot open as HDF5: {str(e).splitlines()[0]}") from None
+    if f.attrs.get("format") != FORMAT:
+        f.close()
+        raise InputError(path, "not a tt3d results file (no format attribute "
+                               f"{FORMAT!r}; made by tt3d batch?)")
+    return f
+
+
+def config_of(f) -> dict:
+    return json.loads(f.attrs["config"])
+
+
+def finished(f) -> dict[int, str]:
+    """index -> status of every frame in the file."""
+    g = f.get("results")
+    if g is None:
+        return {}
+    return {int(k): g[k].attrs["status"] for k in g}
+
+
+def _dataset(g, name, arr):
+    arr = np.asarray(arr)
+    opts = _COMPRESS if arr.size > 16 else {"track_times": False}
+    return g.create_dataset(name, data=arr, chunks=True if arr.size > 16 else None, **opts)
+
+
+def write_frame(f, r, total: int) -> None:
+    """Store one FrameResult (replacing an earlier attempt at the same frame)."""
+    root = f.require_group("results")
+    name = frame_name(r.index, total)
+    if name in root:
+        del root[name]
+    g = root.create_group(name)
+    rec = r.record
+    a = g.attrs
+    a["index"] = r.index
+    a["address"] = r.address
+    a["name"] = r.name
+    a["timestamp"] = float(r.timestamp)
+    a["status"] = r.status
+    a["error"] = r.error
+    a["sha256"] = r.sha256
+    for key in ("points", "valid_points", "scored_points"):
+        a[key] = int(rec.get(key, 0))
+    for key in ("obstacle_fraction", "threshold"):
+        v = rec.get(key)
+        a[key] = np.nan if v is None else float(v)
+    a["record"] = json.dumps(rec)
+    a["seconds"] = json.dumps(r.seconds)
+    a["seconds_total"] = float(sum(r.seconds.values()))
+    a["outputs"] = json.dumps(r.outputs)
+    for key, arr in r.arrays.items():
+        _dataset(g, key, arr)
+    if r.map_score is not None:
+        m = g.create_group("map")
+        _dataset(m, "score", r.map_score).attrs["sidecar"] = json.dumps(r.map_sidecar)
+    if r.fuse_cells is not None:
+        u = g.create_group("fuse")
+        _dataset(u, "cells", r.fuse_cells)
+        _dataset(u, "score", r.fuse_score)
+
+
+class ResultsWriter:
+    """Creates (or resumes) a results file and commits finished frames to it atomically.
+
+    Only the client process writes; workers send their results back. ``done`` holds the
+    indices already finished ok (skipped on resume).
+    """
+
+    def __init__(self, path: Path, config: dict, addresses: list[str],
+                 timestamps: list[float], resume: bool = False, force: bool = False):
+        self.path = Path(path)
+        self.shadow = self.path.with_name(f".{self.path.name}.shadow")
+        self.prev = self.path.with_name(f".{self.path.name}.prev")
+        self.total = len(addresses)
+        self.lag: list = []
+        self.done: set[int] = set()
+        if self.path.suffix.lower() not in (".h5", ".hdf5"):
+            raise OutputError(self.path, "the results file must end in .h5 or .hdf5")
+        if resume and self.path.exists():
+            self.done = self._resume(config, addresses)
+        else:
+            check_writable(self.path, force)
+            self._create(config, addresses, timestamps, force)
+        self._fresh_shadow()
+
+    def _create(self, config, addresses, timestamps, force) -> None:
+        import h5py
+
+        with atomic_path(self.path, force) as tmp, h5py.File(tmp, "w", track_order=True) as f:
+            f.attrs["format"] = FORMAT
+            f.attrs["layout"] = LAYOUT
+            f.attrs["tt3d_version"] = __version__
+            f.attrs["created"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+            f.attrs["frames"] = self.total
+            f.attrs["config"] = json.dumps(config, sort_keys=True)
+            s = f.create_group("sequence")
+            s.create_dataset("address", data=np.array(addresses, dtype=h5py.string_dtype()),
+                             **_COMPRESS)
+            s.create_dataset("timestamp", data=np.asarray(timestamps, np.float64), **_COMPRESS)
+            f.create_group("results")
+
+    def _resume(self, config, addresses) -> set[int]:
+        with open_results(self.path) as f:
+            old = config_of(f)
+            if old != json.loads(json.dumps(config, sort_keys=True)):
+                diff = sorted(k for k in set(old) | set(config) if old.get(k) != config.get(k))
+                raise ParameterError(
+                    f"{self.path}: made with other options ({', '.join(diff)} differ); "
+                    "resume with the options of the first run, or start anew with --force")
+            before = [a.decode() if isinstance(a, bytes) else str(a)
+                      for a in f["sequence/address"][()]]
+            if before != addresses:
+                k = next((i for i, (a, b) in enumerate(zip(before, addresses)) if a != b),
+                         min(len(before), len(addresses)))
+                was = before[k] if k < len(before) else "nothing"
+                now = addresses[k] if k < len(addresses) else "nothing"
+                raise ParameterError(
+                    f"{self.path}: the inputs are not the run's sequence ({len(before)} frames "
+                    f"then, {len(addresses)} now; frame {k} was {was}, now {now})")
+            return {i for i, s in finished(f).items() if s == "ok"}
+
+    def _fresh_shadow(self) -> None:
+        """The shadow := a copy of the results file (also after a kill left it stale)."""
+        for p in (self.prev, self.shadow):
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+        try:
+            shutil.copyfile(self.path, self.shadow)
+        except OSError as e:
+            raise OutputError(self.shadow, f"cannot write: {e.strerror or e}") from None
+        self.lag = []
+
+    def _shadow_in_use(self) -> bool:
+        """Does some reader still hold the shadow (a former results file) open? HDF5 readers
+        take a shared lock; then the shadow must not be written in place."""
+        fd = os.open(self.shadow, os.O_RDONLY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            return False
+        except OSError:
+            return True
+        finally:
+            os.close(fd)
+
+    def commit(self, results: list) -> None:
+        """Make ``results`` part of the results file, all or none of them."""
+        import h5py
+
+        if not results:
+            return
+        try:
+            if self._shadow_in_use():
+                self._fresh_shadow()
+            with h5py.File(self.shadow, "a", locking=False) as f:
+                for r in self.lag + list(results):
+                    write_frame(f, r, self.total)
+            _fsync(self.shadow)
+            with contextlib.suppress(FileNotFoundError):
+                self.prev.unlink()
+            try:
+                os.link(self.path, self.prev)
+            except OSError:  # a filesystem without hard links: copy instead (slower)
+                shutil.copyfile(self.path, self.prev)
+            os.replace(self.shadow, self.path)
+            os.replace(self.prev, self.shadow)
+            _fsync(self.path.parent)
+        except OSError as e:
+            raise OutputError(self.path, f"cannot write: {e.strerror or e}") from None
+        self.lag = list(results)
+        self.done.update(r.index for r in results if r.status == "ok")
+
+    def close(self) -> None:
+        """The run is over (finished or stopped): only the results file remains."""
+        for p in (self.prev, self.shadow):
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

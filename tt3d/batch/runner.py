@@ -1,0 +1,288 @@
+"""``tt3d batch``: expand the inputs, score every frame not yet done on a pool, commit each
+result to the results file as it arrives, then write the summary outputs."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+from tt3d.batch import frames as frames_mod
+from tt3d.batch.results import ResultsWriter
+from tt3d.batch.work import Job, PerFrame
+from tt3d.errors import OutputError, ParameterError
+from tt3d.io.atomic import check_writable
+from tt3d.io.options import ReadOptions
+from tt3d.params import ScoreParams
+
+POSE_KEYS = ("auto", "time", "index")
+
+
+@dataclass(frozen=True)
+class BatchConfig:
+    """Every choice of a batch run. Paths left None get defaults beside ``output``:
+    ``<stem>.frames.csv``, ``<stem>.frames.png`` and, with ``fuse``, ``<stem>.fused.png``.
+
+    workers : processes (0 = one per core). threads : engine threads per worker (0 = cores
+    // workers). scheduler : a Dask scheduler address instead of local processes.
+    poses / pose_key / pose_tolerance : the trajectory and how frames find their pose
+    (timestamps or frame indices; seconds or frames of slack past the trajectory's ends).
+    """
+
+    inputs: tuple
+    output: Path
+    params: ScoreParams = ScoreParams()
+    read: ReadOptions = ReadOptions()
+    fmt: str | None = None
+    map_options: object | None = None
+    tau: bool = False
+    per_frame: Path | None = None
+    per_frame_format: str = "ply"
+    workers: int = 0
+    threads: int = 0
+    scheduler: str | None = None
+    resume: bool = False
+    force: bool = False
+    fuse: bool = False
+    poses: Path | None = None
+    pose_key: str = "auto"
+    pose_tolerance: float = 0.1
+    fuse_cell: float = 0.1
+    fuse_map: Path | None = None
+    csv: Path | None = None
+    plot: Path | None = None
+
+    def outputs(self) -> dict:
+        out = Path(self.output)
+        stem = out.with_suffix("")
+        paths = {"csv": self.csv or Path(f"{stem}.frames.csv"),
+                 "plot": self.plot or Path(f"{stem}.frames.png")}
+        if self.fuse:
+            paths["fused"] = self.fuse_map or Path(f"{stem}.fused.png")
+        return paths
+
+
+def _validate(cfg: BatchConfig) -> tuple[BatchConfig, ScoreParams]:
+    params = cfg.params.validate()
+    if cfg.map_options is not None:
+        cfg.map_options.validate()
+    if cfg.tau and params.method != "paper":
+        raise ParameterError("--tau stores eq. 3's tau, which only --method paper computes")
+    if cfg.workers < 0 or cfg.threads < 0:
+        raise ParameterError("--workers and --threads must be >= 0 (0 = automatic)")
+    if cfg.fuse:
+        if cfg.poses is None:
+            raise ParameterError("--fuse needs --poses FILE (TUM: key tx ty tz qx qy qz qw)")
+        if not (math.isfinite(cfg.fuse_cell) and cfg.fuse_cell > 0):
+            raise ParameterError(f"--fuse-cell must be positive metres, got {cfg.fuse_cell}")
+        if cfg.pose_key not in POSE_KEYS:
+            raise ParameterError(f"--pose-key must be one of {list(POSE_KEYS)}, got "
+                                 f"{cfg.pose_key!r}")
+        if not (math.isfinite(cfg.pose_tolerance) and cfg.pose_tolerance >= 0):
+            raise ParameterError(f"--pose-tolerance must be >= 0, got {cfg.pose_tolerance}")
+    elif cfg.poses is not None:
+        raise ParameterError("--poses is used by --fuse; add --fuse")
+    if cfg.per_frame is not None:
+        from tt3d import io
+
+        io.format_of(Path(f"x.{cfg.per_frame_format}"), io.WRITERS)
+        if not Path(cfg.per_frame).is_dir():
+            raise OutputError(cfg.per_frame, "folder does not exist")
+    return cfg, params
+
+
+def _config_record(cfg: BatchConfig, params: ScoreParams, poses_digest: str | None) -> dict:
+    """What a resumed run must share with the first (so that it gives the same results)."""
+    score = params.to_dict()
+    score.pop("workers")
+    m = cfg.map_options
+    return {
+        "score": score, "read": asdict(cfg.read), "format": cfg.fmt, "tau": cfg.tau,
+        "map": None if m is None else {"cell": m.cell,
+                                       "up": None if m.up is None else list(map(float, m.up))},
+        "fuse": None if not cfg.fuse else {"cell": cfg.fuse_cell, "poses_sha256": poses_digest,
+                                           "pose_key": cfg.pose_key,
+                                           "pose_tolerance": cfg.pose_tolerance},
+        "per_frame_format": cfg.per_frame_format if cfg.per_frame is not None else None,
+    }
+
+
+def _pose_key(cfg: BatchConfig, refs) -> str:
+    if cfg.pose_key != "auto":
+        return cfg.pose_key
+    timed = all(math.isfinite(r.timestamp) or r.kind == "rosbag" for r in refs)
+    return "time" if timed else "index"
+
+
+def _jobs(refs, done, base: Job, poses, key: str, tolerance: float):
+    """Jobs for the frames not done, in order; bag messages are read here, once each."""
+    from tt3d.batch.work import _line
+    from tt3d.io import rosbag
+
+    i = 0
+    while i < len(refs):
+        ref = refs[i]
+        if ref.kind != "rosbag":
+            i += 1
+            if ref.index not in done:
+                yield _with_pose(replace(base, ref=ref), poses, key, tolerance)
+            continue
+        run = [r for r in refs[i:] if r.kind == "rosbag" and r.path == ref.path
+               and r.topic == ref.topic]
+        run = run[: next((k for k, r in enumerate(run) if r.index != ref.index + k), len(run))]
+        i += len(run)
+        skip = frozenset(r.item for r in run if r.index in done)
+        opts = replace(base.read, topic=ref.topic)
+        for item, stamp, digest, cloud in rosbag.iter_frames(ref.path, opts, skip):
+            if item >= len(run) or item in skip:
+                continue
+            r = replace(run[item], timestamp=stamp)
+            job = replace(base, ref=r, digest=digest)
+            if isinstance(cloud, Exception):
+                job = replace(job, read_error=_line(cloud))
+            else:
+                job = replace(job, cloud=cloud)
+            yield _with_pose(job, poses, key, tolerance)
+
+
+def _with_pose(job: Job, poses, key: str, tolerance: float) -> Job:
+    if poses is None:
+        return job
+    k = job.ref.timestamp if key == "time" else float(job.ref.index)
+    return replace(job, pose=poses.at(k, tolerance))
+
+
+class _StopFlag:
+    """Ctrl-C or SIGTERM: finish the commit under way, then stop."""
+
+    def __init__(self):
+        self.signal = None
+        self._old = {}
+
+    def __enter__(self):
+        for s in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._old[s] = signal.signal(s, self._set)
+            except ValueError:  # not the main thread: no handlers
+                pass
+        return self
+
+    def _set(self, signum, frame):
+        if self.signal is not None:  # the second Ctrl-C: stop at once
+            raise KeyboardInterrupt
+        self.signal = signum
+
+    def __exit__(self, *exc):
+        for s, old in self._old.items():
+            signal.signal(s, old)
+
+    def __bool__(self):
+        return self.signal is not None
+
+
+def run_batch(cfg: BatchConfig, progress=None) -> dict:
+    """Run a batch; return its record (JSON-ready). ``progress(n_done, n_failed)`` is called
+    after each commit (the CLI's progress bar); ``progress.total`` is set first."""
+    from tt3d.batch import report
+
+    cfg, params = _validate(cfg)
+    refs = frames_mod.expand(cfg.inputs, cfg.fmt, cfg.read)
+    outputs = cfg.outputs()
+    if not cfg.resume:
+        for p in outputs.values():
+            check_writable(p, cfg.force)
+    per_frame = None
+    if cfg.per_frame is not None:
+        frames_mod.check_unique_names(refs)
+        per_frame = PerFrame(Path(cfg.per_frame), cfg.per_frame_format,
+                             force=cfg.force or cfg.resume)
+        if not per_frame.force:
+            for r in refs:
+                for p in per_frame.paths(r.name, cfg.map_options is not None):
+                    if p is not None:
+                        check_writable(p, False)
+    poses = digest = None
+    key = None
+    if cfg.fuse:
+        from tt3d.batch.poses import read_poses
+        from tt3d.batch.work import file_digest
+
+        poses = read_poses(cfg.poses)
+        digest = file_digest(cfg.poses)
+        key = _pose_key(cfg, refs)
+    cores = os.cpu_count() or 1
+    workers = cfg.workers or cores
+    threads = cfg.threads or (1 if cfg.scheduler else max(1, cores // workers))
+    base = Job(refs[0], replace(params, workers=threads), cfg.read, cfg.fmt, cfg.map_options,
+               cfg.tau, per_frame, None, cfg.fuse_cell)
+    from tt3d.batch.pools import DaskPool, LocalPool
+
+    pool = DaskPool(cfg.scheduler) if cfg.scheduler else LocalPool(workers)
+    try:
+        writer = ResultsWriter(cfg.output, _config_record(cfg, params, digest),
+                               [r.address for r in refs], [r.timestamp for r in refs],
+                               cfg.resume, cfg.force)
+    except BaseException:
+        pool.close()
+        raise
+    skipped = len(writer.done)
+    if progress is not None:
+        progress.start(len(refs), skipped)
+    counts = {"ok": 0, "failed": 0}
+    t0 = time.perf_counter()
+    stop = _StopFlag()
+    try:
+        with stop:
+            jobs = _jobs(refs, writer.done, base, poses, key, cfg.pose_tolerance)
+            exhausted = False
+            while True:
+                while not exhausted and not stop and pool.can_submit():
+                    job = next(jobs, None)
+                    if job is None:
+                        exhausted = True
+                    else:
+                        pool.submit(job)
+                if stop or (exhausted and not pool.busy()):
+                    break
+                got = pool.results(0.25)
+                if got:
+                    writer.commit(got)
+                    for r in got:
+                        counts[r.status] += 1
+                    if progress is not None:
+                        progress(len(got), sum(r.status == "failed" for r in got))
+    except BaseException:
+        pool.stop()
+        writer.close()
+        raise
+    if stop:
+        pool.stop()
+    else:
+        pool.close()
+    writer.close()
+    wall = time.perf_counter() - t0
+    if progress is not None:
+        progress.close()
+    record = {
+        "results": str(cfg.output), "frames": len(refs), "scored": counts["ok"],
+        "failed_now": counts["failed"], "skipped": skipped, "seconds": wall,
+        "frames_per_second": (counts["ok"] + counts["failed"]) / wall if wall > 0 else None,
+        "workers": 0 if cfg.scheduler else workers, "threads_per_worker": threads,
+        "scheduler": cfg.scheduler, "interrupted": bool(stop), "outputs": [str(cfg.output)],
+    }
+    status = report.statuses(cfg.output)
+    record["failed"] = sum(s == "failed" for s in status.values())
+    record["missing"] = len(refs) - len(status)
+    if stop:
+        return record
+    record["outputs"].append(str(report.write_csv(cfg.output, outputs["csv"], True)))
+    record["outputs"].append(str(report.write_plot(cfg.output, outputs["plot"], True)))
+    if cfg.fuse:
+        fused = report.write_fused(cfg.output, outputs["fused"], True)
+        record["fused"] = fused
+        if fused is not None:
+            record["outputs"] += fused["outputs"]
+    return record

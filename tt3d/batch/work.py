@@ -1,0 +1,218 @@
+"""Score one frame of a sequence: what a worker process (or a Dask worker) runs.
+
+``score_frame`` never raises for a bad frame: whatever goes wrong comes back as a failed
+``FrameResult`` with a one-line error, so one corrupted frame costs only itself.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tt3d import __version__
+from tt3d.batch.frames import FrameRef
+from tt3d.cloud import Cloud
+from tt3d.errors import TT3DError
+from tt3d.io.options import ReadOptions
+from tt3d.params import ScoreParams
+
+_ENGINE = threading.Lock()
+
+
+@dataclass(frozen=True)
+class PerFrame:
+    """Write the usual files of each frame into ``folder``: ``<name>.tt3d.<fmt>`` and,
+    when maps are on, ``<name>.tt3d.map.png`` (+ .npy, .json)."""
+
+    folder: Path
+    fmt: str = "ply"
+    force: bool = False
+
+    def paths(self, name: str, with_map: bool) -> tuple[Path, Path | None]:
+        out = self.folder / f"{name}.tt3d.{self.fmt}"
+        return out, (self.folder / f"{name}.tt3d.map.png") if with_map else None
+
+
+@dataclass(frozen=True)
+class Job:
+    """Everything a worker needs for one frame; picklable. ``cloud`` is set when the client
+    read the frame itself (bag messages); otherwise the worker reads ``ref``."""
+
+    ref: FrameRef
+    params: ScoreParams
+    read: ReadOptions
+    fmt: str | None = None
+    map_options: object | None = None  # pipeline.MapOptions, None = no map
+    tau: bool = False
+    per_frame: PerFrame | None = None
+    pose: np.ndarray | None = None  # (4, 4) world from sensor, for --fuse
+    fuse_cell: float = 0.1
+    cloud: Cloud | None = None
+    digest: str | None = None
+    read_error: str | None = None
+
+
+@dataclass
+class FrameResult:
+    """What comes back: the record (JSON-ready scalars), the arrays to store and timings.
+
+    arrays : name -> ndarray, stored under the frame's group (score, label, [tau]).
+    map_score, map_sidecar : the frame's top-down map, or None.
+    fuse_cells, fuse_score : (K, 2) int32 world cells (floor(x / cell), floor(y / cell)) and
+        (K,) float32 max score per cell, or None.
+    """
+
+    index: int
+    address: str
+    status: str
+    error: str = ""
+    name: str = ""
+    timestamp: float = float("nan")
+    sha256: str = ""
+    record: dict = field(default_factory=dict)
+    seconds: dict = field(default_factory=dict)
+    arrays: dict = field(default_factory=dict)
+    map_score: np.ndarray | None = None
+    map_sidecar: dict | None = None
+    fuse_cells: np.ndarray | None = None
+    fuse_score: np.ndarray | None = None
+    outputs: list = field(default_factory=list)
+    version: str = __version__
+
+
+def file_digest(path) -> str:
+    """sha256 of a file's bytes (or of a folder's files, in name order)."""
+    h = hashlib.sha256()
+    p = Path(path)
+    files = sorted(q for q in p.rglob("*") if q.is_file()) if p.is_dir() else [p]
+    for q in files:
+        with open(q, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
+def load_frame(job: Job) -> tuple[Cloud, str]:
+    """The frame's cloud and the sha256 of its input data."""
+    from tt3d import io
+    from tt3d.io import h5seq
+
+    ref = job.ref
+    if job.cloud is not None:
+        return job.cloud, job.digest or ""
+    if ref.kind == "hdf5":
+        from dataclasses import replace
+
+        cloud = io.load(ref.path, "hdf5", replace(job.read, index=ref.item))
+        return cloud, h5seq.frame_digest(ref.path, ref.item)
+    try:
+        digest = file_digest(ref.path)
+    except OSError as e:
+        from tt3d.errors import InputError
+
+        raise InputError(ref.path, e.strerror or str(e)) from None
+    return io.load(ref.path, job.fmt, job.read), digest
+
+
+def score_frame(job: Job) -> FrameResult:
+    """Load, score and (optionally) map, fuse and write one frame; never raises for a bad
+    frame (the error is returned in the result)."""
+    if job.read_error is not None:
+        return failed(job, job.read_error)
+    try:
+        return _score(job)
+    except TT3DError as e:
+        return failed(job, _line(e))
+    except MemoryError:
+        return failed(job, f"{job.ref.address}: out of memory")
+    except Exception as e:  # a bug or a library's surprise: recorded, the run goes on
+        return failed(job, _line(f"{job.ref.address}: {type(e).__name__}: {e}"))
+
+
+def failed(job: Job, error: str) -> FrameResult:
+    """The record of a frame that could not be read or scored."""
+    ref = job.ref
+    return FrameResult(ref.index, ref.address, "failed", error, ref.name, ref.timestamp,
+                       job.digest or "")
+
+
+def _line(e) -> str:
+    text = str(e).strip().splitlines()
+    return text[0] if text else type(e).__name__
+
+
+def _score(job: Job) -> FrameResult:
+    from tt3d import io
+    from tt3d.batch.fuse import frame_cells
+    from tt3d.engine.score import score_cloud
+    from tt3d.io import mapfiles
+    from tt3d.maps import top_down_map
+
+    ref = job.ref
+    seconds: dict[str, float] = {}
+    t0 = time.perf_counter()
+    cloud, digest = load_frame(job)
+    seconds["load"] = time.perf_counter() - t0
+    with _ENGINE:  # numba's workqueue layer takes one parallel caller per process
+        result = score_cloud(cloud, job.params)
+    seconds.update(result.timings)
+    valid = int(result.valid.sum())
+    res = FrameResult(ref.index, ref.address, "ok", "", ref.name, ref.timestamp, digest)
+    res.arrays = {"score": result.score.astype(np.float32), "label": result.label}
+    if job.tau:
+        res.arrays["tau"] = result.tau.astype(np.float32)
+    res.record = {
+        "points": cloud.size, "shape": list(cloud.shape), "valid_points": valid,
+        "scored_points": int((result.label >= 0).sum()),
+        "obstacle_fraction": _num(result.obstacle_fraction),
+        "threshold": _num(result.threshold), "radii": [float(r) for r in result.radii],
+    }
+    topdown = None
+    if job.map_options is not None and valid >= 3:
+        t0 = time.perf_counter()
+        try:
+            topdown = top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
+                                   result.threshold, job.map_options.cell, job.map_options.up)
+        except (ValueError, TT3DError):  # too few points or a degenerate frame: no map
+            topdown = None
+        seconds["map"] = time.perf_counter() - t0
+        if topdown is not None:
+            res.map_score = topdown.score.astype(np.float32)
+            res.map_sidecar = topdown.sidecar()
+    if job.pose is not None:
+        t0 = time.perf_counter()
+        res.fuse_cells, res.fuse_score = frame_cells(cloud.xyz, result.score, job.pose,
+                                                     job.fuse_cell)
+        seconds["fuse"] = time.perf_counter() - t0
+    if job.per_frame is not None:
+        t0 = time.perf_counter()
+        out, png = job.per_frame.paths(ref.name, topdown is not None)
+        io.save(out, cloud, result, force=job.per_frame.force)
+        res.outputs.append(str(out))
+        if png is not None:
+            res.outputs += [str(p) for p in mapfiles.write_map(png, topdown,
+                                                                 job.per_frame.force)]
+        seconds["write"] = time.perf_counter() - t0
+    res.seconds = seconds
+    return res
+
+
+def _num(x):
+    return None if x is None or not np.isfinite(x) else float(x)
+
+
+def init_worker() -> None:
+    """Process-pool initializer: Ctrl-C is the client's to handle (it stops the workers)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def worker_version() -> str:
+    """tt3d's version where this runs (Dask workers are checked against the client's)."""
+    return __version__
