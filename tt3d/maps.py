@@ -117,21 +117,22 @@ def fit_ground_up(points: np.ndarray, origin: np.ndarray, tol: float | None = No
     sample = points if len(points) <= 20000 else points[rng.choice(len(points), 20000, False)]
     if tol is None:
         tol = 0.01 * float(np.linalg.norm(np.ptp(sample, axis=0))) or 1e-6
-    best, best_n = None, -1
-    for _ in range(iterations):
-        a, b, c = sample[rng.choice(len(sample), 3, replace=False)]
-        n = np.cross(b - a, c - a)
-        norm = np.linalg.norm(n)
-        if norm == 0:
-            continue
-        n /= norm
-        inliers = np.abs((sample - a) @ n) < tol
-        k = int(inliers.sum())
-        if k > best_n:
-            best, best_n = inliers, k
-    if best is None:
+    triples = np.array([rng.choice(len(sample), 3, replace=False) for _ in range(iterations)])
+    a, b, c = (sample[triples[:, k]] for k in range(3))
+    n = np.cross(b - a, c - a)
+    norm = np.linalg.norm(n, axis=1)
+    ok = norm > 0
+    if not ok.any():
         raise ValueError("no plane: the points are collinear")
-    inl = sample[best]
+    n, a = n[ok] / norm[ok, None], a[ok]
+    offset = np.einsum("ij,ij->i", a, n)
+    # hypotheses are ranked on at most 4000 of the points (the plane is then refit on all
+    # the sample's inliers): 64 hypotheses at a time, bounded memory
+    probe = sample if len(sample) <= 4000 else sample[rng.choice(len(sample), 4000, False)]
+    counts = np.concatenate([(np.abs(probe @ n[i:i + 64].T - offset[i:i + 64]) < tol).sum(0)
+                             for i in range(0, len(n), 64)])
+    best = int(np.argmax(counts))  # the first of the best, as a loop would keep
+    inl = sample[np.abs(sample @ n[best] - offset[best]) < tol]
     w, v = np.linalg.eigh(np.cov((inl - inl.mean(axis=0)).T))
     up = v[:, 0]
     if (origin - inl.mean(axis=0)) @ up < 0:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import collections
 import multiprocessing
+import os
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
@@ -34,8 +35,7 @@ class LocalPool:
         self._new()
 
     def _new(self) -> None:
-        self.ex = ProcessPoolExecutor(self.workers, multiprocessing.get_context("spawn"),
-                                      initializer=init_worker)
+        self.ex = ProcessPoolExecutor(self.workers, _WorkerContext(), initializer=init_worker)
 
     def can_submit(self) -> bool:
         return not self.suspects and not self.solo and len(self.running) < self.window
@@ -81,6 +81,31 @@ class LocalPool:
 
     def close(self) -> None:
         self.ex.shutdown(wait=True)
+
+
+_SPAWN = multiprocessing.get_context("spawn")
+_BLAS_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+class _WorkerProcess(_SPAWN.Process):
+    """A spawned worker with one BLAS thread: an idle OpenBLAS pool spins for a while after
+    each call (the map's plane fit) and steals the cores from the engine's threads."""
+
+    def start(self):
+        old = {v: os.environ.get(v) for v in _BLAS_VARS}
+        os.environ.update(dict.fromkeys(_BLAS_VARS, "1"))
+        try:
+            super().start()
+        finally:
+            for v, val in old.items():
+                if val is None:
+                    os.environ.pop(v, None)
+                else:
+                    os.environ[v] = val
+
+
+class _WorkerContext(type(_SPAWN)):
+    Process = _WorkerProcess
 
 
 class DaskPool:

@@ -29,6 +29,8 @@ import json
 import os
 import shutil
 import time
+import zlib
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -75,10 +77,37 @@ def finished(f) -> dict[int, str]:
     return {int(k): g[k].attrs["status"] for k in g}
 
 
+@dataclass(frozen=True)
+class Packed:
+    """An array compressed where it was computed (a worker), as HDF5 stores it: one chunk,
+    shuffle then deflate. The client writes the bytes as they are (``write_direct_chunk``),
+    so a cluster's many workers, not the one client, pay for compression."""
+
+    shape: tuple
+    dtype: str
+    chunk: bytes
+
+
+def pack(arr: np.ndarray) -> Packed | np.ndarray:
+    """Compress ``arr`` as the results file stores it; tiny arrays stay as they are."""
+    arr = np.ascontiguousarray(arr)
+    if arr.size <= 16:
+        return arr
+    size = arr.dtype.itemsize
+    shuffled = arr.reshape(-1).view(np.uint8).reshape(-1, size).T.tobytes()
+    return Packed(arr.shape, arr.dtype.str, zlib.compress(shuffled, _COMPRESS["compression_opts"]))
+
+
 def _dataset(g, name, arr):
+    if isinstance(arr, Packed):
+        ds = g.create_dataset(name, shape=arr.shape, dtype=np.dtype(arr.dtype),
+                              chunks=arr.shape, **_COMPRESS)
+        ds.id.write_direct_chunk((0,) * len(arr.shape), arr.chunk)
+        return ds
     arr = np.asarray(arr)
-    opts = _COMPRESS if arr.size > 16 else {"track_times": False}
-    return g.create_dataset(name, data=arr, chunks=True if arr.size > 16 else None, **opts)
+    if arr.size > 16:
+        return _dataset(g, name, pack(arr))
+    return g.create_dataset(name, data=arr, track_times=False)
 
 
 def write_frame(f, r, total: int) -> None:

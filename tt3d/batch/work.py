@@ -61,7 +61,8 @@ class Job:
 class FrameResult:
     """What comes back: the record (JSON-ready scalars), the arrays to store and timings.
 
-    arrays : name -> ndarray, stored under the frame's group (score, label, [tau]).
+    arrays : name -> array (compressed by ``results.pack``), stored under the frame's group
+        (score, label, [tau]).
     map_score, map_sidecar : the frame's top-down map, or None.
     fuse_cells, fuse_score : (K, 2) int32 world cells (floor(x / cell), floor(y / cell)) and
         (K,) float32 max score per cell, or None.
@@ -149,6 +150,7 @@ def _line(e) -> str:
 def _score(job: Job) -> FrameResult:
     from tt3d import io
     from tt3d.batch.fuse import frame_cells
+    from tt3d.batch.results import pack
     from tt3d.engine.score import score_cloud
     from tt3d.io import mapfiles
     from tt3d.maps import top_down_map
@@ -198,6 +200,13 @@ def _score(job: Job) -> FrameResult:
             res.outputs += [str(p) for p in mapfiles.write_map(png, topdown,
                                                                  job.per_frame.force)]
         seconds["write"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res.arrays = {k: pack(v) for k, v in res.arrays.items()}
+    if res.map_score is not None:
+        res.map_score = pack(res.map_score)
+    if res.fuse_cells is not None:
+        res.fuse_cells, res.fuse_score = pack(res.fuse_cells), pack(res.fuse_score)
+    seconds["pack"] = time.perf_counter() - t0
     res.seconds = seconds
     return res
 
