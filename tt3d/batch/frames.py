@@ -55,10 +55,10 @@ def stamp_from_name(name: str) -> float:
     """Seconds since the epoch from a file name, NaN if it holds none: ``<sec>_<nsec>``,
     ``<sec>.<frac>`` (9-10 digit seconds) or an ISO basic stamp ``20121214T142255.814212``.
 
-    >>> stamp_from_name("marv_1727353472_601360559")
-    1727353472.601360559
-    >>> stamp_from_name("frame_20121214T142255.814212")
-    1355495175.814212
+    >>> f"{stamp_from_name('marv_1727353472_601360559'):.6f}"
+    '1727353472.601361'
+    >>> f"{stamp_from_name('frame_20121214T142255.814212'):.6f}"
+    '1355495175.814212'
     >>> stamp_from_name("scan_0042")
     nan
     """
