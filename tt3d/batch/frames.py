@@ -58,7 +58,7 @@ def stamp_from_name(name: str) -> float:
     >>> f"{stamp_from_name('marv_1727353472_601360559'):.6f}"
     '1727353472.601361'
     >>> f"{stamp_from_name('frame_20121214T142255.814212'):.6f}"
-    '1355495175.814212'
+    '1355494975.814212'
     >>> stamp_from_name("scan_0042")
     nan
     """
