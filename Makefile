@@ -43,6 +43,7 @@ test: $(STAMP) syslibs pcltools
 
 bench: $(STAMP) syslibs
 	$(PY) bench/run.py --out bench/results.json
+	$(PY) bench/sequence.py --out bench/sequence.json
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check tt3d tests bench data docs

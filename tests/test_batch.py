@@ -270,16 +270,17 @@ def test_fused_map_equals_a_brute_force_accumulation(tmp_path):
     seq = sequences.write(tmp_path / "s.h5", n)
     traj = sequences.tum(tmp_path / "poses.txt", n)
     out = tmp_path / "r.h5"
-    rec = run_batch(BatchConfig((str(seq),), out, map_options=None, workers=2, fuse=True,
-                                poses=traj, fuse_cell=0.2))
+    params = ScoreParams(threshold=3.0)  # degrees: some cells obstacle, most not
+    rec = run_batch(BatchConfig((str(seq),), out, params, map_options=None, workers=2,
+                                fuse=True, poses=traj, fuse_cell=0.2))
     assert rec["fused"]["frames"] == n
     grid = np.load(tmp_path / "r.fused.npy")
     side = json.loads((tmp_path / "r.fused.json").read_text())
     # brute force: every scored point of every frame, through its pose, into its cell
-    best, count, last = {}, {}, {}
+    best, count, last, votes = {}, {}, {}, {}
     for k in range(n):
         cloud = io.load(seq, None, ReadOptions(index=k))
-        r = score_cloud(cloud, ScoreParams())
+        r = score_cloud(cloud, params)
         pose = sequences.POSE.copy()
         pose[0, 3] = 0.05 * k
         seen = set()
@@ -293,6 +294,14 @@ def test_fused_map_equals_a_brute_force_accumulation(tmp_path):
         for c in seen:
             count[c] = count.get(c, 0) + 1
             last[c] = k
+        frame_best = {}
+        for p, s in zip(cloud.xyz.reshape(-1, 3), r.score.reshape(-1)):
+            if np.isfinite(s):
+                w = pose[:3, :3] @ p + pose[:3, 3]
+                c = (int(np.floor(w[0] / 0.2)), int(np.floor(w[1] / 0.2)))
+                frame_best[c] = max(frame_best.get(c, -np.inf), np.float32(s))
+        for c, s in frame_best.items():
+            votes[c] = votes.get(c, 0) + int(s > r.threshold)
     x0, y1 = side["corner"][0], side["corner"][1]
     assert np.isfinite(grid["score"]).sum() == len(best)
     for (i, j), s in best.items():
@@ -301,8 +310,10 @@ def test_fused_map_equals_a_brute_force_accumulation(tmp_path):
         assert grid["score"][row, col] == np.float32(s)
         assert grid["count"][row, col] == count[(i, j)]
         assert grid["last_frame"][row, col] == last[(i, j)]
+        assert grid["obstacle_count"][row, col] == votes[(i, j)]
         assert grid["last_time"][row, col] == pytest.approx(0.1 * last[(i, j)])
     assert (tmp_path / "r.fused.png").stat().st_size > 500
+    assert side["rule"] == "majority" and 0 < sum(votes.values()) < sum(count.values())
 
 
 def test_poses_tum_and_matrix_rows_agree_and_interpolate(tmp_path):
@@ -414,3 +425,44 @@ def test_bad_options_are_refused_before_any_work(seq, tmp_path):
     p = subprocess.run(TT3D + ["batch", str(seq), "-o", str(out), "--scheduler",
                                "tcp://127.0.0.1:9"], capture_output=True, text=True)
     assert p.returncode == 2 and "cannot connect" in p.stderr and "Traceback" not in p.stderr
+
+
+def _fake(index: int):
+    from tt3d.batch.work import FrameResult
+
+    r = FrameResult(index, f"f{index}", "ok", "", f"f{index}", float(index), "0" * 64,
+                    record={"points": 400, "valid_points": 400, "scored_points": 400,
+                            "obstacle_fraction": 0.5, "threshold": 1.0})
+    r.arrays = {"score": np.full((20, 20), index, np.float32)}
+    return r
+
+
+def test_a_reader_holding_the_file_open_never_sees_it_change(tmp_path):
+    from tt3d.batch.results import ResultsWriter
+
+    path = tmp_path / "r.h5"
+    w = ResultsWriter(path, {"x": 1}, [f"f{k}" for k in range(8)], [np.nan] * 8)
+    w.commit([_fake(0), _fake(1)])
+    reader = h5py.File(path, "r")  # holds this version open (HDF5 takes a shared lock)
+    for k in range(2, 8, 2):
+        w.commit([_fake(k), _fake(k + 1)])
+        assert sorted(reader["results"]) == ["000000", "000001"]
+        assert reader["results/000001/score"][0, 0] == 1
+    w.close()
+    reader.close()
+    with h5py.File(path, "r") as f:
+        assert sorted(f["results"]) == [f"{k:06d}" for k in range(8)]
+        assert all(f[f"results/{k:06d}/score"][3, 3] == k for k in range(8))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.h5"]
+
+
+def test_outputs_inside_the_input_folder_are_not_taken_for_frames(tmp_path):
+    for k in range(3):
+        cloud = io.load(sequences.write(tmp_path / f"s{k}.h5", 1), None, ReadOptions())
+        np.save(tmp_path / f"f{k}.npy", cloud.xyz)
+        (tmp_path / f"s{k}.h5").unlink()
+    out = tmp_path / "run.h5"
+    cfg = BatchConfig((str(tmp_path),), out, map_options=MapOptions(0.1), workers=1)
+    assert run_batch(cfg)["frames"] == 3  # then run.h5, run.frames.csv/.png are in the folder
+    rec = run_batch(replace(cfg, resume=True))
+    assert rec["frames"] == 3 and rec["skipped"] == 3

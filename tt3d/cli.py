@@ -103,6 +103,9 @@ THRESHOLD = typer.Option("default", help="'default' (slope: 20 degrees; paper: a
 UP = typer.Option(None, help="Map up axis: x, y, z, -x, -y, -z or a,b,c. Default: normal of "
                   "the dominant plane.")
 CELL = typer.Option(0.05, help="Map cell size, metres.")
+FUSE_RULE = typer.Option("majority", "--fuse-rule", help="World map label: 'majority' "
+                         "(obstacle where most frames that saw a cell called it one) or "
+                         "'max' (where any frame did).")
 
 
 def _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying, no_flags,
@@ -553,6 +556,7 @@ def batch(
     fuse_cell: float = typer.Option(0.1, "--fuse-cell", help="World map cell, metres."),
     fuse_map: Path | None = typer.Option(None, "--fuse-map", help="World map PNG; default "
                                          "OUT-stem.fused.png."),
+    fuse_rule: str = FUSE_RULE,
     csv_path: Path | None = typer.Option(None, "--csv", help="Per-frame CSV; default "
                                          "OUT-stem.frames.csv."),
     plot: Path | None = typer.Option(None, "--plot", help="Per-frame plot PNG; default "
@@ -602,7 +606,8 @@ def batch(
                           no_flags, topic, 0),
             fmt, None if no_map else MapOptions(cell, None if up is None else parse_up(up)),
             tau, per_frame, per_frame_format, workers, threads, scheduler, resume, force,
-            fuse, poses, pose_key, pose_tolerance, fuse_cell, fuse_map, csv_path, plot)
+            fuse, poses, pose_key, pose_tolerance, fuse_cell, fuse_map, fuse_rule, csv_path,
+            plot)
         try:
             return run_batch(cfg, progress)
         finally:
@@ -640,6 +645,7 @@ def report(
     plot: Path | None = typer.Option(None, "--plot", help="Write the per-frame plot PNG."),
     fuse_map: Path | None = typer.Option(None, "--fuse-map", help="Write the fused world map "
                                          "(runs made with --fuse)."),
+    fuse_rule: str = FUSE_RULE,
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
     traceback: bool = TRACEBACK,
@@ -658,7 +664,12 @@ def report(
             pick = None if frames is None else set(_frame_list(frames))
             written += [str(p) for p in rep.write_maps(results, maps, force, pick)]
         if fuse_map is not None:
-            fused = rep.write_fused(results, fuse_map, force)
+            from tt3d.batch.fuse import RULES
+
+            if fuse_rule not in RULES:
+                raise ParameterError(f"--fuse-rule must be one of {list(RULES)}, got "
+                                     f"{fuse_rule!r}")
+            fused = rep.write_fused(results, fuse_map, force, fuse_rule)
             if fused is None:
                 raise ParameterError(f"{results}: no frame has fuse data (run batch --fuse)")
             written += fused["outputs"]

@@ -76,27 +76,43 @@ def _stem(path: Path) -> str:
     return path.name[: -len(path.suffix)] if path.suffix else path.name
 
 
-def _is_frame_file(p: Path) -> bool:
+def _is_frame_file(p: Path, exclude: frozenset) -> bool:
+    """A file a folder or glob contributes: readable by suffix, not hidden, not tt3d's own
+    output (``*.tt3d.*``, this run's outputs, a results file)."""
     if p.name.startswith(".") or ".tt3d." in p.name or not p.is_file():
+        return False
+    if p.resolve() in exclude:
+        return False
+    if p.suffix.lower() in (".h5", ".hdf5") and _is_results(p):
         return False
     return p.suffix.lower() in {s for f in io.FORMATS.values() if f.read for s in f.suffixes}
 
 
-def _paths(text: str) -> list[Path]:
+def _is_results(p: Path) -> bool:
+    import h5py
+
+    try:
+        with h5py.File(p, "r") as f:
+            return f.attrs.get("format") == "tt3d-results"
+    except OSError:
+        return False
+
+
+def _paths(text: str, exclude: frozenset) -> list[Path]:
     """One input argument -> the paths it names, in order."""
     p = Path(text)
     bag, topic = rosbag.split_address(text)
     if topic is not None or rosbag.is_bag(p):
         return [Path(text)]
     if p.is_dir():
-        found = sorted((q for q in p.iterdir() if _is_frame_file(q)),
+        found = sorted((q for q in p.iterdir() if _is_frame_file(q, exclude)),
                        key=lambda q: natural_key(q.name))
         if not found:
             raise InputError(p, "folder holds no file tt3d reads (tt3d formats)")
         return found
     if not p.exists() and glob.has_magic(text):
         found = sorted((Path(q) for q in glob.glob(text, recursive=True)
-                        if _is_frame_file(Path(q))), key=lambda q: natural_key(str(q)))
+                        if _is_frame_file(Path(q), exclude)), key=lambda q: natural_key(str(q)))
         if not found:
             raise InputError(text, "the pattern matches no file tt3d reads")
         return found
@@ -105,13 +121,16 @@ def _paths(text: str) -> list[Path]:
     return [p]
 
 
-def expand(inputs, fmt: str | None = None, read: ReadOptions | None = None) -> list[FrameRef]:
+def expand(inputs, fmt: str | None = None, read: ReadOptions | None = None,
+           exclude=()) -> list[FrameRef]:
     """Every frame the inputs name, numbered in order. Sequence files and bags are opened
-    to count their frames (not read)."""
+    to count their frames (not read). Folders and globs leave out the paths in ``exclude``
+    (the run's own outputs)."""
     read = read or ReadOptions()
+    exclude = frozenset(Path(p).resolve() for p in exclude)
     refs: list[FrameRef] = []
     for text in inputs:
-        for p in _paths(str(text)):
+        for p in _paths(str(text), exclude):
             kind = io.input_format(p, fmt)
             if kind == "hdf5":
                 stamps = h5seq.timestamps(p)

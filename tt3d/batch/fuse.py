@@ -3,10 +3,15 @@
 Each frame's scored points go to world coordinates through its pose (p_world = R p + t);
 the world x-y plane (world +z is up) is cut into cells of ``cell`` metres anchored at the
 world origin, cell (i, j) = (floor(x / cell), floor(y / cell)). A frame contributes, per
-cell it sees, the max score of its points there. The fused map holds per cell: the max score
-over frames, how many frames saw it, and the last frame (highest index) that saw it. Every
-one of these is independent of the order frames finish in, so any worker count, and kill +
-resume, give the same map.
+cell it sees, the max score of its points there. The fused map holds per cell: the max
+score over frames, how many frames saw it, how many of those called it an obstacle (their max
+above their threshold) and the last frame (highest index) that saw it. Every one of these is
+independent of the order frames finish in, so any worker count, and kill + resume, give the
+same map.
+
+The label (the PNG) follows ``rule``: ``majority`` (default: obstacle where more than half
+of the frames that saw the cell called it one) or ``max`` (obstacle where any frame did; one
+noisy or flying pixel in one frame is then enough, and over a long sequence they add up).
 """
 
 from __future__ import annotations
@@ -19,8 +24,9 @@ import numpy as np
 from tt3d.errors import ParameterError
 from tt3d.maps import MAX_CELLS
 
-NPY_FIELDS = [("score", "<f4"), ("count", "<u4"), ("last_frame", "<i8"),
-              ("last_time", "<f8")]
+NPY_FIELDS = [("score", "<f4"), ("count", "<u4"), ("obstacle_count", "<u4"),
+              ("last_frame", "<i8"), ("last_time", "<f8")]
+RULES = ("majority", "max")
 
 
 def frame_cells(xyz: np.ndarray, score: np.ndarray, pose: np.ndarray, cell: float):
@@ -46,13 +52,15 @@ def frame_cells(xyz: np.ndarray, score: np.ndarray, pose: np.ndarray, cell: floa
 @dataclass(frozen=True)
 class FusedMap:
     """score : (rows, cols) float32 max score, NaN where no frame saw the cell.
-    count : (rows, cols) frames that saw the cell. last_frame : (rows, cols) int64, -1 never.
+    count : (rows, cols) frames that saw the cell; obstacle_count : of those, how many called
+    it an obstacle. last_frame : (rows, cols) int64, -1 never.
     last_time : (rows, cols) float64 seconds of that frame, NaN unknown.
     i0, j1 : world cell index of column 0 and of row 0 (rows run toward -y: north up).
     """
 
     score: np.ndarray
     count: np.ndarray
+    obstacle_count: np.ndarray
     last_frame: np.ndarray
     last_time: np.ndarray
     i0: int
@@ -60,25 +68,30 @@ class FusedMap:
     cell: float
     threshold: float
     frames: int
+    rule: str = "majority"
 
     @property
     def label(self) -> np.ndarray:
         lab = np.full(self.score.shape, -1, np.int8)
-        known = np.isfinite(self.score)
-        lab[known] = (self.score[known] > self.threshold).astype(np.int8)
+        known = self.count > 0
+        if self.rule == "max":
+            lab[known] = (self.obstacle_count[known] > 0).astype(np.int8)
+        else:
+            lab[known] = (2 * self.obstacle_count[known] > self.count[known]).astype(np.int8)
         return lab
 
     def npy(self) -> np.ndarray:
         """The grid as one structured array: score, count, last_frame, last_time."""
         out = np.empty(self.score.shape, NPY_FIELDS)
         out["score"], out["count"] = self.score, self.count
+        out["obstacle_count"] = self.obstacle_count
         out["last_frame"], out["last_time"] = self.last_frame, self.last_time
         return out
 
     def caption(self) -> str:
         rows, cols = self.score.shape
-        return (f"world map of {self.frames} frames; cell {self.cell:g} m, {rows} x {cols}; "
-                f"top = +y; threshold {self.threshold:.3g}")
+        return (f"world map of {self.frames} frames ({self.rule}); cell {self.cell:g} m, "
+                f"{rows} x {cols}; top = +y")
 
     def sidecar(self) -> dict:
         rows, cols = self.score.shape
@@ -91,14 +104,18 @@ class FusedMap:
                            "row_axis (world frame of the poses)",
             "fields": {"score": "max score over frames; NaN where no frame saw the cell",
                        "count": "frames that saw the cell",
+                       "obstacle_count": "of those, frames whose max there was above their "
+                                         "threshold",
                        "last_frame": "highest frame index that saw it (-1: none)",
                        "last_time": "that frame's timestamp, s (NaN unknown)"},
-            "threshold": self.threshold,
-            "label_rule": "obstacle where score > threshold, unknown where NaN",
+            "threshold": self.threshold, "rule": self.rule,
+            "label_rule": ("obstacle where obstacle_count > count / 2" if self.rule ==
+                           "majority" else "obstacle where obstacle_count > 0") +
+                          ", unknown where count = 0",
         }
 
 
-def fuse_results(f) -> FusedMap | None:
+def fuse_results(f, rule: str = "majority") -> FusedMap | None:
     """The fused map of every ok frame with fuse data in an open results file; None if
     no frame has any. Two streaming passes: bounds, then the cells."""
     from tt3d.batch.results import config_of
@@ -121,6 +138,7 @@ def fuse_results(f) -> FusedMap | None:
                              f"{MAX_CELLS}); use a larger --fuse-cell than {cell:g} m")
     best = np.full(rows * cols, -np.inf)
     count = np.zeros(rows * cols, np.uint32)
+    votes = np.zeros(rows * cols, np.uint32)
     last = np.full(rows * cols, -1, np.int64)
     thresholds = []
     stamps = np.full(int(f.attrs["frames"]), np.nan)
@@ -129,6 +147,7 @@ def fuse_results(f) -> FusedMap | None:
         flat = (hi[1] - c[:, 1]) * cols + (c[:, 0] - lo[0])
         np.maximum.at(best, flat, s)
         count[flat] += 1  # a frame lists each cell once
+        votes[flat] += s > g.attrs["threshold"]
         np.maximum.at(last, flat, int(g.attrs["index"]))
         thresholds.append(float(g.attrs["threshold"]))
         stamps[int(g.attrs["index"])] = float(g.attrs["timestamp"])
@@ -137,13 +156,13 @@ def fuse_results(f) -> FusedMap | None:
     shape = (rows, cols)
     threshold = float(np.nanmedian(thresholds)) if np.isfinite(thresholds).any() else np.nan
     return FusedMap(best.reshape(shape).astype(np.float32), count.reshape(shape),
-                    last.reshape(shape), last_time.reshape(shape), int(lo[0]), int(hi[1]),
-                    cell, threshold, len(frames))
+                    votes.reshape(shape), last.reshape(shape), last_time.reshape(shape),
+                    int(lo[0]), int(hi[1]), cell, threshold, len(frames), rule)
 
 
 def fuse_record(fused: FusedMap) -> dict:
     known = np.isfinite(fused.score)
     return {"frames": fused.frames, "shape": list(fused.score.shape), "cell_m": fused.cell,
-            "cells_seen": int(known.sum()),
+            "cells_seen": int(known.sum()), "rule": fused.rule,
             "obstacle_cells": int((fused.label == 1).sum()),
             "threshold": fused.threshold, "sidecar": json.loads(json.dumps(fused.sidecar()))}

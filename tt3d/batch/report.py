@@ -138,13 +138,13 @@ def write_maps(path, folder: Path, force: bool = False, frames=None) -> list[Pat
     return written
 
 
-def write_fused(path, png: Path, force: bool = False) -> dict | None:
+def write_fused(path, png: Path, force: bool = False, rule: str = "majority") -> dict | None:
     """The fused world map (PNG + structured NPY + JSON), or None if no frame has fuse data."""
     from tt3d.batch.fuse import fuse_record, fuse_results
     from tt3d.io.mapfiles import write_map
 
     with open_results(path) as f:
-        fused = fuse_results(f)
+        fused = fuse_results(f, rule)
     if fused is None:
         return None
     outputs = write_map(Path(png), fused, force)

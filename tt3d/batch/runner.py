@@ -52,6 +52,7 @@ class BatchConfig:
     pose_tolerance: float = 0.1
     fuse_cell: float = 0.1
     fuse_map: Path | None = None
+    fuse_rule: str = "majority"
     csv: Path | None = None
     plot: Path | None = None
 
@@ -78,6 +79,11 @@ def _validate(cfg: BatchConfig) -> tuple[BatchConfig, ScoreParams]:
             raise ParameterError("--fuse needs --poses FILE (TUM: key tx ty tz qx qy qz qw)")
         if not (math.isfinite(cfg.fuse_cell) and cfg.fuse_cell > 0):
             raise ParameterError(f"--fuse-cell must be positive metres, got {cfg.fuse_cell}")
+        from tt3d.batch.fuse import RULES
+
+        if cfg.fuse_rule not in RULES:
+            raise ParameterError(f"--fuse-rule must be one of {list(RULES)}, got "
+                                 f"{cfg.fuse_rule!r}")
         if cfg.pose_key not in POSE_KEYS:
             raise ParameterError(f"--pose-key must be one of {list(POSE_KEYS)}, got "
                                  f"{cfg.pose_key!r}")
@@ -189,8 +195,11 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
     from tt3d.batch import report
 
     cfg, params = _validate(cfg)
-    refs = frames_mod.expand(cfg.inputs, cfg.fmt, cfg.read)
     outputs = cfg.outputs()
+    own = [cfg.output, *outputs.values()]
+    own += [Path(o).with_suffix(e) for o in outputs.values() if str(o).endswith(".png")
+            for e in (".npy", ".json")]
+    refs = frames_mod.expand(cfg.inputs, cfg.fmt, cfg.read, own)
     if not cfg.resume:
         for p in outputs.values():
             check_writable(p, cfg.force)
@@ -281,7 +290,7 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
     record["outputs"].append(str(report.write_csv(cfg.output, outputs["csv"], True)))
     record["outputs"].append(str(report.write_plot(cfg.output, outputs["plot"], True)))
     if cfg.fuse:
-        fused = report.write_fused(cfg.output, outputs["fused"], True)
+        fused = report.write_fused(cfg.output, outputs["fused"], True, cfg.fuse_rule)
         record["fused"] = fused
         if fused is not None:
             record["outputs"] += fused["outputs"]
