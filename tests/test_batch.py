@@ -466,3 +466,25 @@ def test_outputs_inside_the_input_folder_are_not_taken_for_frames(tmp_path):
     assert run_batch(cfg)["frames"] == 3  # then run.h5, run.frames.csv/.png are in the folder
     rec = run_batch(replace(cfg, resume=True))
     assert rec["frames"] == 3 and rec["skipped"] == 3
+
+
+def test_simulated_sequence_through_the_cli_with_fuse(tmp_path):
+    scene = tmp_path / "tiny.yaml"
+    scene.write_text("name: tiny\nartefacts: false\ncamera: {width: 32, height: 24}\n"
+                     "boxes:\n  - {center: [3.0, 0.0], size: [0.5, 0.5, 0.5]}\n")
+    subprocess.run(TT3D + ["simulate", str(scene), "--frames", "3", "--step", "0.1", "-o",
+                           str(tmp_path)], check=True, capture_output=True)
+    with h5py.File(tmp_path / "tiny.h5", "r") as f:
+        assert f["frames/distance"].shape == (3, 24, 32)
+        assert f["frames/label"].shape == (3, 24, 32)
+    traj = poses_mod.read_poses(tmp_path / "tiny.poses.txt")
+    assert traj.at(0.2, 0)[0, 3] == pytest.approx(0.2)  # 0.1 m a frame, 10 Hz
+    p = subprocess.run(TT3D + ["batch", str(tmp_path / "tiny.h5"), "-o", str(tmp_path / "r.h5"),
+                               "--fuse", "--poses", str(tmp_path / "tiny.poses.txt"), "--json",
+                               "-q"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    rec = json.loads(p.stdout)
+    assert rec["fused"]["frames"] == 3 and rec["fused"]["cells_seen"] > 0
+    grid = np.load(tmp_path / "r.fused.npy")
+    assert grid["count"].max() == 3 and grid.dtype.names[:3] == ("score", "count",
+                                                                  "obstacle_count")

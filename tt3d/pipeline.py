@@ -141,16 +141,11 @@ def _num(x: float):
     return None if x is None or not np.isfinite(x) else float(x)
 
 
-def simulate_to(spec_path: Path, outdir: Path, seed: int | None = None,
-                force: bool = False) -> dict:
-    """``tt3d simulate``: a scene file -> a ToF frame (NPZ + camera file), the organized
-    cloud with labels (PCD) and the scene as used (YAML), in ``outdir``."""
+def _sim_spec(spec_path: Path, seed: int | None, outdir: Path):
+    """The scene file (with ``seed`` if given) and the output folder, which must exist."""
     import dataclasses
 
-    import yaml
-
     from tt3d import sim
-    from tt3d.io import pcd
 
     spec = sim.load_spec(spec_path)
     if seed is not None:
@@ -158,6 +153,20 @@ def simulate_to(spec_path: Path, outdir: Path, seed: int | None = None,
     outdir = Path(outdir)
     if not outdir.is_dir():
         raise OutputError(outdir, "folder does not exist")
+    return spec, outdir
+
+
+def simulate_to(spec_path: Path, outdir: Path, seed: int | None = None,
+                force: bool = False) -> dict:
+    """``tt3d simulate``: a scene file -> a ToF frame (NPZ + camera file), the organized
+    cloud with labels (PCD) and the scene as used (YAML), in ``outdir``."""
+
+    import yaml
+
+    from tt3d import sim
+    from tt3d.io import pcd
+
+    spec, outdir = _sim_spec(spec_path, seed, outdir)
     base = outdir / spec.name
     paths = {k: base.with_name(f"{spec.name}{ext}") for k, ext in (
         ("frame", ".npz"), ("camera", ".camera.yaml"), ("cloud", ".pcd"),
@@ -194,7 +203,6 @@ def simulate_sequence_to(spec_path: Path, outdir: Path, frames: int, step: float
     """``tt3d simulate --frames N``: the camera drives ``step`` m forward per frame. Writes
     NAME.h5 (an HDF5 sequence: distance, amplitude, label, timestamp at 10 Hz; camera as an
     attribute), NAME.poses.txt (TUM, world from camera) and NAME.scene.yaml."""
-    import dataclasses
 
     import yaml
 
@@ -204,12 +212,7 @@ def simulate_sequence_to(spec_path: Path, outdir: Path, frames: int, step: float
 
     if frames < 1 or not (np.isfinite(step) and step >= 0):
         raise ParameterError(f"--frames must be >= 1 and --step >= 0 m, got {frames}, {step}")
-    spec = sim.load_spec(spec_path)
-    if seed is not None:
-        spec = dataclasses.replace(spec, seed=seed)
-    outdir = Path(outdir)
-    if not outdir.is_dir():
-        raise OutputError(outdir, "folder does not exist")
+    spec, outdir = _sim_spec(spec_path, seed, outdir)
     paths = {k: outdir / f"{spec.name}{ext}" for k, ext in (
         ("sequence", ".h5"), ("poses", ".poses.txt"), ("scene", ".scene.yaml"))}
     for p in paths.values():
