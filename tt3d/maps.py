@@ -147,7 +147,9 @@ def ground_frame(points: np.ndarray, origin: np.ndarray, up: np.ndarray | None) 
         up = fit_ground_up(points, origin)
         method = "dominant plane (RANSAC)"
     view = points - origin
-    view = (view / np.linalg.norm(view, axis=1, keepdims=True)).mean(axis=0)
+    norm = np.linalg.norm(view, axis=1)
+    ahead = norm > 0  # a point at the sensor has no direction
+    view = (view[ahead] / norm[ahead, None]).mean(axis=0) if ahead.any() else np.zeros(3)
     fwd = view - (view @ up) * up
     if np.linalg.norm(fwd) < 0.2:  # views all around: no forward direction
         axes = np.eye(3)

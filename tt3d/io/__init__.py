@@ -114,9 +114,24 @@ def load(path, fmt: str | None = None, opts: ReadOptions | None = None) -> Cloud
         raise InputError(path, e.strerror or str(e)) from None
     except (ValueError, TypeError, IndexError, KeyError, UnicodeDecodeError) as e:
         raise InputError(path, f"cannot read as {fmt}: {e}") from None
+    if cloud.size == 0:
+        raise InputError(path, "the file holds no points")
+    _check_magnitude(path, cloud)
     if opts.shape is not None and not cloud.organized:
         cloud = organize(path, cloud, opts.shape)
     return cloud
+
+
+#: metres; coordinates beyond this are corrupt data (or not metres), not a cloud to score
+MAX_COORDINATE = 1e9
+
+
+def _check_magnitude(path, cloud: Cloud) -> None:
+    with np.errstate(invalid="ignore"):
+        big = np.abs(np.where(cloud.valid[..., None], cloud.xyz, 0.0)).max()
+    if big > MAX_COORDINATE:
+        raise InputError(path, f"a coordinate of {big:.3g} m is beyond {MAX_COORDINATE:g} m: "
+                               "corrupt data, or not metres")
 
 
 def organize(path, cloud: Cloud, shape: tuple[int, int]) -> Cloud:

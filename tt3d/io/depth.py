@@ -83,6 +83,8 @@ def read_image(path, opts) -> Cloud:
             arr = np.asarray(im)
     except UnidentifiedImageError:
         raise InputError(path, "not a PNG or TIFF image") from None
+    except Image.DecompressionBombError as e:
+        raise InputError(path, f"image too large: {str(e).split(',')[0]}") from None
     camera = find_camera(Path(path), opts.camera)
     if arr.dtype.kind == "f":
         return frame_to_cloud(path, arr, camera, opts)

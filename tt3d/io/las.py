@@ -16,6 +16,7 @@ extra dimensions score, label, nx, ny, nz, tau<c>_x/y/z; colours go in red, gree
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 
@@ -24,6 +25,7 @@ from tt3d.errors import InputError
 
 _STANDARD = {"X", "Y", "Z", "x", "y", "z"}
 _COLOURS = ("red", "green", "blue")
+_RENAMED = "tt3d_std_"  # prefix of a field that shares a standard dimension's name
 
 
 def read(path, opts=None) -> Cloud:
@@ -35,6 +37,7 @@ def read(path, opts=None) -> Cloud:
     level = log.level
     log.setLevel(logging.CRITICAL)  # laspy logs short reads; we report them as one error
     try:
+        _check_count(path, laspy)
         las = laspy.read(path)
     except laspy.errors.LaspyException as e:
         raise InputError(path, f"not a readable LAS/LAZ file: {str(e).splitlines()[0]}") \
@@ -50,6 +53,8 @@ def read(path, opts=None) -> Cloud:
         if name in _STANDARD:
             continue
         fields[name] = np.asarray(las[name])
+    for name in [n for n in fields if n.startswith(_RENAMED)]:  # see write()
+        fields[name[len(_RENAMED):]] = fields.pop(name)
     layout = next((v for v in las.vlrs if getattr(v, "user_id", "") == "tt3d"), None)
     if layout is None or "tt3d_index" not in fields:
         return Cloud.from_xyz(xyz, fields, None, str(path))
@@ -80,8 +85,11 @@ def write(path, columns: dict, shape: tuple, origin) -> None:
     span = float(np.ptp(pts, axis=0).max()) if len(pts) else 0.0
     header.offsets = lo
     header.scales = np.full(3, 1e-6 if span < 2000 else 1e-4)
-    extras = {k: np.asarray(v) for k, v in columns.items()
-              if k not in ("x", "y", "z") + _COLOURS}
+    # a field named like a standard dimension (intensity, classification, ...) becomes the
+    # extra dimension tt3d_std_<name>, which tt3d's reader names <name> again
+    standard = set(header.point_format.standard_dimension_names)
+    extras = {(_RENAMED + k if k in standard else k): np.asarray(v)
+              for k, v in columns.items() if k not in ("x", "y", "z") + _COLOURS}
     header.add_extra_dims([laspy.ExtraBytesParams(name="tt3d_index", type=np.uint32)] +
                           [laspy.ExtraBytesParams(name=_name(k), type=v.dtype)
                            for k, v in extras.items()])
@@ -98,6 +106,20 @@ def write(path, columns: dict, shape: tuple, origin) -> None:
         for c in _COLOURS:
             setattr(las, c, np.asarray(columns[c])[valid].astype(np.uint16) * 257)
     las.write(str(path))
+
+
+def _check_count(path, laspy) -> None:
+    """Refuse, from the header alone, a point count the file cannot hold."""
+    size = Path(path).stat().st_size
+    with laspy.open(path) as reader:
+        h = reader.header
+        n = int(h.point_count)
+        record = int(h.point_format.size)
+        compressed = h.are_points_compressed
+    room = size * 50 if compressed else max(0, size - int(h.offset_to_point_data))
+    if n * record > room:
+        raise InputError(path, f"header declares {n} points ({n * record} bytes of records), "
+                               f"the file has {size} bytes")
 
 
 def _name(field: str) -> str:

@@ -23,7 +23,9 @@ from tt3d.errors import InputError
 
 def read_npy(path, opts) -> Cloud:
     try:
-        arr = np.load(path, allow_pickle=False)
+        with open(path, "rb") as f:  # our handle: numpy leaks its own on some bad files
+            _check_header(path, f)
+            arr = np.load(f, allow_pickle=False)
     except (ValueError, EOFError) as e:
         raise InputError(path, f"not a readable NPY file ({e})") from None
     if arr.dtype.names:
@@ -36,9 +38,27 @@ def read_npy(path, opts) -> Cloud:
     return _cloud_from_array(path, arr, {}, None)
 
 
+def _check_header(path, f) -> None:
+    """Refuse, from the header alone, an array larger than the file (then rewind)."""
+    fmt = np.lib.format
+    if f.read(6) != b"\x93NUMPY":
+        f.seek(0)
+        return  # not an NPY: np.load says so
+    f.seek(0)
+    version = fmt.read_magic(f)
+    read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+    shape, _, dtype = read(f)
+    need = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    size = Path(path).stat().st_size
+    if need > size:
+        raise InputError(path, f"header declares a {dtype} array of shape {shape} "
+                               f"({need} bytes), the file has {size} bytes")
+    f.seek(0)
+
+
 def read_npz(path, opts) -> Cloud:
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with open(path, "rb") as f, np.load(f, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except (ValueError, EOFError, zipfile.BadZipFile, OSError) as e:
         if isinstance(e, OSError) and e.errno is not None:
