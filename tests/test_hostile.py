@@ -1,8 +1,10 @@
 """Hostile input, every loader: one line on stderr naming the file and the problem, exit 1,
 no traceback, no output left behind (tests/hostile.py builds the cases)."""
 
+import json
 import os
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -68,3 +70,101 @@ def test_las_field_named_like_a_standard_dimension_round_trips(tmp_path):
     io.save_cloud(tmp_path / "c.las", cloud)
     back = io.load(tmp_path / "c.las")
     np.testing.assert_array_equal(back.fields["intensity"], cloud.fields["intensity"])
+
+
+# Geometry: a correct result (exit 0, NaN where a score is undefined) or a clear refusal.
+def _grid(n=20):
+    u, v = np.meshgrid(np.linspace(0.1, 2.1, n), np.linspace(0.1, 2.1, n))
+    return np.stack([u, v, 0.02 * np.sin(3 * u) * np.cos(2 * v)], -1).reshape(-1, 3)
+
+
+GEOMETRY = {
+    "one_point": (np.array([[1.0, 2.0, 3.0]]), 0),
+    "two_points": (np.array([[1.0, 2.0, 3.0], [1.1, 2.0, 3.0]]), 0),
+    "identical": (np.ones((50, 3)), 0),
+    "collinear": (np.c_[np.linspace(0.1, 1, 50), np.zeros(50), np.zeros(50)], 0),
+    "coplanar": (np.c_[_grid()[:, :2], np.zeros(400)], 0),
+    "all_nan": (np.full((30, 3), np.nan), 0),
+    "with_inf": (np.r_[_grid(), [[np.inf, 0, 0], [0, -np.inf, 1]]], 0),
+    "float32": (_grid().astype(np.float32), 0),
+    "float64": (_grid(), 0),
+}
+
+
+@pytest.mark.parametrize("case", sorted(GEOMETRY))
+def test_degenerate_geometry_gives_a_result_or_one_line(tmp_path, case):
+    import numpy as np
+
+    pts, code = GEOMETRY[case]
+    src = tmp_path / f"{case}.npy"
+    np.save(src, pts)
+    out = tmp_path / "s.npz"
+    r = run("score", src, "-o", out, "--map", tmp_path / "m.png", "--json")
+    assert r.exit_code == code, r.stderr
+    assert "Traceback" not in r.stderr and "Warning" not in r.stderr, r.stderr
+    rec = json.loads(r.stdout)
+    with np.load(out) as z:
+        score = z["score"]
+    finite = np.isfinite(pts).all(axis=1)
+    assert rec["valid_points"] == int(finite.sum())
+    assert np.isnan(score[~finite]).all()
+    if case in ("one_point", "two_points", "identical", "collinear", "all_nan"):
+        assert rec["scored_points"] == 0 and np.isnan(score).all()  # no normal exists
+    if case == "coplanar":
+        assert np.nanmax(score) < 1e-6  # a plane is flat everywhere
+
+
+def test_a_survey_offset_changes_no_score(tmp_path):
+    """10^6 m from the origin (a UTM offset; the sensor moved with the points, as a PCD
+    VIEWPOINT says): the scores equal those near the origin within 1e-6."""
+    from tt3d import io
+    from tt3d.cloud import Cloud
+
+    pts, sensor = _grid(40), np.array([1.0, 1.0, 1.5])
+    offset = np.array([6.5e5, 5.3e6, 310.0])
+    io.save_cloud(tmp_path / "near.pcd", Cloud.from_xyz(pts, origin=sensor))
+    io.save_cloud(tmp_path / "far.pcd", Cloud.from_xyz(pts + offset, origin=sensor + offset))
+    scores = {}
+    for name in ("near", "far"):
+        r = run("score", tmp_path / f"{name}.pcd", "-o", tmp_path / f"{name}.npz", "--no-map")
+        assert r.exit_code == 0, r.stderr
+        with np.load(tmp_path / f"{name}.npz") as z:
+            scores[name] = z["score"]
+    assert np.isfinite(scores["near"]).mean() > 0.9
+    np.testing.assert_allclose(scores["far"], scores["near"], rtol=0, atol=1e-6)
+
+
+# Parameters: refused before any file is read (the input here does not even exist: a usage
+# error must win over the missing file), exit 2, the allowed values named.
+PARAMETERS = [
+    (["--scales", "12,6"], "scales must be increasing"),
+    (["--scales", "6,6"], "scales must be increasing"),
+    (["--scales", "a,b"], "--scales takes two comma-separated ints"),
+    (["--radii", "-1,2"], "radii must be positive"),
+    (["--radii", "0,2"], "radii must be positive"),
+    (["--radii", "2,1"], "radii must be increasing"),
+    (["--method", "magic"], "method must be one of ['paper', 'don', 'slope', 'unevenness']"),
+    (["--normals", "up"], "normals must be one of ['scale', 'base']"),
+    (["--threshold", "high"], "--threshold must be 'default', 'auto' or a number"),
+    (["--threshold", "nan"], "threshold must be finite"),
+    (["--normal-k", "1"], "normal_k must be in 3..1000"),
+    (["--min-points", "1"], "min_points must be at least 2"),
+    (["--cell", "0"], "--cell must be positive"),
+    (["--up", "sideways"], "--up must be x, y, z"),
+    (["--shape", "3by4"], "--shape must be HxW"),
+    (["--depth", "deep"], "--depth must be one of ['radial', 'z']"),
+    (["--columns", "a,b"], "--columns must name x, y and z"),
+    (["--flying", "-1"], "flying"),
+]
+
+
+@pytest.mark.parametrize("command", ["score", "batch"])
+@pytest.mark.parametrize("args, message", PARAMETERS, ids=[a[0] + "=" + a[1] for a, _ in
+                                                            PARAMETERS])
+def test_bad_parameters_are_refused_before_any_work(tmp_path, command, args, message):
+    missing = tmp_path / "not_there.pcd"
+    extra = ["-o", tmp_path / "r.h5"] if command == "batch" else []
+    r = run(command, missing, *extra, *args)
+    assert r.exit_code == 2, (r.exit_code, r.stderr)
+    assert message in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert list(tmp_path.iterdir()) == []

@@ -272,6 +272,8 @@ def score(
                    f"compute {record['compute_s']:.3f} s", err=err)
         for p in record["outputs"]:
             typer.echo(f"  wrote {'stdout' if p == '-' else p}", err=err)
+        if record["map"] and "skipped" in record["map"]:
+            typer.echo(f"  no map: {record['map']['skipped']}", err=err)
 
 
 def _pct(x):

@@ -78,11 +78,16 @@ def score_file(src: Path, out: Path, png: Path | None, params: ScoreParams,
     seconds["write"] = time.perf_counter() - t0
     outputs.append(str(out))
     map_info = None
+    topdown = None
     if png is not None and int(result.valid.sum()) >= 3:
         t0 = time.perf_counter()
-        topdown = top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
-                               result.threshold, map_options.cell, map_options.up)
+        try:
+            topdown = top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
+                                   result.threshold, map_options.cell, map_options.up)
+        except ValueError as e:  # no ground plane in the points (collinear, identical)
+            map_info = {"skipped": str(e)}
         seconds["map"] = time.perf_counter() - t0
+    if topdown is not None:
         t0 = time.perf_counter()
         outputs += [str(p) for p in mapfiles.write_map(png, topdown, force)]
         seconds["write"] += time.perf_counter() - t0
