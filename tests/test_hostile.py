@@ -168,3 +168,34 @@ def test_bad_parameters_are_refused_before_any_work(tmp_path, command, args, mes
     assert r.exit_code == 2, (r.exit_code, r.stderr)
     assert message in r.stderr and r.stderr.count("\n") == 1, r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_cloud_too_large_for_the_memory_is_refused_with_what_it_needs(tmp_path):
+    pts = np.random.default_rng(0).uniform(0, 10, (200_000, 3))
+    np.save(tmp_path / "big.npy", pts)
+    r = run("score", tmp_path / "big.npy", "-o", tmp_path / "s.ply", "--max-memory", "0.1")
+    check_refused(r, tmp_path / "big.npy")
+    assert "200000 points need about 0.3 GB to score; 0.1 GB allowed" in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["big.npy"]
+
+
+def test_the_memory_estimate_bounds_the_real_peak(tmp_path):
+    """The estimate must not be below what scoring really takes (peak RSS of a process)."""
+    import resource
+    import subprocess
+    import sys
+
+    from tt3d.engine.memory import estimate_bytes
+
+    n = 400_000
+    rng = np.random.default_rng(1)
+    xy = rng.uniform(0, 13, (n, 2))
+    np.save(tmp_path / "t.npy", np.c_[xy, 0.1 * np.sin(xy[:, 0]) + 0.01 * rng.normal(size=n)])
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    subprocess.run([sys.executable, "-m", "tt3d", "score", tmp_path / "t.npy", "-o",
+                    tmp_path / "t.ply", "-q"], check=True)
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
+    if peak <= before * 1024:
+        pytest.skip("an earlier child process peaked higher; the measure is not this run's")
+    assert estimate_bytes(n) >= peak
+    assert estimate_bytes(n) < 2 * peak  # and not uselessly generous

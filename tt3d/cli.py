@@ -103,6 +103,8 @@ THRESHOLD = typer.Option("default", help="'default' (slope: 20 degrees; paper: a
 UP = typer.Option(None, help="Map up axis: x, y, z, -x, -y, -z or a,b,c. Default: normal of "
                   "the dominant plane.")
 CELL = typer.Option(0.05, help="Map cell size, metres.")
+MAX_MEMORY = typer.Option(None, "--max-memory", help="GB a cloud may need (estimated from "
+                          "its points); larger ones are refused. Default: what is free.")
 FUSE_RULE = typer.Option("majority", "--fuse-rule", help="World map label: 'majority' "
                          "(obstacle where most frames that saw a cell called it one) or "
                          "'max' (where any frame did).")
@@ -185,6 +187,14 @@ def _score_params(method, scales, radii, normals, normal_k, normal_radius, min_p
     ).validate()
 
 
+def _memory_limit(gb: float | None) -> int | None:
+    if gb is None:
+        return None
+    if not gb > 0:
+        raise ParameterError(f"--max-memory must be positive GB, got {gb}")
+    return int(gb * 2 ** 30)
+
+
 def _threshold(text: str):
     if text in ("auto", "default"):
         return text
@@ -216,6 +226,7 @@ def score(
     up: str | None = UP,
     cell: float = CELL,
     workers: int = typer.Option(0, help="Engine threads; 0 = every core."),
+    max_memory: float | None = MAX_MEMORY,
     fmt: str | None = FORMAT,
     out_fmt: str | None = typer.Option(None, "--to", help="Output format when OUT is '-' "
                                        "(stdout): npy or pcd; default --format."),
@@ -253,7 +264,8 @@ def score(
         with _streams(src, out_arg, fmt, out_fmt) as (path, out, to_stdout):
             want_map = not no_map and (map_png is not None or not (piped_in or to_stdout))
             out, png = default_outputs(path, out, map_png, want_map)
-            rec = score_file(path, out, png, params, map_opts, fmt, force, read)
+            rec = score_file(path, out, png, params, map_opts, fmt, force, read,
+                             _memory_limit(max_memory))
             rec["input"] = str(src)
             if to_stdout:
                 rec["outputs"] = ["-" if p == str(out) else p for p in rec["outputs"]]
@@ -559,6 +571,7 @@ def batch(
     fuse_map: Path | None = typer.Option(None, "--fuse-map", help="World map PNG; default "
                                          "OUT-stem.fused.png."),
     fuse_rule: str = FUSE_RULE,
+    max_memory: float | None = MAX_MEMORY,
     csv_path: Path | None = typer.Option(None, "--csv", help="Per-frame CSV; default "
                                          "OUT-stem.frames.csv."),
     plot: Path | None = typer.Option(None, "--plot", help="Per-frame plot PNG; default "
@@ -609,7 +622,7 @@ def batch(
             fmt, None if no_map else MapOptions(cell, None if up is None else parse_up(up)),
             tau, per_frame, per_frame_format, workers, threads, scheduler, resume, force,
             fuse, poses, pose_key, pose_tolerance, fuse_cell, fuse_map, fuse_rule, csv_path,
-            plot)
+            plot, _memory_limit(max_memory))
         try:
             return run_batch(cfg, progress)
         finally:

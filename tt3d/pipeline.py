@@ -58,8 +58,12 @@ def check_outputs(out: Path, png: Path | None, force: bool) -> None:
 
 def score_file(src: Path, out: Path, png: Path | None, params: ScoreParams,
                map_options: MapOptions = MapOptions(), fmt: str | None = None,
-               force: bool = False, read: ReadOptions | None = None) -> dict:
-    """Score ``src`` and write ``out`` (and the map); return the run record (JSON-ready)."""
+               force: bool = False, read: ReadOptions | None = None,
+               max_memory: int | None = None) -> dict:
+    """Score ``src`` and write ``out`` (and the map); return the run record (JSON-ready).
+    A cloud that would need more than ``max_memory`` bytes (default: what is available) is
+    refused before scoring."""
+    from tt3d.engine import memory
     from tt3d.engine.score import score_cloud
     from tt3d.maps import top_down_map
 
@@ -70,6 +74,7 @@ def score_file(src: Path, out: Path, png: Path | None, params: ScoreParams,
     t0 = time.perf_counter()
     cloud = io.load(src, fmt, read)
     seconds["load"] = time.perf_counter() - t0
+    memory.check(src, cloud.size, params.method, max_memory)
     result = score_cloud(cloud, params)
     seconds.update(result.timings)
     outputs = []
@@ -169,7 +174,7 @@ def simulate_to(spec_path: Path, outdir: Path, seed: int | None = None,
     import yaml
 
     from tt3d import sim
-    from tt3d.io import pcd
+    from tt3d.io import npy, pcd
 
     spec, outdir = _sim_spec(spec_path, seed, outdir)
     base = outdir / spec.name
@@ -180,12 +185,12 @@ def simulate_to(spec_path: Path, outdir: Path, seed: int | None = None,
         check_writable(p, force)
     f = sim.simulate(spec.scene, spec.camera, spec.seed, spec.noise, spec.artefacts)
     cam = spec.camera.model()
-    with atomic_path(paths["frame"], force) as tmp, open(tmp, "wb") as fh:
+    with atomic_path(paths["frame"], force) as tmp:
         arrays = {"distance": np.nan_to_num(f.distance), "label": f.label}
         if f.amplitude is not None:
             arrays |= {"amplitude": f.amplitude, "true_distance": f.true_distance,
                        "mixed": f.mixed}
-        np.savez_compressed(fh, **arrays)
+        npy.savez(tmp, **arrays)
     with atomic_path(paths["camera"], force) as tmp:
         tmp.write_text(camera_yaml(cam))
     n = f.label.size

@@ -55,6 +55,7 @@ class BatchConfig:
     fuse_rule: str = "majority"
     csv: Path | None = None
     plot: Path | None = None
+    max_memory: int | None = None
 
     def outputs(self) -> dict:
         out = Path(self.output)
@@ -226,7 +227,7 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
     workers = cfg.workers or cores
     threads = cfg.threads or (1 if cfg.scheduler else max(1, cores // workers))
     base = Job(refs[0], replace(params, workers=threads), cfg.read, cfg.fmt, cfg.map_options,
-               cfg.tau, per_frame, None, cfg.fuse_cell)
+               cfg.tau, per_frame, None, cfg.fuse_cell, max_memory=cfg.max_memory)
     from tt3d.batch.pools import DaskPool, LocalPool
 
     pool = DaskPool(cfg.scheduler) if cfg.scheduler else LocalPool(workers)

@@ -55,6 +55,7 @@ class Job:
     cloud: Cloud | None = None
     digest: str | None = None
     read_error: str | None = None
+    max_memory: int | None = None  # bytes a frame may need; None = what is free
 
 
 @dataclass
@@ -151,6 +152,7 @@ def _score(job: Job) -> FrameResult:
     from tt3d import io
     from tt3d.batch.fuse import frame_cells
     from tt3d.batch.results import pack
+    from tt3d.engine import memory
     from tt3d.engine.score import score_cloud
     from tt3d.io import mapfiles
     from tt3d.maps import top_down_map
@@ -160,6 +162,7 @@ def _score(job: Job) -> FrameResult:
     t0 = time.perf_counter()
     cloud, digest = load_frame(job)
     seconds["load"] = time.perf_counter() - t0
+    memory.check(ref.address, cloud.size, job.params.method, job.max_memory)
     with _ENGINE:  # numba's workqueue layer takes one parallel caller per process
         result = score_cloud(cloud, job.params)
     seconds.update(result.timings)

@@ -51,8 +51,11 @@ class ScoreResult:
     timings: dict = field(default_factory=dict)
 
     def params_record(self) -> dict:
-        """Every parameter, JSON-ready, with ``radii`` the radii actually used (metres)."""
+        """Every parameter that shapes the result, JSON-ready, with ``radii`` the radii
+        actually used (metres). The thread count is left out: results do not depend on it,
+        and files written with any count are byte-identical."""
         rec = self.params.to_dict()
+        rec.pop("workers")
         rec["radii_from"] = "scales" if self.params.radii is None else "given"
         rec["radii"] = [float(r) for r in self.radii]
         rec["threshold_used"] = None if not np.isfinite(self.threshold) else self.threshold

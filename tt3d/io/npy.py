@@ -116,17 +116,25 @@ def write_npz(path, cloud: Cloud, result) -> None:
     """The scored cloud as NPZ: xyz, score, label, normals, tau (scales first), scales,
     radii, origin and params (a JSON string of every parameter; ``radii`` = the radii used)."""
     params = result.params_record()
-    with open(path, "wb") as f:
-        np.savez_compressed(
-            f, xyz=cloud.xyz, score=result.score, label=result.label, normals=result.normals,
-            tau=result.tau, scales=np.array(result.scales), radii=np.array(result.radii),
-            origin=cloud.origin, params=np.array(json.dumps(params)))
+    savez(path, xyz=cloud.xyz, score=result.score, label=result.label, normals=result.normals,
+          tau=result.tau, scales=np.array(result.scales), radii=np.array(result.radii),
+          origin=cloud.origin, params=np.array(json.dumps(params)))
 
 
 def write_cloud_npz(path, cloud: Cloud) -> None:
     """A plain cloud (``tt3d convert``): xyz, origin and every field."""
-    with open(path, "wb") as f:
-        np.savez_compressed(f, xyz=cloud.xyz, origin=cloud.origin, **dict(cloud.fields))
+    savez(path, xyz=cloud.xyz, origin=cloud.origin, **dict(cloud.fields))
+
+
+def savez(path, **arrays) -> None:
+    """``np.savez_compressed``, but byte-identical for identical arrays: numpy stamps each
+    member with the current time; here every member is dated 1980-01-01."""
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, arr in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            with z.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(arr), allow_pickle=False)
 
 
 def _structured(columns: dict, shape: tuple) -> np.ndarray:

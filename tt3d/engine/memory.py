@@ -1,0 +1,55 @@
+"""How much memory scoring a cloud needs, and refusing early what the machine cannot hold.
+
+Measured (``tt3d score`` of flat terrain clouds, peak resident set, this project's machine):
+300,000 points 277 MB, 1,000,000 points 513 MB, 3,000,000 points 1,173 MB: about 183 MB of
+interpreter and libraries plus 330 bytes a point. The estimate adds a fifth for safety.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tt3d.errors import InputError
+
+BASE_BYTES = 200 * 2 ** 20
+BYTES_PER_POINT = {"paper": 480}  # tau at two scales; the other methods:
+DEFAULT_BYTES_PER_POINT = 400
+
+
+def estimate_bytes(points: int, method: str = "slope") -> int:
+    """Peak memory of scoring (and writing) a cloud of ``points`` points, bytes."""
+    return BASE_BYTES + points * BYTES_PER_POINT.get(method, DEFAULT_BYTES_PER_POINT)
+
+
+def available_bytes() -> int | None:
+    """Memory this process may still use: the system's MemAvailable, or the cgroup's limit
+    less its usage when that is smaller (containers). None when neither can be read."""
+    found = []
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                found.append(int(line.split()[1]) * 1024)
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        limit = Path("/sys/fs/cgroup/memory.max").read_text().strip()
+        used = int(Path("/sys/fs/cgroup/memory.current").read_text())
+        if limit != "max":
+            found.append(int(limit) - used)
+    except (OSError, ValueError):
+        pass
+    return min(found) if found else None
+
+
+def check(source, points: int, method: str, limit_bytes: int | None = None) -> int:
+    """Raise InputError if scoring ``points`` points would need more than ``limit_bytes``
+    (default: what is available now); return the estimate."""
+    need = estimate_bytes(points, method)
+    room = limit_bytes if limit_bytes is not None else available_bytes()
+    if room is not None and need > room:
+        raise InputError(source, f"{points} points need about {need / 2 ** 30:.1f} GB to "
+                                 f"score; {room / 2 ** 30:.1f} GB "
+                                 + ("allowed (--max-memory)" if limit_bytes is not None
+                                    else "available") + "; split the cloud or use a "
+                                 "machine with more memory")
+    return need
