@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 DEMO   := data/camcube_container.pcd
 
-.PHONY: demo test bench lint syslibs pcltools clean
+.PHONY: demo test bench fuzz lint syslibs pcltools clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 10), "tt3d needs Python >= 3.10"'
@@ -45,8 +45,17 @@ bench: $(STAMP) syslibs
 	$(PY) bench/run.py --out bench/results.json
 	$(PY) bench/sequence.py --out bench/sequence.json
 
+# Coverage-guided fuzzing of every loader (atheris, libFuzzer) for FUZZ_SECONDS; findings are
+# saved as fuzz/findings/crash-* (inputs that raise anything but a one-line InputError).
+FUZZ_SECONDS ?= 300
+fuzz: $(STAMP) syslibs
+	$(PY) -m pip install --quiet atheris
+	@mkdir -p fuzz/corpus_dir fuzz/findings
+	$(PY) fuzz/fuzz_loaders.py fuzz/corpus_dir -max_total_time=$(FUZZ_SECONDS) -timeout=20 \
+	  -rss_limit_mb=4096 -artifact_prefix=fuzz/findings/ -print_final_stats=1
+
 lint: $(STAMP)
-	$(VENV)/bin/ruff check tt3d tests bench data docs
+	$(VENV)/bin/ruff check tt3d tests bench data docs fuzz
 
 clean:
 	rm -rf out .pytest_cache .hypothesis

@@ -170,6 +170,7 @@ def _cases():
         ("npy", "wrong_shape", _write("wrongshape", _npy(np.zeros((5, 2))))),
         ("npy", "strings", _write("strings", _npy(np.array(["a", "b", "c"])))),
         ("npy", "object", _write("object", _npy_object())),
+        ("npy", "zip_archive", _mutate("zip", lambda d, f: _bytes_of_npz())),
         ("las", "huge", _mutate("huge", _huge_las)),
         ("xyz", "non_numeric", _write("words", b"x y z\n1 2 3\nfour five six\n")),
         ("xyz", "ragged", _write("ragged", b"1 2 3\n4 5\n")),
@@ -190,6 +191,13 @@ def _npy(arr) -> bytes:
     buf = _io.BytesIO()
     np.save(buf, arr)
     return buf.getvalue()
+
+
+def _bytes_of_npz() -> bytes:
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        return _bytes_of("npz", Path(d))
 
 
 def _npy_object() -> bytes:

@@ -488,3 +488,54 @@ def test_simulated_sequence_through_the_cli_with_fuse(tmp_path):
     grid = np.load(tmp_path / "r.fused.npy")
     assert grid["count"].max() == 3 and grid.dtype.names[:3] == ("score", "count",
                                                                   "obstacle_count")
+
+
+def test_200_frames_killed_at_random_moments_resume_to_the_same_results(tmp_path):
+    seq = sequences.write(tmp_path / "s.h5", 200)
+    ref = tmp_path / "ref.h5"
+    cmd = TT3D + ["batch", str(seq), "--workers", "2", "--threads", "1", "-q", "--cell", "0.1"]
+    subprocess.run(cmd + ["-o", str(ref)], check=True, capture_output=True)
+    out = tmp_path / "r.h5"
+    rng = np.random.default_rng(7)
+    held = []
+    for k in range(3):
+        p = subprocess.Popen(cmd + ["-o", str(out)] + (["--resume"] if k else []),
+                             stderr=subprocess.DEVNULL, start_new_session=True)
+        time.sleep(rng.uniform(1.0, 4.0))  # start-up is ~1.5 s: some kills come before work
+        os.killpg(p.pid, signal.SIGKILL)
+        p.wait()
+        held.append(_count_done(out))
+    r = subprocess.run(cmd + ["-o", str(out), "--resume"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert_same(frames_of(out), frames_of(ref))
+    assert held == sorted(held), "a kill never loses committed frames"
+
+
+def _hang_on_frame_1(job):
+    """A worker function that never returns on frame 1 (a library stuck in a loop)."""
+    from tt3d.batch.work import score_frame
+
+    if job.ref.index == 1:
+        time.sleep(3600)
+    return score_frame(job)
+
+
+def test_a_frame_that_hangs_fails_after_the_frame_timeout_and_the_rest_go_on(seq):
+    from tt3d.batch.pools import LocalPool
+    from tt3d.batch.runner import _jobs
+    from tt3d.batch.work import Job
+
+    refs = expand([str(seq)])[:4]
+    base = Job(refs[0], ScoreParams(workers=1).validate(), ReadOptions())
+    pool = LocalPool(2, _hang_on_frame_1, frame_timeout=4.0)
+    for job in _jobs(refs, set(), base, None, None, 0.0):
+        pool.submit(job)
+    results = {}
+    t0 = time.time()
+    while pool.busy() and time.time() - t0 < 120:
+        for r in pool.results(0.5):
+            results[r.index] = r
+    pool.close()
+    assert sorted(results) == [0, 1, 2, 3]
+    assert results[1].status == "failed" and "--frame-timeout" in results[1].error
+    assert all(results[k].status == "ok" for k in (0, 2, 3))

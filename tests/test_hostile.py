@@ -199,3 +199,25 @@ def test_the_memory_estimate_bounds_the_real_peak(tmp_path):
         pytest.skip("an earlier child process peaked higher; the measure is not this run's")
     assert estimate_bytes(n) >= peak
     assert estimate_bytes(n) < 2 * peak  # and not uselessly generous
+
+
+def test_an_hdf5_file_that_hangs_the_hdf5_library_is_refused(data_dir, monkeypatch):
+    """Found by `make fuzz`: this damaged file sends libhdf5 into an endless loop."""
+    from tt3d import io
+    from tt3d.errors import InputError
+    from tt3d.io import h5seq
+
+    monkeypatch.setattr(h5seq, "PROBE_SECONDS", 2.0)
+    with pytest.raises(InputError, match="did not finish reading frame 0 in 2 s"):
+        io.load(data_dir / "hdf5_hangs_libhdf5.h5")
+
+
+def test_signalling_nans_are_invalid_points_without_a_warning(tmp_path):
+    """Found by `make fuzz`: sNaN bit patterns made numpy warn while converting."""
+    from tt3d import io
+
+    rows = np.full((8, 4), 0x7F800001, "<u4")  # signalling NaN, float32
+    rows[:4, :3] = np.array([1.0, 2.0, 3.0], "<f4").view("<u4")
+    rows.tofile(tmp_path / "snan.bin")
+    cloud = io.load(tmp_path / "snan.bin")  # warnings are errors in this suite
+    assert cloud.size == 8 and int(cloud.valid.sum()) == 4

@@ -572,6 +572,9 @@ def batch(
                                          "OUT-stem.fused.png."),
     fuse_rule: str = FUSE_RULE,
     max_memory: float | None = MAX_MEMORY,
+    frame_timeout: float = typer.Option(900.0, "--frame-timeout", help="Seconds a frame may "
+                                        "take (from its submission); a frame that hangs "
+                                        "fails and its worker is replaced. 0 = no limit."),
     csv_path: Path | None = typer.Option(None, "--csv", help="Per-frame CSV; default "
                                          "OUT-stem.frames.csv."),
     plot: Path | None = typer.Option(None, "--plot", help="Per-frame plot PNG; default "
@@ -622,7 +625,7 @@ def batch(
             fmt, None if no_map else MapOptions(cell, None if up is None else parse_up(up)),
             tau, per_frame, per_frame_format, workers, threads, scheduler, resume, force,
             fuse, poses, pose_key, pose_tolerance, fuse_cell, fuse_map, fuse_rule, csv_path,
-            plot, _memory_limit(max_memory))
+            plot, _memory_limit(max_memory), frame_timeout)
         try:
             return run_batch(cfg, progress)
         finally:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import collections
 import multiprocessing
 import os
+import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
@@ -25,9 +26,11 @@ class LocalPool:
     """``workers`` processes (spawned: no state shared with the client) running ``fn``
     (a module-level function of a Job, ``score_frame``)."""
 
-    def __init__(self, workers: int, fn=score_frame):
+    def __init__(self, workers: int, fn=score_frame, frame_timeout: float = 0.0):
         self.workers = workers
         self.fn = fn
+        self.frame_timeout = frame_timeout  # seconds from submission; 0 = none
+        self.started: dict = {}
         self.window = 2 * workers
         self.running: dict = {}
         self.suspects: collections.deque = collections.deque()
@@ -44,7 +47,9 @@ class LocalPool:
         return len(self.running) + len(self.suspects)
 
     def submit(self, job) -> None:
-        self.running[self.ex.submit(self.fn, job)] = job
+        fut = self.ex.submit(self.fn, job)
+        self.running[fut] = job
+        self.started[fut] = time.monotonic()
 
     def results(self, timeout: float) -> list:
         if self.suspects and not self.running:  # rerun a frame that was beside a death
@@ -52,7 +57,14 @@ class LocalPool:
             self.submit(self.suspects.popleft())
         done, _ = wait(list(self.running), timeout, FIRST_COMPLETED)
         out, broken = [], False
+        late = self._late()
+        if late is not None and late not in done:  # a frame that hangs: stop its worker
+            job = self.running.pop(late)
+            out.append(failed(job, f"{job.ref.address}: not done after {self.frame_timeout:g}"
+                                   " s (--frame-timeout); its worker was stopped"))
+            broken = True
         for fut in done:
+            self.started.pop(fut, None)
             job = self.running.pop(fut)
             try:
                 out.append(fut.result())
@@ -67,16 +79,28 @@ class LocalPool:
         if broken:
             self.suspects.extend(self.running.values())
             self.running.clear()
+            self.started.clear()
+            self._kill()
             self.ex.shutdown(wait=False, cancel_futures=True)
             self._new()
         if not self.running:
             self.solo = False
         return sorted(out, key=lambda r: r.index)
 
+    def _late(self):
+        """The oldest running future past the frame timeout, if any."""
+        if not self.frame_timeout or not self.started:
+            return None
+        fut, t0 = min(self.started.items(), key=lambda kv: kv[1])
+        return fut if time.monotonic() - t0 > self.frame_timeout else None
+
+    def _kill(self) -> None:
+        for p in list((getattr(self.ex, "_processes", None) or {}).values()):
+            p.kill()
+
     def stop(self) -> None:
         """Stop now: running frames are abandoned (``--resume`` reruns them)."""
-        for p in list(getattr(self.ex, "_processes", {}).values()):
-            p.terminate()
+        self._kill()
         self.ex.shutdown(wait=True, cancel_futures=True)
 
     def close(self) -> None:

@@ -56,6 +56,7 @@ class BatchConfig:
     csv: Path | None = None
     plot: Path | None = None
     max_memory: int | None = None
+    frame_timeout: float = 900.0
 
     def outputs(self) -> dict:
         out = Path(self.output)
@@ -75,6 +76,9 @@ def _validate(cfg: BatchConfig) -> tuple[BatchConfig, ScoreParams]:
         raise ParameterError("--tau stores eq. 3's tau, which only --method paper computes")
     if cfg.workers < 0 or cfg.threads < 0:
         raise ParameterError("--workers and --threads must be >= 0 (0 = automatic)")
+    if not (math.isfinite(cfg.frame_timeout) and cfg.frame_timeout >= 0):
+        raise ParameterError(f"--frame-timeout must be >= 0 s (0 = none), got "
+                             f"{cfg.frame_timeout}")
     if cfg.fuse:
         if cfg.poses is None:
             raise ParameterError("--fuse needs --poses FILE (TUM: key tx ty tz qx qy qz qw)")
@@ -230,7 +234,8 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
                cfg.tau, per_frame, None, cfg.fuse_cell, max_memory=cfg.max_memory)
     from tt3d.batch.pools import DaskPool, LocalPool
 
-    pool = DaskPool(cfg.scheduler) if cfg.scheduler else LocalPool(workers)
+    pool = DaskPool(cfg.scheduler) if cfg.scheduler else \
+        LocalPool(workers, frame_timeout=cfg.frame_timeout)
     try:
         writer = ResultsWriter(cfg.output, _config_record(cfg, params, digest),
                                [r.address for r in refs], [r.timestamp for r in refs],

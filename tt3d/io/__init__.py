@@ -8,6 +8,9 @@ and the parametrized tests all come from this table.
 
 from __future__ import annotations
 
+import struct
+import zipfile
+import zlib
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -75,6 +78,10 @@ CLOUD_WRITERS = {n: f.write_cloud for n, f in FORMATS.items() if f.write_cloud}
 _BY_SUFFIX = {s: f.name for f in FORMATS.values() for s in f.suffixes}
 
 
+_MALFORMED = (ValueError, TypeError, LookupError, ArithmeticError, EOFError, SyntaxError,
+              UnicodeDecodeError, struct.error, zlib.error, zipfile.BadZipFile)
+
+
 def format_of(path, registry: dict, override: str | None = None) -> str:
     """The format name for ``path``: ``override`` if given, else from its suffix (a ROS 2
     bag folder is ``rosbag``)."""
@@ -107,13 +114,20 @@ def load(path, fmt: str | None = None, opts: ReadOptions | None = None) -> Cloud
     if p.is_dir() and fmt != "rosbag":
         raise InputError(path, "is a directory, not a point-cloud file")
     try:
-        cloud = READERS[fmt](p, opts)
+        # damaged data holds signalling NaNs, overflows: loaders mark such points invalid,
+        # numpy need not warn about each
+        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+            cloud = READERS[fmt](p, opts)
     except InputError:
         raise
     except OSError as e:
         raise InputError(path, e.strerror or str(e)) from None
-    except (ValueError, TypeError, IndexError, KeyError, UnicodeDecodeError) as e:
-        raise InputError(path, f"cannot read as {fmt}: {e}") from None
+    except MemoryError:  # a size a damaged header declared, past the checks
+        raise InputError(path, f"cannot read as {fmt}: the sizes it declares do not fit in "
+                               "memory (a damaged header?)") from None
+    except _MALFORMED as e:  # what parsers of damaged data raise (the fuzzers found each)
+        text = str(e).splitlines()[0] if str(e).strip() else type(e).__name__
+        raise InputError(path, f"cannot read as {fmt}: {text}") from None
     if cloud.size == 0:
         raise InputError(path, "the file holds no points")
     _check_magnitude(path, cloud)

@@ -16,6 +16,7 @@ frame asked for is read, so a sequence of any length costs one frame of memory.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +60,7 @@ def _frames(path, f):
 
 def frame_count(path) -> int:
     """How many frames the sequence holds."""
+    probe(path, 0)
     with _open(path) as f:
         return int(_frames(path, f)[2].shape[0])
 
@@ -93,8 +95,58 @@ def frame_digest(path, t: int) -> str:
     return h.hexdigest()
 
 
+#: seconds the HDF5 library may take to read a frame in the probe (see ``probe``)
+PROBE_SECONDS = 30.0
+_PROBED: set = set()
+
+
+def probe(path, index: int = 0, seconds: float | None = None) -> None:
+    """Read frame ``index`` once in a forked child first: some damaged files send the HDF5
+    C library into an endless loop (found by fuzzing), which no Python code can interrupt.
+    A child that does not finish in ``seconds`` is killed and the file refused. Done once a
+    file (path, size, mtime) per process."""
+    import signal
+    import time
+
+    seconds = PROBE_SECONDS if seconds is None else seconds
+    st = Path(path).stat()
+    key = (str(Path(path).resolve()), st.st_size, st.st_mtime_ns)
+    if key in _PROBED or not hasattr(os, "fork"):
+        return
+    pid = os.fork()
+    if pid == 0:  # the child: read, report by exit status only
+        try:
+            os.close(2)
+            from tt3d.io.options import ReadOptions
+
+            _read(path, ReadOptions(index=index))
+            os._exit(0)
+        except BaseException:
+            os._exit(3)
+    deadline = time.monotonic() + seconds
+    while True:
+        done, _ = os.waitpid(pid, os.WNOHANG)
+        if done:
+            break
+        if time.monotonic() > deadline:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+            raise InputError(path, f"the HDF5 library did not finish reading frame {index} "
+                                   f"in {seconds:g} s: a damaged file")
+        time.sleep(0.005)
+    _PROBED.add(key)  # (a child that failed fast: the real read below says why)
+
+
 def read(path, opts) -> Cloud:
     """Frame ``opts.index`` of the sequence as a Cloud (organized when the frames are)."""
+    probe(path, opts.index)
+    try:
+        return _read(path, opts)
+    except RuntimeError as e:  # HDF5's word for a damaged file's inner structures
+        raise InputError(path, f"damaged HDF5 file: {str(e).splitlines()[0]}") from None
+
+
+def _read(path, opts) -> Cloud:
     from tt3d.camera import load_camera, parse_camera
     from tt3d.io.depth import frame_to_cloud
 

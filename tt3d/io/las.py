@@ -16,6 +16,7 @@ extra dimensions score, label, nx, ny, nz, tau<c>_x/y/z; colours go in red, gree
 from __future__ import annotations
 
 import json
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +40,7 @@ def read(path, opts=None) -> Cloud:
     try:
         _check_count(path, laspy)
         las = laspy.read(path)
-    except laspy.errors.LaspyException as e:
+    except (laspy.errors.LaspyException, ArithmeticError, ValueError) as e:
         raise InputError(path, f"not a readable LAS/LAZ file: {str(e).splitlines()[0]}") \
             from None
     finally:
@@ -109,8 +110,22 @@ def write(path, columns: dict, shape: tuple, origin) -> None:
 
 
 def _check_count(path, laspy) -> None:
-    """Refuse, from the header alone, a point count the file cannot hold."""
+    """Refuse, from the header alone, counts and offsets the file cannot hold (before laspy
+    allocates for them)."""
     size = Path(path).stat().st_size
+    with open(path, "rb") as f:
+        head = f.read(375)
+    if len(head) < 227 or head[:4] != b"LASF":
+        raise InputError(path, "not a LAS/LAZ file (no LASF signature or a short header)")
+    header_size, offset, vlrs = struct.unpack_from("<HII", head, 94)
+    if not header_size <= offset <= size or vlrs * 54 > offset - header_size:
+        raise InputError(path, f"header declares {vlrs} VLRs and point data at byte {offset}; "
+                               f"the file has {size} bytes")
+    if head[25] >= 4 and len(head) >= 375:  # LAS 1.4: extended VLRs at the end
+        start, evlrs = struct.unpack_from("<QI", head, 235)
+        if evlrs and (start > size or evlrs * 60 > size - start):
+            raise InputError(path, f"header declares {evlrs} extended VLRs at byte {start}; "
+                                   f"the file has {size} bytes")
     with laspy.open(path) as reader:
         h = reader.header
         n = int(h.point_count)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import zipfile
 from pathlib import Path
+from tokenize import TokenError
 
 import numpy as np
 
@@ -26,8 +27,9 @@ def read_npy(path, opts) -> Cloud:
         with open(path, "rb") as f:  # our handle: numpy leaks its own on some bad files
             _check_header(path, f)
             arr = np.load(f, allow_pickle=False)
-    except (ValueError, EOFError) as e:
-        raise InputError(path, f"not a readable NPY file ({e})") from None
+    except (ValueError, EOFError, SyntaxError, TokenError) as e:  # numpy parses the header
+        raise InputError(path, f"not a readable NPY file ({str(e).splitlines()[0]})") \
+            from None
     if arr.dtype.names:
         return _from_structured(path, arr)
     if arr.ndim == 2 and arr.shape[1] > 8 and arr.dtype.kind in "fiu":  # (H, W) depth
@@ -41,7 +43,10 @@ def read_npy(path, opts) -> Cloud:
 def _check_header(path, f) -> None:
     """Refuse, from the header alone, an array larger than the file (then rewind)."""
     fmt = np.lib.format
-    if f.read(6) != b"\x93NUMPY":
+    magic = f.read(6)
+    if magic.startswith(b"PK"):
+        raise InputError(path, "a zip archive (an NPZ?), not an NPY file; use --format npz")
+    if magic != b"\x93NUMPY":
         f.seek(0)
         return  # not an NPY: np.load says so
     f.seek(0)
@@ -60,7 +65,11 @@ def read_npz(path, opts) -> Cloud:
     try:
         with open(path, "rb") as f, np.load(f, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
-    except (ValueError, EOFError, zipfile.BadZipFile, OSError) as e:
+        bad = [k for k, a in arrays.items() if not isinstance(a, np.ndarray)]
+        if bad:  # numpy hands back the raw bytes of a member that is not an .npy
+            raise InputError(path, f"NPZ member {bad[0]!r} is not a NumPy array")
+    except (ValueError, EOFError, zipfile.BadZipFile, OSError, NotImplementedError,
+            RuntimeError) as e:  # zipfile: unsupported flags, encrypted members
         if isinstance(e, OSError) and e.errno is not None:
             raise
         raise InputError(path, f"not a readable NPZ file ({e})") from None
