@@ -25,6 +25,7 @@ with atheris.instrument_imports(include=["tt3d"], exclude=["tt3d.io.lzf", "tt3d.
 from fuzz.corpus import FORMATS, load
 
 TMP = Path(tempfile.mkdtemp(prefix="tt3d-fuzz-"))
+tt3d.io.h5seq.PROBE_SECONDS = 5.0  # a hang the probe refuses is handled, not a finding
 warnings.simplefilter("error")  # a warning is a message that is not one clean line
 
 

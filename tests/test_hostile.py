@@ -3,6 +3,7 @@ no traceback, no output left behind (tests/hostile.py builds the cases)."""
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -48,14 +49,40 @@ def test_missing_file_and_directory(tmp_path, fmt):
     assert not (tmp_path / "s.ply").exists()
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root reads files whatever their mode")
 def test_unreadable_file(tmp_path):
+    """No read permission. Root reads any file, so as root the command runs with the
+    effective user 'nobody' (in this process: the interpreter lives in root's home)."""
+    import shutil
+    import tempfile
+
+    import tt3d.engine.score  # noqa: F401  (imported while we may still read everything)
+    import tt3d.pipeline  # noqa: F401
     from tests.hostile import _valid
 
-    p = tmp_path / "locked.pcd"
-    _valid("pcd", p)
-    p.chmod(0)
-    check_refused(run("score", p, "-o", tmp_path / "s.ply"), p)
+    folder = Path(tempfile.mkdtemp(prefix="tt3d-perm-", dir="/tmp"))
+    try:
+        folder.chmod(0o777)
+        locked = folder / "locked.pcd"
+        _valid("pcd", locked)
+        locked.chmod(0)
+        if os.geteuid() == 0:
+            warm = folder / "readable.pcd"  # import everything the command needs, as root
+            _valid("pcd", warm)
+            run("score", warm, "-o", folder / "w.ply", "--no-map")
+            for q in (warm, folder / "w.ply"):
+                q.unlink()
+            os.seteuid(65534)
+            try:
+                r = run("score", locked, "-o", folder / "s.ply", "--no-map")
+            finally:
+                os.seteuid(0)
+        else:
+            r = run("score", locked, "-o", folder / "s.ply", "--no-map")
+        check_refused(r, locked)
+        assert "Permission denied" in r.stderr
+        assert sorted(q.name for q in folder.iterdir()) == ["locked.pcd"]
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def test_las_field_named_like_a_standard_dimension_round_trips(tmp_path):
@@ -175,7 +202,7 @@ def test_a_cloud_too_large_for_the_memory_is_refused_with_what_it_needs(tmp_path
     np.save(tmp_path / "big.npy", pts)
     r = run("score", tmp_path / "big.npy", "-o", tmp_path / "s.ply", "--max-memory", "0.1")
     check_refused(r, tmp_path / "big.npy")
-    assert "200000 points need about 0.3 GB to score; 0.1 GB allowed" in r.stderr
+    assert "200000 points need about 0.4 GB to score; 0.1 GB allowed" in r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["big.npy"]
 
 
@@ -199,6 +226,16 @@ def test_the_memory_estimate_bounds_the_real_peak(tmp_path):
         pytest.skip("an earlier child process peaked higher; the measure is not this run's")
     assert estimate_bytes(n) >= peak
     assert estimate_bytes(n) < 2 * peak  # and not uselessly generous
+
+
+def test_an_hdf5_file_that_makes_the_hdf5_library_allocate_gigabytes_is_refused(data_dir):
+    """Found by `make fuzz`: a 13.7 kB damaged file for which libhdf5 allocates over 4 GB;
+    the probe child's memory is capped, and the file is never read in this process."""
+    from tt3d import io
+    from tt3d.errors import InputError
+
+    with pytest.raises(InputError, match="hdf5_allocates_gigabytes.h5: .*(memory|GB)"):
+        io.load(data_dir / "hdf5_allocates_gigabytes.h5")
 
 
 def test_an_hdf5_file_that_hangs_the_hdf5_library_is_refused(data_dir, monkeypatch):

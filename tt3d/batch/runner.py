@@ -299,5 +299,7 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
         fused = report.write_fused(cfg.output, outputs["fused"], True, cfg.fuse_rule)
         record["fused"] = fused
         if fused is not None:
+            ok = sum(s == "ok" for s in status.values())
+            fused["frames_without_pose"] = ok - fused["frames"]  # outside the trajectory
             record["outputs"] += fused["outputs"]
     return record

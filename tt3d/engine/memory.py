@@ -2,7 +2,9 @@
 
 Measured (``tt3d score`` of flat terrain clouds, peak resident set, this project's machine):
 300,000 points 277 MB, 1,000,000 points 513 MB, 3,000,000 points 1,173 MB: about 183 MB of
-interpreter and libraries plus 330 bytes a point. The estimate adds a fifth for safety.
+interpreter and libraries plus 330 bytes a point; the first run after installing also
+compiles the kernels (400,000 points: 403 MB instead of 323). The estimate, 300 MB plus 400
+bytes a point, covers both.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from pathlib import Path
 
 from tt3d.errors import InputError
 
-BASE_BYTES = 200 * 2 ** 20
+BASE_BYTES = 300 * 2 ** 20
 BYTES_PER_POINT = {"paper": 480}  # tau at two scales; the other methods:
 DEFAULT_BYTES_PER_POINT = 400
 

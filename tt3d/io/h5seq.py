@@ -17,6 +17,7 @@ frame asked for is read, so a sequence of any length costs one frame of memory.
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -95,46 +96,72 @@ def frame_digest(path, t: int) -> str:
     return h.hexdigest()
 
 
-#: seconds the HDF5 library may take to read a frame in the probe (see ``probe``)
+#: the probe's limits: seconds, and bytes of address space beyond the process's own
 PROBE_SECONDS = 30.0
+PROBE_EXTRA_BYTES = 2 * 2 ** 30
 _PROBED: set = set()
 
 
 def probe(path, index: int = 0, seconds: float | None = None) -> None:
     """Read frame ``index`` once in a forked child first: some damaged files send the HDF5
-    C library into an endless loop (found by fuzzing), which no Python code can interrupt.
-    A child that does not finish in ``seconds`` is killed and the file refused. Done once a
-    file (path, size, mtime) per process."""
+    C library into an endless loop or a giant allocation (both found by fuzzing), which no
+    Python code can interrupt. The child gets ``seconds`` and ``PROBE_EXTRA_BYTES`` of
+    memory; if it fails, its error is raised here and the file is not read in this process.
+    Done once a file (path, inode, size, mtime) per process."""
+    import resource
     import signal
     import time
 
     seconds = PROBE_SECONDS if seconds is None else seconds
     st = Path(path).stat()
-    key = (str(Path(path).resolve()), st.st_size, st.st_mtime_ns)
+    key = (str(Path(path).resolve()), st.st_ino, st.st_size, st.st_mtime_ns)
     if key in _PROBED or not hasattr(os, "fork"):
         return
-    pid = os.fork()
-    if pid == 0:  # the child: read, report by exit status only
+    rd, wr = os.pipe()
+    with warnings.catch_warnings():  # 3.12+ warns on fork with threads; the child only reads
+        warnings.simplefilter("ignore", DeprecationWarning)
+        pid = os.fork()
+    if pid == 0:  # the child: read, and report a failure through the pipe
+        os.close(rd)
+        code, text = 0, ""
         try:
             os.close(2)
+            vm = int(Path("/proc/self/statm").read_text().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+            resource.setrlimit(resource.RLIMIT_AS, (vm + PROBE_EXTRA_BYTES,) * 2)
             from tt3d.io.options import ReadOptions
 
             _read(path, ReadOptions(index=index))
-            os._exit(0)
-        except BaseException:
-            os._exit(3)
-    deadline = time.monotonic() + seconds
-    while True:
-        done, _ = os.waitpid(pid, os.WNOHANG)
-        if done:
-            break
-        if time.monotonic() > deadline:
-            os.kill(pid, signal.SIGKILL)
-            os.waitpid(pid, 0)
-            raise InputError(path, f"the HDF5 library did not finish reading frame {index} "
-                                   f"in {seconds:g} s: a damaged file")
-        time.sleep(0.005)
-    _PROBED.add(key)  # (a child that failed fast: the real read below says why)
+        except InputError as e:
+            code, text = 3, e.problem
+        except MemoryError:
+            code, text = 4, (f"the HDF5 library needed more than {PROBE_EXTRA_BYTES >> 30} GB "
+                             f"to read frame {index}: a damaged file")
+        except BaseException as e:
+            code, text = 5, f"cannot read as hdf5: {type(e).__name__}: {e}".splitlines()[0]
+        os.write(wr, text.encode()[:4000])
+        os._exit(code)
+    os.close(wr)
+    try:
+        deadline = time.monotonic() + seconds
+        while True:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                break
+            if time.monotonic() > deadline:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+                raise InputError(path, f"the HDF5 library did not finish reading frame "
+                                       f"{index} in {seconds:g} s: a damaged file")
+            time.sleep(0.005)
+        text = os.read(rd, 4096).decode(errors="replace")
+    finally:
+        os.close(rd)
+    if os.WIFSIGNALED(status):
+        raise InputError(path, f"the HDF5 library crashed reading frame {index} (signal "
+                               f"{os.WTERMSIG(status)}): a damaged file")
+    if os.WEXITSTATUS(status):
+        raise InputError(path, text or "cannot read as hdf5")
+    _PROBED.add(key)
 
 
 def read(path, opts) -> Cloud:

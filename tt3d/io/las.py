@@ -116,7 +116,8 @@ def _check_count(path, laspy) -> None:
     with open(path, "rb") as f:
         head = f.read(375)
     if len(head) < 227 or head[:4] != b"LASF":
-        raise InputError(path, "not a LAS/LAZ file (no LASF signature or a short header)")
+        raise InputError(path, "not a readable LAS/LAZ file (no LASF signature or a short "
+                               "header)")
     header_size, offset, vlrs = struct.unpack_from("<HII", head, 94)
     if not header_size <= offset <= size or vlrs * 54 > offset - header_size:
         raise InputError(path, f"header declares {vlrs} VLRs and point data at byte {offset}; "
