@@ -17,6 +17,7 @@ from tt3d.errors import OutputError, ParameterError
 from tt3d.io.atomic import check_writable
 from tt3d.io.options import ReadOptions
 from tt3d.params import ScoreParams
+from tt3d.pipeline import MapOptions
 
 POSE_KEYS = ("auto", "time", "index")
 
@@ -37,7 +38,7 @@ class BatchConfig:
     params: ScoreParams = ScoreParams()
     read: ReadOptions = ReadOptions()
     fmt: str | None = None
-    map_options: object | None = None
+    map_options: MapOptions | None = MapOptions()  # None: no per-frame maps
     tau: bool = False
     per_frame: Path | None = None
     per_frame_format: str = "ply"

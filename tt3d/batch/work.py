@@ -47,7 +47,7 @@ class Job:
     params: ScoreParams
     read: ReadOptions
     fmt: str | None = None
-    map_options: object | None = None  # pipeline.MapOptions, None = no map
+    map_options: object | None = None  # pipeline.MapOptions; None = no map
     tau: bool = False
     per_frame: PerFrame | None = None
     pose: np.ndarray | None = None  # (4, 4) world from sensor, for --fuse

@@ -12,7 +12,9 @@ same shape); or a structured ``cloud`` array with x, y, z fields; or a ToF frame
 from __future__ import annotations
 
 import json
+import warnings
 import zipfile
+from contextlib import contextmanager
 from pathlib import Path
 from tokenize import TokenError
 
@@ -24,7 +26,7 @@ from tt3d.errors import InputError
 
 def read_npy(path, opts) -> Cloud:
     try:
-        with open(path, "rb") as f:  # our handle: numpy leaks its own on some bad files
+        with open(path, "rb") as f, _quiet():  # our handle: numpy leaks its own on bad files
             _check_header(path, f)
             arr = np.load(f, allow_pickle=False)
     except (ValueError, EOFError, SyntaxError, TokenError) as e:  # numpy parses the header
@@ -38,6 +40,15 @@ def read_npy(path, opts) -> Cloud:
         cam = find_camera(Path(path), opts.camera)
         return frame_to_cloud(path, arr, cam, opts, scaled=arr.dtype.kind == "f")
     return _cloud_from_array(path, arr, {}, None)
+
+
+@contextmanager
+def _quiet():
+    """numpy's warning about Python 2 style headers (which fuzzed files have) is not for
+    tt3d's users: the file reads, or fails with one line."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Reading `.npy` or `.npz` file required")
+        yield
 
 
 def _check_header(path, f) -> None:
@@ -63,7 +74,7 @@ def _check_header(path, f) -> None:
 
 def read_npz(path, opts) -> Cloud:
     try:
-        with open(path, "rb") as f, np.load(f, allow_pickle=False) as z:
+        with open(path, "rb") as f, _quiet(), np.load(f, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
         bad = [k for k, a in arrays.items() if not isinstance(a, np.ndarray)]
         if bad:  # numpy hands back the raw bytes of a member that is not an .npy
