@@ -208,7 +208,6 @@ def test_a_cloud_too_large_for_the_memory_is_refused_with_what_it_needs(tmp_path
 
 def test_the_memory_estimate_bounds_the_real_peak(tmp_path):
     """The estimate must not be below what scoring really takes (peak RSS of a process)."""
-    import resource
     import subprocess
     import sys
 
@@ -218,12 +217,12 @@ def test_the_memory_estimate_bounds_the_real_peak(tmp_path):
     rng = np.random.default_rng(1)
     xy = rng.uniform(0, 13, (n, 2))
     np.save(tmp_path / "t.npy", np.c_[xy, 0.1 * np.sin(xy[:, 0]) + 0.01 * rng.normal(size=n)])
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    subprocess.run([sys.executable, "-m", "tt3d", "score", tmp_path / "t.npy", "-o",
-                    tmp_path / "t.ply", "-q"], check=True)
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
-    if peak <= before * 1024:
-        pytest.skip("an earlier child process peaked higher; the measure is not this run's")
+    proc = subprocess.Popen([sys.executable, "-m", "tt3d", "score", tmp_path / "t.npy", "-o",
+                             tmp_path / "t.ply", "-q"])
+    _, status, usage = os.wait4(proc.pid, 0)  # this child's own peak, not the suite's
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    assert proc.returncode == 0
+    peak = usage.ru_maxrss * 1024
     assert estimate_bytes(n) >= peak
     assert estimate_bytes(n) < 2 * peak  # and not uselessly generous
 
