@@ -131,7 +131,7 @@ def _pose_key(cfg: BatchConfig, refs) -> str:
 
 def _jobs(refs, done, base: Job, poses, key: str, tolerance: float):
     """Jobs for the frames not done, in order; bag messages are read here, once each."""
-    from tt3d.batch.work import _line
+    from tt3d.batch.work import one_line
     from tt3d.io import rosbag
 
     i = 0
@@ -154,7 +154,7 @@ def _jobs(refs, done, base: Job, poses, key: str, tolerance: float):
             r = replace(run[item], timestamp=stamp)
             job = replace(base, ref=r, digest=digest)
             if isinstance(cloud, Exception):
-                job = replace(job, read_error=_line(cloud))
+                job = replace(job, read_error=one_line(cloud))
             else:
                 job = replace(job, cloud=cloud)
             yield _with_pose(job, poses, key, tolerance)
@@ -196,8 +196,9 @@ class _StopFlag:
 
 
 def run_batch(cfg: BatchConfig, progress=None) -> dict:
-    """Run a batch; return its record (JSON-ready). ``progress(n_done, n_failed)`` is called
-    after each commit (the CLI's progress bar); ``progress.total`` is set first."""
+    """Run a batch; return its record (JSON-ready). ``progress.start(total, done_before)``
+    is called once, ``progress(n_done, n_failed)`` after each commit and ``progress.close()``
+    at the end (the CLI's progress bar)."""
     from tt3d.batch import report
 
     cfg, params = _validate(cfg)

@@ -129,11 +129,11 @@ def score_frame(job: Job) -> FrameResult:
     try:
         return _score(job)
     except TT3DError as e:
-        return failed(job, _line(e))
+        return failed(job, one_line(e))
     except MemoryError:
         return failed(job, f"{job.ref.address}: out of memory")
     except Exception as e:  # a bug or a library's surprise: recorded, the run goes on
-        return failed(job, _line(f"{job.ref.address}: {type(e).__name__}: {e}"))
+        return failed(job, one_line(f"{job.ref.address}: {type(e).__name__}: {e}"))
 
 
 def failed(job: Job, error: str) -> FrameResult:
@@ -143,7 +143,7 @@ def failed(job: Job, error: str) -> FrameResult:
                        job.digest or "")
 
 
-def _line(e) -> str:
+def one_line(e) -> str:
     text = str(e).strip().splitlines()
     return text[0] if text else type(e).__name__
 
