@@ -144,6 +144,7 @@ def failed(job: Job, error: str) -> FrameResult:
 
 
 def one_line(e) -> str:
+    """The first line of an error (or a text): what a failed frame records."""
     text = str(e).strip().splitlines()
     return text[0] if text else type(e).__name__
 
