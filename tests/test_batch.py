@@ -539,3 +539,55 @@ def test_a_frame_that_hangs_fails_after_the_frame_timeout_and_the_rest_go_on(seq
     assert sorted(results) == [0, 1, 2, 3]
     assert results[1].status == "failed" and "--frame-timeout" in results[1].error
     assert all(results[k].status == "ok" for k in (0, 2, 3))
+
+
+def test_every_batch_and_report_option_takes_effect(tmp_path):
+    seq = sequences.write(tmp_path / "s.h5", 3, timestamps=False)
+    traj = tmp_path / "poses.txt"  # keyed by frame index: the sequence has no timestamps
+    poses = np.repeat(sequences.POSE[None], 3, axis=0)
+    poses[:, 0, 3] = [0.0, 0.05, 0.1]
+    traj.write_text(poses_mod.tum_text([0, 1, 2], poses))
+    per = tmp_path / "per"
+    per.mkdir()
+    out = tmp_path / "r.h5"
+    p = subprocess.run(TT3D + [
+        "batch", str(seq), "-o", str(out), "--method", "paper", "--tau", "--per-frame",
+        str(per), "--per-frame-format", "npz", "--csv", str(tmp_path / "t.csv"), "--plot",
+        str(tmp_path / "t.png"), "--fuse", "--poses", str(traj), "--pose-key", "index",
+        "--pose-tolerance", "0", "--fuse-rule", "max", "--fuse-map", str(tmp_path / "w.png"),
+        "--fuse-cell", "0.2", "--max-memory", "8", "--frame-timeout", "600", "--threads", "1",
+        "--workers", "1", "-q", "--json"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    rec = json.loads(p.stdout)
+    assert rec["fused"]["frames"] == 3 and rec["fused"]["rule"] == "max"
+    assert rec["threads_per_worker"] == 1 and rec["workers"] == 1
+    with h5py.File(out, "r") as f:
+        g = f["results/000001"]
+        cloud = io.load(seq, None, ReadOptions(index=1))
+        r = score_cloud(cloud, ScoreParams(method="paper"))
+        np.testing.assert_array_equal(g["tau"][()], r.tau.astype(np.float32))
+        assert json.loads(f.attrs["config"])["score"]["method"] == "paper"
+    assert sorted(q.name for q in per.glob("*.npz")) == [f"s_{k:06d}.tt3d.npz" for k in range(3)]
+    assert (tmp_path / "t.csv").read_text().count("\n") == 4 and (tmp_path / "t.png").exists()
+    assert json.loads((tmp_path / "w.json").read_text())["rule"] == "max"
+    rep = subprocess.run(TT3D + ["report", str(out), "--fuse-map", str(tmp_path / "m.png"),
+                                 "--fuse-rule", "majority", "--csv", str(tmp_path / "c.csv"),
+                                 "--plot", str(tmp_path / "p.png")], capture_output=True,
+                         text=True)
+    assert rep.returncode == 0, rep.stderr
+    assert json.loads((tmp_path / "m.json").read_text())["rule"] == "majority"
+    assert (tmp_path / "c.csv").read_text() == (tmp_path / "t.csv").read_text()
+    assert (tmp_path / "p.png").exists()
+    again = subprocess.run(TT3D + ["report", str(out), "--csv", str(tmp_path / "c.csv")],
+                           capture_output=True, text=True)
+    assert again.returncode == 1 and "exists; use --force" in again.stderr
+
+
+def test_batch_max_memory_fails_each_frame_alone_with_what_it_needs(tmp_path):
+    seq = sequences.write(tmp_path / "s.h5", 2)
+    p = subprocess.run(TT3D + ["batch", str(seq), "-o", str(tmp_path / "r.h5"), "--max-memory",
+                               "0.01", "--workers", "1", "-q"], capture_output=True, text=True)
+    assert p.returncode == 1 and "2 failed" in p.stderr
+    with h5py.File(tmp_path / "r.h5", "r") as f:
+        err = f["results/000000"].attrs["error"]
+    assert "480 points need about 0.3 GB to score; 0.0 GB allowed (--max-memory)" in err
