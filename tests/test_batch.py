@@ -416,6 +416,8 @@ def test_bad_options_are_refused_before_any_work(seq, tmp_path):
         (replace(BatchConfig((str(seq),), out), fuse=True), "--fuse needs --poses"),
         (replace(BatchConfig((str(seq),), out), poses=Path("p.txt")), "add --fuse"),
         (replace(BatchConfig((str(seq),), out), per_frame=tmp_path / "nope"), "does not exist"),
+        (replace(BatchConfig((str(seq),), out), per_frame=tmp_path, per_frame_format="xyz"),
+         r"--per-frame-format must be one of \['las', 'npy', 'npz', 'pcd', 'ply'\]"),
         (replace(BatchConfig((str(seq),), tmp_path / "r.csv")), ".h5 or .hdf5"),
     ]
     for cfg, message in cases:

@@ -100,7 +100,9 @@ def _validate(cfg: BatchConfig) -> tuple[BatchConfig, ScoreParams]:
     if cfg.per_frame is not None:
         from tt3d import io
 
-        io.format_of(Path(f"x.{cfg.per_frame_format}"), io.WRITERS)
+        if cfg.per_frame_format not in io.WRITERS:
+            raise ParameterError(f"--per-frame-format must be one of {sorted(io.WRITERS)}, "
+                                 f"got {cfg.per_frame_format!r}")
         if not Path(cfg.per_frame).is_dir():
             raise OutputError(cfg.per_frame, "folder does not exist")
     return cfg, params

@@ -102,16 +102,15 @@ def file_digest(path) -> str:
 def load_frame(job: Job) -> tuple[Cloud, str]:
     """The frame's cloud and the sha256 of its input data."""
     from tt3d import io
-    from tt3d.io import h5seq
 
     ref = job.ref
     if job.cloud is not None:
         return job.cloud, job.digest or ""
-    if ref.kind == "hdf5":
+    if ref.kind == "hdf5":  # the reader hashes the slices it reads
         from dataclasses import replace
 
         cloud = io.load(ref.path, "hdf5", replace(job.read, index=ref.item))
-        return cloud, h5seq.frame_digest(ref.path, ref.item)
+        return cloud, cloud.meta["sha256"]
     try:
         digest = file_digest(ref.path)
     except OSError as e:

@@ -141,8 +141,8 @@ MAX_COORDINATE = 1e9
 
 
 def _check_magnitude(path, cloud: Cloud) -> None:
-    with np.errstate(invalid="ignore"):
-        big = np.abs(np.where(cloud.valid[..., None], cloud.xyz, 0.0)).max()
+    finite = np.isfinite(cloud.xyz)  # no float copy of the cloud: it may be 10^7 points
+    big = max(cloud.xyz.max(where=finite, initial=0.0), -cloud.xyz.min(where=finite, initial=0.0))
     if big > MAX_COORDINATE:
         raise InputError(path, f"a coordinate of {big:.3g} m is beyond {MAX_COORDINATE:g} m: "
                                "corrupt data, or not metres")

@@ -16,6 +16,7 @@ frame asked for is read, so a sequence of any length costs one frame of memory.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import warnings
 from pathlib import Path
@@ -77,23 +78,6 @@ def timestamps(path) -> np.ndarray | None:
             raise InputError(path, f"/frames/timestamp has {len(t)} values for "
                                    f"{data.shape[0]} frames")
         return t
-
-
-def frame_digest(path, t: int) -> str:
-    """sha256 of frame ``t`` as stored: the bytes of every /frames dataset's slice ``t``
-    (in name order) and the camera attribute."""
-    import hashlib
-
-    h = hashlib.sha256()
-    with _open(path) as f:
-        group, _, data = _frames(path, f)
-        for name in sorted(group):
-            ds = group[name]
-            if hasattr(ds, "shape") and ds.shape and ds.shape[0] == data.shape[0]:
-                h.update(name.encode())
-                h.update(np.ascontiguousarray(ds[t]).tobytes())
-        h.update(str(group.attrs.get("camera", "")).encode())
-    return h.hexdigest()
 
 
 #: the probe's limits: seconds, and bytes of address space beyond the process's own
@@ -182,18 +166,28 @@ def _read(path, opts) -> Cloud:
         t = opts.index
         if not 0 <= t < data.shape[0]:
             raise InputError(path, f"the sequence has {data.shape[0]} frames; no frame {t}")
-        frame = np.asarray(data[t])
+        # every dataset's slice t, read once: the frame, and its sha256 (the bytes of each
+        # slice in name order, then the camera attribute) for tt3d batch
+        slices = {name: np.asarray(group[name][t]) for name in sorted(group)
+                  if getattr(group[name], "shape", None) and
+                  group[name].shape[0] == data.shape[0]}
+        h = hashlib.sha256()
+        for name, arr in slices.items():
+            h.update(name.encode())
+            h.update(np.ascontiguousarray(arr).tobytes())
+        h.update(str(group.attrs.get("camera", "")).encode())
+        meta = {"frame": t, "sha256": h.hexdigest()}
+        frame = slices[kind]
         source = f"{path}[{t}]"
         if kind == "xyz":
-            return Cloud.from_xyz(frame.astype(np.float64), None, None, source,
-                                  {"frame": t})
+            return Cloud.from_xyz(frame.astype(np.float64), None, None, source, meta)
         extra = {}
         for name in ("amplitude", "flags"):
             if name in group:
                 if group[name].shape != data.shape:
                     raise InputError(path, f"/frames/{name} has shape {group[name].shape}, "
                                            f"distance has {data.shape}")
-                extra[name] = np.asarray(group[name][t])
+                extra[name] = slices[name]
         if opts.camera is not None:
             camera = load_camera(opts.camera)
         elif "camera" in group.attrs:
@@ -206,8 +200,7 @@ def _read(path, opts) -> Cloud:
                                    "/frames or --camera")
     cloud = frame_to_cloud(source, frame, camera, opts, extra.get("amplitude"),
                            extra.get("flags"))
-    return Cloud.from_xyz(cloud.xyz, cloud.fields, None, source,
-                          dict(cloud.meta) | {"frame": t})
+    return Cloud.from_xyz(cloud.xyz, cloud.fields, None, source, dict(cloud.meta) | meta)
 
 
 def write_sequence(path: Path, distance: np.ndarray | None = None, xyz: np.ndarray | None = None,
