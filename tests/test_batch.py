@@ -270,7 +270,7 @@ def test_fused_map_equals_a_brute_force_accumulation(tmp_path):
     seq = sequences.write(tmp_path / "s.h5", n)
     traj = sequences.tum(tmp_path / "poses.txt", n)
     out = tmp_path / "r.h5"
-    params = ScoreParams(threshold=3.0)  # degrees: some cells obstacle, most not
+    params = ScoreParams(method="slope", threshold=3.0)  # degrees: some cells obstacle
     rec = run_batch(BatchConfig((str(seq),), out, params, map_options=None, workers=2,
                                 fuse=True, poses=traj, fuse_cell=0.2))
     assert rec["fused"]["frames"] == n

@@ -25,7 +25,7 @@ def frame(tmp_path):
 
 
 def test_score_writes_cloud_and_map_beside_input_and_json(frame):
-    run = tt3d("score", frame, "--radii", "0.2,10", "--up", "z", "--json")
+    run = tt3d("score", frame, "--method", "slope", "--radii", "0.2,10", "--up", "z", "--json")
     assert run.returncode == 0, run.stderr
     rec = json.loads(run.stdout)
     d = frame.parent
@@ -44,19 +44,19 @@ def test_score_writes_cloud_and_map_beside_input_and_json(frame):
 def test_existing_outputs_are_not_overwritten_without_force(frame):
     out = frame.parent / "frame.tt3d.ply"
     out.write_text("precious")
-    run = tt3d("score", frame, "--radii", "0.2,10")
+    run = tt3d("score", frame, "--method", "slope", "--radii", "0.2,10")
     assert run.returncode == 1
     assert run.stderr.strip() == f"tt3d: error: {out}: exists; use --force to overwrite"
     assert out.read_text() == "precious"
     assert not (frame.parent / "frame.tt3d.map.png").exists()
-    assert tt3d("score", frame, "--radii", "0.2,10", "--force", "-q").returncode == 0
+    assert tt3d("score", frame, "--method", "slope", "--radii", "0.2,10", "--force", "-q").returncode == 0
     assert io.load(out).shape == (len(np.load(frame)),)
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--scales", "12,6"], "scales must be increasing"),
-    (["--scales", "6"], "--scales takes two comma-separated ints"),
-    (["--radii", "0,1"], "radii must be positive"),
+    (["--method", "slope", "--scales", "12,6"], "scales must be increasing"),
+    (["--method", "slope", "--scales", "6"], "--scales takes two comma-separated ints"),
+    (["--method", "slope", "--radii", "0,1"], "radii must be positive"),
     (["--normals", "sideways"], "normals must be one of ['scale', 'base']"),
     (["--threshold", "high"], "--threshold must be 'default', 'auto' or a number"),
     (["--up", "w"], "--up must be"),
@@ -81,7 +81,7 @@ def test_bad_input_exits_1_with_one_line(tmp_path, data_dir):
 
 def test_output_format_from_suffix_and_unknown_suffix(frame, tmp_path):
     out = tmp_path / "s.npz"
-    assert tt3d("score", frame, "--radii", "0.2,10", "-o", out, "--no-map").returncode == 0
+    assert tt3d("score", frame, "--method", "slope", "--radii", "0.2,10", "-o", out, "--no-map").returncode == 0
     with np.load(out) as z:
         assert set(z.files) >= {"xyz", "score", "label", "normals", "tau", "scales", "params"}
         params = json.loads(str(z["params"]))
@@ -91,8 +91,16 @@ def test_output_format_from_suffix_and_unknown_suffix(frame, tmp_path):
     rec = json.loads(default.stdout)
     with np.load(tmp_path / "d.npz") as z:
         params = json.loads(str(z["params"]))
+    assert params["radii"] == rec["radii"] == [0.15, 2.4]  # the support's first and last
+    assert params["radii_from"] == "support grown from the data" and params["scales"] is None
+    assert params["method"] == "terrain" and params["threshold"] == 1.0
+    assert len(params["up_used"]) == 3 and params["up_from"]
+    slope = tt3d("score", frame, "--method", "slope", "-o", tmp_path / "sl.npz", "--no-map")
+    assert slope.returncode == 0, slope.stderr
+    with np.load(tmp_path / "sl.npz") as z:
+        params = json.loads(str(z["params"]))
     n = len(np.load(frame))
-    assert params["radii"] == rec["radii"] == pytest.approx([32 / n**0.5, 4096 / n**0.5])
+    assert params["radii"] == pytest.approx([32 / n**0.5, 4096 / n**0.5])
     assert params["radii_from"] == "scales" and params["scales"] == [5, 12]
     assert params["method"] == "slope" and params["threshold"] == 20.0
     bad = tt3d("score", frame, "-o", tmp_path / "s.txt", "--no-map")
@@ -125,7 +133,7 @@ def test_version_and_formats():
 def test_pipes_stdin_to_stdout(frame):
     data = frame.read_bytes()
     run = subprocess.run([sys.executable, "-m", "tt3d", "score", "-", "--format", "npy",
-                          "-o", "-", "--radii", "0.2,10", "--json"], input=data,
+                          "-o", "-", "--method", "slope", "--radii", "0.2,10", "--json"], input=data,
                          capture_output=True, timeout=300)
     assert run.returncode == 0, run.stderr
     import io as pyio
@@ -149,8 +157,8 @@ def test_stdin_needs_format(frame):
 def test_traceback_and_min_points(frame, data_dir):
     run = tt3d("score", data_dir / "lying_points.pcd", "--no-map", "--traceback")
     assert run.returncode != 0 and "Traceback" in run.stderr and "InputError" in run.stderr
-    a = json.loads(tt3d("score", frame, "--radii", "0.05,10", "--no-map", "--json",
+    a = json.loads(tt3d("score", frame, "--method", "slope", "--radii", "0.05,10", "--no-map", "--json",
                         "-o", frame.parent / "a.npz").stdout)
-    b = json.loads(tt3d("score", frame, "--radii", "0.05,10", "--no-map", "--json",
+    b = json.loads(tt3d("score", frame, "--method", "slope", "--radii", "0.05,10", "--no-map", "--json",
                         "--min-points", "8", "-o", frame.parent / "b.npz").stdout)
     assert b["scored_points"] < a["scored_points"]  # sparser balls give NaN with 8

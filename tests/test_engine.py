@@ -87,7 +87,7 @@ def test_radius_rule_uses_frame_size():
     frame[..., 1] = np.linspace(-1, 1, 204)[:, None]
     frame[..., 2] = 2.0
     frame[:10] = np.nan  # invalid pixels still count in m x n
-    r = score_cloud(Cloud.from_xyz(frame), ScoreParams(scales=(6, 12)))
+    r = score_cloud(Cloud.from_xyz(frame), ScoreParams(method="slope", scales=(6, 12)))
     assert r.radii == pytest.approx((64 / 204, 4096 / 204), rel=1e-15)
 
 
@@ -96,7 +96,7 @@ def test_plane_scores_zero_everywhere():
     pts = np.c_[rng.uniform(-1, 1, (500, 2)), np.zeros(500)]
     for normals in ("scale", "base"):
         r = score_cloud(Cloud.from_xyz(pts, origin=[0, 0, 1]),
-                        ScoreParams(radii=(0.3, 5.0), normals=normals))
+                        ScoreParams(method="slope", radii=(0.3, 5.0), normals=normals))
         assert np.isfinite(r.score).all()
         assert np.max(r.score) < 1e-12
         assert np.allclose(r.normals, [0, 0, 1], atol=1e-12)
@@ -105,7 +105,7 @@ def test_plane_scores_zero_everywhere():
 def test_box_on_plane_is_flagged_at_the_box_not_the_open_ground():
     pts, is_box = box_on_ground(1500, 600, size=3.0, box=0.5, seed=6)
     r = score_cloud(Cloud.from_xyz(pts, origin=[0, -3, 2]),
-                    ScoreParams(radii=(0.2, 10.0), normals="scale"))
+                    ScoreParams(method="slope", radii=(0.2, 10.0), normals="scale"))
     far = np.max(np.abs(pts[:, :2]), axis=1) > 0.25 + 0.2 + 0.05  # ground beyond one radius
     obstacle = r.label == 1
     assert obstacle[is_box].mean() > 0.5
@@ -120,7 +120,7 @@ def test_invalid_points_are_scored_nan_and_left_out():
     bad[3] = [np.inf, 0, 0]
     bad[5] = 0.0  # exactly the sensor origin: zero range
     keep = np.isfinite(bad).all(axis=1) & (bad != 0).any(axis=1)
-    p = ScoreParams(radii=(0.3, 2.0))
+    p = ScoreParams(method="slope", radii=(0.3, 2.0))
     full = score_cloud(Cloud.from_xyz(bad), p)
     sub = score_cloud(Cloud.from_xyz(bad[keep]), p)
     assert np.isnan(full.score[~keep]).all() and (full.label[~keep] == -1).all()
@@ -130,7 +130,7 @@ def test_invalid_points_are_scored_nan_and_left_out():
 def test_organized_shape_is_kept():
     pts = rough_ground(12 * 15, seed=8).reshape(12, 15, 3)
     pts[0, 0] = np.nan
-    r = score_cloud(Cloud.from_xyz(pts), ScoreParams(radii=(0.4, 3.0)))
+    r = score_cloud(Cloud.from_xyz(pts), ScoreParams(method="slope", radii=(0.4, 3.0)))
     assert r.score.shape == r.label.shape == (12, 15)
     assert r.normals.shape == (12, 15, 3) and r.tau.shape == (2, 12, 15, 3)
     assert np.isnan(r.score[0, 0]) and r.label[0, 0] == -1
@@ -139,7 +139,7 @@ def test_organized_shape_is_kept():
 @pytest.mark.parametrize("pts", [np.zeros((0, 3)), np.ones((1, 3)), np.ones((2, 3)),
                                  np.ones((50, 3)), np.c_[np.arange(50.0), np.zeros((50, 2))]])
 def test_degenerate_clouds_give_nan_without_warnings(pts):
-    r = score_cloud(Cloud.from_xyz(pts, origin=[0, 0, -1]), ScoreParams(radii=(0.5, 100.0)))
+    r = score_cloud(Cloud.from_xyz(pts, origin=[0, 0, -1]), ScoreParams(method="slope", radii=(0.5, 100.0)))
     assert r.score.shape == (len(pts),)
     assert np.isnan(r.score).all() and (r.label == -1).all()
 
@@ -147,8 +147,8 @@ def test_degenerate_clouds_give_nan_without_warnings(pts):
 def test_workers_give_bit_identical_results():
     pts, _ = box_on_ground(2000, 500, seed=9)
     c = Cloud.from_xyz(pts, origin=ORIGIN)
-    a = score_cloud(c, ScoreParams(radii=(0.2, 5.0), workers=1))
-    b = score_cloud(c, ScoreParams(radii=(0.2, 5.0), workers=2))
+    a = score_cloud(c, ScoreParams(method="slope", radii=(0.2, 5.0), workers=1))
+    b = score_cloud(c, ScoreParams(method="slope", radii=(0.2, 5.0), workers=2))
     assert np.array_equal(a.score, b.score, equal_nan=True)
     assert np.array_equal(a.tau, b.tau, equal_nan=True)
 
@@ -156,7 +156,7 @@ def test_workers_give_bit_identical_results():
 def test_input_cloud_is_not_modified():
     pts = rough_ground(200, seed=10)
     before = pts.copy()
-    score_cloud(Cloud.from_xyz(pts), ScoreParams(radii=(0.3, 2.0)))
+    score_cloud(Cloud.from_xyz(pts), ScoreParams(method="slope", radii=(0.3, 2.0)))
     assert np.array_equal(pts, before)
 
 
@@ -169,7 +169,7 @@ _SETTINGS = settings(max_examples=15, deadline=None,
 def test_point_order_does_not_matter(seed, normals):
     pts, _ = box_on_ground(250, 100, seed=seed % 1000)
     perm = np.random.default_rng(seed).permutation(len(pts))
-    p = ScoreParams(radii=(0.25, 4.0), normals=normals, normal_k=8)
+    p = ScoreParams(method="slope", radii=(0.25, 4.0), normals=normals, normal_k=8)
     a = score_cloud(Cloud.from_xyz(pts, origin=ORIGIN), p)
     b = score_cloud(Cloud.from_xyz(pts[perm], origin=ORIGIN), p)
     np.testing.assert_allclose(a.score[perm], b.score, rtol=0, atol=1e-9)

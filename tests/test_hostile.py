@@ -164,13 +164,13 @@ def test_a_survey_offset_changes_no_score(tmp_path):
 # Parameters: refused before any file is read (the input here does not even exist: a usage
 # error must win over the missing file), exit 2, the allowed values named.
 PARAMETERS = [
-    (["--scales", "12,6"], "scales must be increasing"),
-    (["--scales", "6,6"], "scales must be increasing"),
-    (["--scales", "a,b"], "--scales takes two comma-separated ints"),
-    (["--radii", "-1,2"], "radii must be positive"),
-    (["--radii", "0,2"], "radii must be positive"),
-    (["--radii", "2,1"], "radii must be increasing"),
-    (["--method", "magic"], "method must be one of ['paper', 'don', 'slope', 'unevenness']"),
+    (["--method", "slope", "--scales", "12,6"], "scales must be increasing"),
+    (["--method", "slope", "--scales", "6,6"], "scales must be increasing"),
+    (["--method", "slope", "--scales", "a,b"], "--scales takes two comma-separated ints"),
+    (["--method", "slope", "--radii", "-1,2"], "radii must be positive"),
+    (["--method", "slope", "--radii", "0,2"], "radii must be positive"),
+    (["--method", "slope", "--radii", "2,1"], "radii must be increasing"),
+    (["--method", "magic"], "method must be one of ['terrain', 'paper', 'don', 'slope', 'unevenness']"),
     (["--normals", "up"], "normals must be one of ['scale', 'base']"),
     (["--threshold", "high"], "--threshold must be 'default', 'auto' or a number"),
     (["--threshold", "nan"], "threshold must be finite"),

@@ -86,10 +86,16 @@ FORMAT = typer.Option(None, "--format", help="Input format, if the suffix does n
 TRACEBACK = typer.Option(False, "--traceback", help="Show tracebacks.")
 
 # The score's options (``score`` and ``batch``).
-METHOD = typer.Option("slope", help="slope (degrees between fine and coarse normals), paper "
-                      "(eqs. 1-5), don or unevenness; docs/accuracy.md compares them.")
-SCALES = typer.Option(None, help="Fine,coarse scales c of r_c = 2^c/sqrt(m*n); default 5,12 "
-                      "(paper: 6,12).")
+METHOD = typer.Option("terrain", help="terrain (slope against the ground's up and step above "
+                      "the local ground, support grown from the data), paper (eqs. 1-5), "
+                      "slope (degrees between fine and coarse normals), don or unevenness; "
+                      "docs/accuracy.md compares them.")
+SLOPE_LIMIT = typer.Option(30.0, "--slope-limit", help="terrain: a surface steeper than this "
+                           "(degrees, against up) is an obstacle.")
+STEP_LIMIT = typer.Option(0.2, "--step-limit", help="terrain: a point this far (metres) "
+                          "above the local ground is an obstacle.")
+SCALES = typer.Option(None, help="Fine,coarse scales c of r_c = 2^c/sqrt(m*n) (methods other "
+                      "than terrain); default 5,12 (paper: 6,12).")
 RADII = typer.Option(None, help="Fine,coarse radii in metres (replaces --scales), e.g. "
                      "0.3,20.")
 NORMALS = typer.Option("scale", help="'scale': PCA normals in each scale's ball; 'base': one "
@@ -98,11 +104,14 @@ NORMAL_K = typer.Option(16, help="Neighbours of the base normals (--normals base
 NORMAL_RADIUS = typer.Option(None, help="Base normals from a ball of this radius (m) instead "
                              "of --normal-k.")
 MIN_POINTS = typer.Option(3, help="Fewest points for a normal or a deviation.")
-THRESHOLD = typer.Option("default", help="'default' (slope: 20 degrees; paper: auto), 'auto' "
-                         "(median + 2 MAD) or a score.")
-UP = typer.Option(None, help="Map up axis: x, y, z, -x, -y, -z or a,b,c. Default: normal of "
-                  "the dominant plane.")
-CELL = typer.Option(0.05, help="Map cell size, metres.")
+THRESHOLD = typer.Option("default", help="'default' (terrain: 1, either limit crossed; slope: "
+                         "20 degrees; paper: auto), 'auto' (median + 2 MAD) or a score.")
+UP = typer.Option(None, help="The ground's up axis (score and map): x, y, z, -x, -y, -z or "
+                  "a,b,c. Default: estimated (terrain: a ground plane near the sensor's up "
+                  "axis; map: that, else the dominant plane).")
+CELL = typer.Option(None, help="Map cell size, metres. Default: fitted to the data (the "
+                    "smallest of 0.05, 0.1, 0.2, 0.25, 0.5, 1, 2 ... m whose median cell holds "
+                    "4 points).")
 MAX_MEMORY = typer.Option(None, "--max-memory", help="GB a cloud may need (estimated from "
                           "its points); larger ones are refused. Default: what is free.")
 FUSE_RULE = typer.Option("majority", "--fuse-rule", help="World map label: 'majority' "
@@ -176,14 +185,21 @@ def _pair(text: str, kind, name: str):
 
 
 def _score_params(method, scales, radii, normals, normal_k, normal_radius, min_points,
-                  threshold, workers=0):
+                  threshold, workers=0, up=None, slope_limit=30.0, step_limit=0.2):
+    from tt3d.maps import parse_up
     from tt3d.params import ScoreParams
 
+    if method == "terrain" and (scales is not None or radii is not None):
+        raise ParameterError("--scales and --radii are the paper's radius rule: add --method "
+                             "paper (or slope, don, unevenness); the default method, terrain, "
+                             "grows each point's support from the data")
     return ScoreParams(
         method=method, scales=None if scales is None else _pair(scales, int, "scales"),
         radii=None if radii is None else _pair(radii, float, "radii"),
         normals=normals, normal_k=normal_k, normal_radius=normal_radius,
         min_points=min_points, threshold=_threshold(threshold), workers=workers,
+        up=None if up is None else tuple(float(v) for v in parse_up(up)),
+        slope_limit=slope_limit, step_limit=step_limit,
     ).validate()
 
 
@@ -216,6 +232,8 @@ def score(
                                            "IN-stem.tt3d.map.png."),
     no_map: bool = typer.Option(False, "--no-map", help="Write no map."),
     method: str = METHOD,
+    slope_limit: float = SLOPE_LIMIT,
+    step_limit: float = STEP_LIMIT,
     scales: str | None = SCALES,
     radii: str | None = RADII,
     normals: str = NORMALS,
@@ -224,7 +242,7 @@ def score(
     min_points: int = MIN_POINTS,
     threshold: str = THRESHOLD,
     up: str | None = UP,
-    cell: float = CELL,
+    cell: float | None = CELL,
     workers: int = typer.Option(0, help="Engine threads; 0 = every core."),
     max_memory: float | None = MAX_MEMORY,
     fmt: str | None = FORMAT,
@@ -255,7 +273,7 @@ def score(
         from tt3d.pipeline import MapOptions, default_outputs, score_file
 
         params = _score_params(method, scales, radii, normals, normal_k, normal_radius,
-                               min_points, threshold, workers)
+                               min_points, threshold, workers, up, slope_limit, step_limit)
         map_opts = MapOptions(cell=cell, up=None if up is None else parse_up(up))
         read = _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying,
                              no_flags, topic, index)
@@ -580,6 +598,8 @@ def batch(
     plot: Path | None = typer.Option(None, "--plot", help="Per-frame plot PNG; default "
                                      "OUT-stem.frames.png."),
     method: str = METHOD,
+    slope_limit: float = SLOPE_LIMIT,
+    step_limit: float = STEP_LIMIT,
     scales: str | None = SCALES,
     radii: str | None = RADII,
     normals: str = NORMALS,
@@ -588,7 +608,7 @@ def batch(
     min_points: int = MIN_POINTS,
     threshold: str = THRESHOLD,
     up: str | None = UP,
-    cell: float = CELL,
+    cell: float | None = CELL,
     fmt: str | None = FORMAT,
     camera: str | None = CAMERA,
     shape: str | None = SHAPE,
@@ -619,7 +639,7 @@ def batch(
         cfg = BatchConfig(
             tuple(inputs), output,
             _score_params(method, scales, radii, normals, normal_k, normal_radius, min_points,
-                          threshold),
+                          threshold, 0, up, slope_limit, step_limit),
             _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying,
                           no_flags, topic, 0),
             fmt, None if no_map else MapOptions(cell, None if up is None else parse_up(up)),

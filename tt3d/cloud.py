@@ -94,7 +94,13 @@ OUTPUT_FIELDS = (
     FieldSpec("ny", "float32", "1", "unit normal, y component"),
     FieldSpec("nz", "float32", "1", "unit normal, z component"),
     FieldSpec("tau{c}_{axis}", "float32", "1",
-              "per-component std of the neighbours' normals at scale c (eq. 3)"),
+              "per-component std of the neighbours' normals at scale c (eq. 3); "
+              "method paper and the other radius-rule methods only"),
+    FieldSpec("slope_deg", "float32", "degree",
+              "method terrain: the surface's slope against up, 0..90; NaN without support"),
+    FieldSpec("step_m", "float32", "m", "method terrain: height above the local ground"),
+    FieldSpec("support_m", "float32", "m",
+              "method terrain: radius of the point's grown ball; NaN where none qualified"),
     FieldSpec("red, green, blue", "uint8", "-",
               "colour: blue traversable to red obstacle by score; grey invalid"),
 )

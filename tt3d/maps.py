@@ -16,6 +16,10 @@ import numpy as np
 from tt3d.errors import ParameterError
 
 MAX_CELLS = 25_000_000
+#: cell sizes ``auto_cell`` picks from, metres
+CELL_LADDER = (0.05, 0.1, 0.2, 0.25, 0.5, 1.0, 2.0, 2.5, 5.0, 10.0, 20.0, 25.0, 50.0)
+#: ``auto_cell``: fewest points the median occupied cell must hold
+CELL_POINTS = 4
 _AXES = {"x": (1, 0, 0), "y": (0, 1, 0), "z": (0, 0, 1)}
 
 
@@ -85,6 +89,16 @@ class TopDownMap:
         }
 
 
+def map_up(given: np.ndarray | None, result) -> tuple[np.ndarray | None, str]:
+    """The map's up: ``given`` (--up), else the one the score found (method terrain), else
+    None (the map fits its own dominant plane); and where it came from."""
+    if given is not None:
+        return given, "given (--up)"
+    if getattr(result, "up", None) is not None:
+        return np.asarray(result.up, np.float64), f"the score's ({result.up_from})"
+    return None, ""
+
+
 def parse_up(text: str) -> np.ndarray:
     """'z', '-y' or 'x,y,z' -> unit (3,) vector; ParameterError otherwise.
 
@@ -140,9 +154,11 @@ def fit_ground_up(points: np.ndarray, origin: np.ndarray, tol: float | None = No
     return up
 
 
-def ground_frame(points: np.ndarray, origin: np.ndarray, up: np.ndarray | None) -> GroundFrame:
-    """The map frame for (M, 3) valid ``points`` seen from ``origin``; see module doc."""
-    method = "given (--up)"
+def ground_frame(points: np.ndarray, origin: np.ndarray, up: np.ndarray | None,
+                 up_from: str = "given (--up)") -> GroundFrame:
+    """The map frame for (M, 3) valid ``points`` seen from ``origin``; see module doc.
+    ``up_from`` says where a given ``up`` came from."""
+    method = up_from
     if up is None:
         up = fit_ground_up(points, origin)
         method = "dominant plane (RANSAC)"
@@ -173,19 +189,43 @@ class Grid:
     frame: GroundFrame
 
 
-def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray, cell: float = 0.05,
-            up: np.ndarray | None = None) -> Grid:
-    """The top-down grid of the valid points of ``xyz``; see the module doc for orientation."""
-    if not (np.isfinite(cell) and cell > 0):
+def auto_cell(a: np.ndarray, b: np.ndarray) -> float:
+    """The map cell (metres) that fits points at ground coordinates ``a``, ``b`` ((M,)
+    metres): the smallest of ``CELL_LADDER`` whose median occupied cell holds at least
+    ``CELL_POINTS`` points (the largest if none does). A depth camera's dense frame gets
+    5 cm, a spinning lidar scan 0.2-0.5 m, an airborne tile metres.
+
+    >>> g = np.arange(0, 10, 0.1)
+    >>> a, b = np.meshgrid(g, g)
+    >>> auto_cell(a.ravel(), b.ravel())
+    0.2
+    """
+    for cell in CELL_LADDER:
+        ia = np.floor((a - a.min()) / cell).astype(np.int64)
+        ib = np.floor((b - b.min()) / cell).astype(np.int64)
+        _, counts = np.unique(ia * (int(ib.max()) + 1) + ib, return_counts=True)
+        if np.median(counts) >= CELL_POINTS:
+            return cell
+    return CELL_LADDER[-1]
+
+
+def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
+            cell: float | None = 0.05, up: np.ndarray | None = None,
+            up_from: str = "given (--up)") -> Grid:
+    """The top-down grid of the valid points of ``xyz``; see the module doc for orientation.
+    ``cell`` None picks one that fits the data (``auto_cell``)."""
+    if cell is not None and not (np.isfinite(cell) and cell > 0):
         raise ParameterError(f"--cell must be positive metres, got {cell}")
     pts = xyz[valid]
     if len(pts) < 3:
         raise ValueError("too few valid points for a map")
     centre = pts.mean(axis=0)
-    frame = ground_frame(pts - centre, origin - centre, up)
+    frame = ground_frame(pts - centre, origin - centre, up, up_from)
     a = (pts - centre) @ frame.right
     b = (pts - centre) @ frame.forward
     h = (pts - centre) @ frame.up
+    if cell is None:
+        cell = auto_cell(a, b)
     a0, b1 = a.min(), b.max()
     cols = int(np.floor((a.max() - a0) / cell)) + 1
     rows = int(np.floor((b1 - b.min()) / cell)) + 1
@@ -199,12 +239,13 @@ def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray, cell: float 
 
 
 def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: np.ndarray,
-                 threshold: float, cell: float = 0.05, up: np.ndarray | None = None) -> TopDownMap:
+                 threshold: float, cell: float | None = 0.05, up: np.ndarray | None = None,
+                 up_from: str = "given (--up)") -> TopDownMap:
     """Rasterize per-point ``score`` (shape S) of ``xyz`` (S + (3,)) into a top-down grid.
 
     Each cell holds the maximum score of its points; cells with no scored point are unknown.
     """
-    g = grid_of(xyz, valid, origin, cell, up)
+    g = grid_of(xyz, valid, origin, cell, up, up_from)
     s = score[valid]
     grid = np.full(g.rows * g.cols, -np.inf)
     scored = np.isfinite(s)

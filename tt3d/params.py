@@ -6,13 +6,16 @@ import math
 import os
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
 from tt3d.errors import ParameterError
 
 NORMAL_MODES = ("scale", "base")
-METHODS = ("paper", "don", "slope", "unevenness")
+METHODS = ("terrain", "paper", "don", "slope", "unevenness")
 THRESHOLD_RULES = ("default", "auto")
 #: per method: (scales, threshold rule). Measured in docs/accuracy.md.
 METHOD_DEFAULTS = {
+    "terrain": (None, 1.0),  # max(slope / slope_limit, step / step_limit) > 1
     "slope": ((5, 12), 20.0),  # degrees: a 20 degree slope against the frame's terrain
     "don": ((5, 12), math.sin(math.radians(10.0))),  # the same limit as a DoN magnitude
     "paper": ((6, 12), "auto"),
@@ -24,12 +27,14 @@ METHOD_DEFAULTS = {
 class ScoreParams:
     """Parameters of the score (eqs. 1-5) and its classification.
 
-    method : "slope" (default: the angle in degrees between the fine and the coarse normal,
-        DoN as an angle), "paper" (eqs. 1-5, literally), "don" (difference of normals at the
-        two radii, PCL's DoN magnitude, 0..1) or "unevenness" (1 - length of the mean base
-        normal in the fine ball); docs/accuracy.md measures them.
+    method : "terrain" (default: slope of each point's surface against the ground's up
+        direction and step height above the local ground, on neighbourhoods grown from the
+        data; ``tt3d.engine.terrain``), "paper" (eqs. 1-5, literally), "slope" (the angle in
+        degrees between the fine and the coarse normal, DoN as an angle), "don" (difference
+        of normals at the two radii, PCL's DoN magnitude, 0..1) or "unevenness" (1 - length
+        of the mean base normal in the fine ball); docs/accuracy.md measures them.
     scales : (fine, coarse) scale indices c of eq. 2, r_c = 2**c / sqrt(m * n); None = the
-        method's default (5, 12; the paper's 6, 12).
+        method's default (5, 12; the paper's 6, 12). Not used by "terrain".
     radii : (fine, coarse) radii in metres; when given they replace ``scales`` in eq. 2.
     normals : "scale" (PCA normals recomputed in the ball of each scale's radius) or
         "base" (one set of PCA normals from a small neighbourhood, reused at every scale).
@@ -39,9 +44,16 @@ class ScoreParams:
     threshold : "default" (the method's: 20 degrees for slope, the same limit for DoN, else
         "auto"), "auto" (median + ``auto_mads`` x MAD of the valid scores) or a number.
     workers : threads for the engine; 0 means every core.
+    up : (3,) the ground's up direction in the cloud's frame ("terrain"); None = estimated
+        (``tt3d.engine.ground``).
+    slope_limit : degrees; "terrain" calls a surface steeper than this an obstacle.
+    step_limit : metres; "terrain" calls a point this far above the local ground an obstacle.
+    support_radius, max_support_radius : metres; "terrain" grows each point's ball from the
+        first to at most the second (``radius`` overrides nothing here: it is the paper's).
+    support_points : fewest points of a "terrain" ball.
     """
 
-    method: str = "slope"
+    method: str = "terrain"
     scales: tuple[int, int] | None = None
     radii: tuple[float, float] | None = None
     normals: str = "scale"
@@ -51,6 +63,12 @@ class ScoreParams:
     threshold: float | str = "default"
     auto_mads: float = 2.0
     workers: int = 0
+    up: tuple[float, float, float] | None = None
+    slope_limit: float = 30.0
+    step_limit: float = 0.2
+    support_radius: float = 0.15
+    max_support_radius: float = 2.4
+    support_points: int = 10
 
     def resolved(self) -> ScoreParams:
         """These parameters with the method's defaults filled in (scales, threshold)."""
@@ -66,13 +84,15 @@ class ScoreParams:
         """Return self resolved (``resolved``), or raise ParameterError naming the bad value
         and what is allowed."""
         self = self.resolved()
-        if len(self.scales) != 2 or any(not isinstance(c, int) for c in self.scales):
-            raise ParameterError(f"scales must be two integers 'fine,coarse', got {self.scales}")
-        if not self.scales[0] < self.scales[1]:
-            raise ParameterError(
-                f"scales must be increasing (fine < coarse), got {self.scales[0]},{self.scales[1]}")
-        if not all(-30 <= c <= 60 for c in self.scales):
-            raise ParameterError(f"scales must lie in -30..60, got {self.scales}")
+        self._validate_terrain()
+        if self.method == "terrain":
+            if self.scales is not None or self.radii is not None:
+                raise ParameterError(
+                    "scales and radii are the paper's radius rule (method paper, slope, don, "
+                    "unevenness); method terrain grows each point's support from the data "
+                    "(support_radius .. max_support_radius)")
+        else:
+            self._validate_scales()
         if self.radii is not None:
             if len(self.radii) != 2:
                 raise ParameterError(f"radii must be two numbers 'fine,coarse', got {self.radii}")
@@ -105,8 +125,37 @@ class ScoreParams:
             raise ParameterError(f"workers must be >= 0 (0 = every core), got {self.workers}")
         return self
 
+    def _validate_scales(self) -> None:
+        if len(self.scales) != 2 or any(not isinstance(c, int) for c in self.scales):
+            raise ParameterError(f"scales must be two integers 'fine,coarse', got {self.scales}")
+        if not self.scales[0] < self.scales[1]:
+            raise ParameterError(
+                f"scales must be increasing (fine < coarse), got {self.scales[0]},{self.scales[1]}")
+        if not all(-30 <= c <= 60 for c in self.scales):
+            raise ParameterError(f"scales must lie in -30..60, got {self.scales}")
+
+    def _validate_terrain(self) -> None:
+        if self.up is not None:
+            v = np.asarray(self.up, dtype=float)
+            if v.shape != (3,) or not np.isfinite(v).all() or not np.linalg.norm(v) > 0:
+                raise ParameterError(f"up must be three finite numbers, not all 0, got {self.up}")
+        for name, lo, hi in (("slope_limit", 0.0, 90.0), ("step_limit", 0.0, 1e3),
+                             ("support_radius", 0.0, 1e4), ("max_support_radius", 0.0, 1e4)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo < v <= hi):
+                raise ParameterError(f"{name} must be in ({lo:g}, {hi:g}], got {v}")
+        if self.max_support_radius < self.support_radius:
+            raise ParameterError(f"max_support_radius ({self.max_support_radius}) must be >= "
+                                 f"support_radius ({self.support_radius})")
+        if not (isinstance(self.support_points, int) and 3 <= self.support_points <= 10_000):
+            raise ParameterError(f"support_points must be in 3..10000, got "
+                                 f"{self.support_points}")
+
     def radii_for(self, size: int) -> tuple[float, float]:
-        """Radii in metres for a cloud of ``size`` points (m * n if organized): eq. 2."""
+        """Radii in metres for a cloud of ``size`` points (m * n if organized): eq. 2. For
+        "terrain", the first and largest support radius."""
+        if self.method == "terrain" and self.radii is None:
+            return (float(self.support_radius), float(self.max_support_radius))
         if self.radii is not None:
             return tuple(float(r) for r in self.radii)
         return tuple(2.0 ** c / math.sqrt(max(size, 1)) for c in self.resolved().scales)
@@ -118,4 +167,5 @@ class ScoreParams:
         d = asdict(self)
         d["scales"] = None if self.scales is None else list(self.scales)
         d["radii"] = None if self.radii is None else list(self.radii)
+        d["up"] = None if self.up is None else [float(v) for v in self.up]
         return d

@@ -19,13 +19,14 @@ from tt3d.params import ScoreParams
 
 @dataclass(frozen=True)
 class MapOptions:
-    """cell : metres. up : (3,) unit vector or None to fit the dominant plane."""
+    """cell : metres, or None to fit the data (``tt3d.maps.auto_cell``). up : (3,) unit
+    vector or None (the score's up, else the dominant plane)."""
 
-    cell: float = 0.05
+    cell: float | None = None
     up: np.ndarray | None = None
 
     def validate(self) -> MapOptions:
-        if not (np.isfinite(self.cell) and self.cell > 0):
+        if self.cell is not None and not (np.isfinite(self.cell) and self.cell > 0):
             raise ParameterError(f"--cell must be positive metres, got {self.cell}")
         return self
 
@@ -65,7 +66,7 @@ def score_file(src: Path, out: Path, png: Path | None, params: ScoreParams,
     refused before scoring."""
     from tt3d.engine import memory
     from tt3d.engine.score import score_cloud
-    from tt3d.maps import top_down_map
+    from tt3d.maps import map_up, top_down_map
 
     params = params.validate()
     map_options.validate()
@@ -87,8 +88,9 @@ def score_file(src: Path, out: Path, png: Path | None, params: ScoreParams,
     if png is not None and int(result.valid.sum()) >= 3:
         t0 = time.perf_counter()
         try:
+            up, up_from = map_up(map_options.up, result)
             topdown = top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
-                                   result.threshold, map_options.cell, map_options.up)
+                                   result.threshold, map_options.cell, up, up_from)
         except ValueError as e:  # no ground plane in the points (collinear, identical)
             map_info = {"skipped": str(e)}
         seconds["map"] = time.perf_counter() - t0
@@ -104,7 +106,7 @@ def score_file(src: Path, out: Path, png: Path | None, params: ScoreParams,
         "points": cloud.size, "shape": list(cloud.shape),
         "valid_points": int(result.valid.sum()),
         "scored_points": int((result.label >= 0).sum()),
-        "scales": list(result.scales) if params.radii is None else None,
+        "scales": list(result.scales) if params.radii is None and params.scales else None,
         "radii": list(result.radii), "method": params.method, "normals": params.normals,
         "threshold": _num(result.threshold), "obstacle_fraction": _num(result.obstacle_fraction),
         "seconds": seconds,

@@ -155,7 +155,7 @@ def _score(job: Job) -> FrameResult:
     from tt3d.engine import memory
     from tt3d.engine.score import score_cloud
     from tt3d.io import mapfiles
-    from tt3d.maps import top_down_map
+    from tt3d.maps import map_up, top_down_map
 
     ref = job.ref
     seconds: dict[str, float] = {}
@@ -181,8 +181,9 @@ def _score(job: Job) -> FrameResult:
     if job.map_options is not None and valid >= 3:
         t0 = time.perf_counter()
         try:
+            up, up_from = map_up(job.map_options.up, result)
             topdown = top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
-                                   result.threshold, job.map_options.cell, job.map_options.up)
+                                   result.threshold, job.map_options.cell, up, up_from)
         except (ValueError, TT3DError):  # too few points or a degenerate frame: no map
             topdown = None
         seconds["map"] = time.perf_counter() - t0

@@ -101,6 +101,25 @@ def ball_moments(tree: KDTree, values: np.ndarray, weights: np.ndarray, radius: 
     return Moments.from_packed(out)
 
 
+def position_node_moments(tree: KDTree) -> np.ndarray:
+    """Per-node moments (K, 10) of the points' own positions (weight 1 each), for
+    ``ball_moments_groups``."""
+    return _node_moments(tree.start, tree.end, tree.left, tree.right, tree.xyz,
+                         np.ones(tree.points.shape[0]))
+
+
+def ball_moments_groups(tree: KDTree, nodes: np.ndarray, radius: float,
+                        groups: np.ndarray) -> np.ndarray:
+    """Packed moments (M, 10: count, mean, population covariance) of the positions in the
+    ball of ``radius`` around the points of ``groups`` (rows of ``query_groups(tree)``);
+    rows of points outside those groups are left undefined. Each row equals the row
+    ``ball_moments(tree, tree.points, 1, radius)`` gives, bit for bit."""
+    return _ball_moments_grouped(tree.xyz, float(radius) * float(radius), tree.start,
+                                 tree.end, tree.left, tree.right, tree.box, tree.xyz,
+                                 np.ones(tree.points.shape[0]), nodes, tree.points,
+                                 np.ascontiguousarray(groups), True)
+
+
 def knn(tree: KDTree, k: int) -> np.ndarray:
     """Indices (tree order) of the ``k`` nearest tree points of every tree point, itself
     included, nearest first; (M, k) int64. Ties in distance go to the lower tree index."""

@@ -37,6 +37,11 @@ class ScoreResult:
     radii : (fine, coarse) metres.
     threshold : the score above which a point is an obstacle.
     timings : seconds per stage (tree, normals, scale_<c>, score, classify).
+    parts : method "terrain": per-point arrays of shape S: ``slope_deg`` (degrees against
+        up, NaN where no support qualified), ``step_m`` (metres above the local ground),
+        ``support_m`` (the ball's radius, NaN where none qualified). Empty otherwise.
+    up : (3,) the ground's up direction used by "terrain" (None for the other methods);
+        ``up_from`` says how it was found.
     """
 
     score: np.ndarray
@@ -49,6 +54,9 @@ class ScoreResult:
     valid: np.ndarray
     params: ScoreParams
     timings: dict = field(default_factory=dict)
+    parts: dict = field(default_factory=dict)
+    up: np.ndarray | None = None
+    up_from: str | None = None
 
     def params_record(self) -> dict:
         """Every parameter that shapes the result, JSON-ready, with ``radii`` the radii
@@ -57,7 +65,12 @@ class ScoreResult:
         rec = self.params.to_dict()
         rec.pop("workers")
         rec["radii_from"] = "scales" if self.params.radii is None else "given"
+        if self.params.method == "terrain":
+            rec["radii_from"] = "support grown from the data"
         rec["radii"] = [float(r) for r in self.radii]
+        if self.up is not None:
+            rec["up_used"] = [float(v) for v in self.up]
+            rec["up_from"] = self.up_from
         rec["threshold_used"] = None if not np.isfinite(self.threshold) else self.threshold
         return rec
 
@@ -84,12 +97,14 @@ def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams()) -> ScoreResul
     >>> rng = np.random.default_rng(0)
     >>> xy = rng.uniform(-1, 1, (400, 2))
     >>> plane = Cloud.from_xyz(np.c_[xy, np.zeros(400)], origin=[0, 0, 1])
-    >>> r = score_cloud(plane, ScoreParams(radii=(0.5, 5.0)))
+    >>> r = score_cloud(plane, ScoreParams(method="slope", radii=(0.5, 5.0)))
     >>> float(np.nanmax(r.score)) < 1e-12
     True
     """
     params = params.validate()
     _set_threads(params.thread_count())
+    if params.method == "terrain":
+        return _score_terrain(cloud, params)
     watch = _Stopwatch()
     shape = cloud.shape
     valid = cloud.valid
@@ -134,6 +149,64 @@ def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams()) -> ScoreResul
     tau[:, valid] = flat_tau
     return ScoreResult(score, label, normals, tau, tuple(params.scales), radii, threshold,
                        valid, params, watch.seconds)
+
+
+def _score_terrain(cloud: Cloud, params: ScoreParams) -> ScoreResult:
+    """Method "terrain" (tt3d.engine.terrain): score, label, normals and parts."""
+    from tt3d.engine.ground import estimate_up
+    from tt3d.engine.terrain import terrain_parts
+
+    watch = _Stopwatch()
+    shape = cloud.shape
+    valid = cloud.valid
+    pts = cloud.xyz[valid]
+    m = pts.shape[0]
+    flat = {"score": np.full(m, np.nan), "slope": np.full(m, np.nan),
+            "step": np.full(m, np.nan), "radius": np.full(m, np.nan),
+            "normals": np.full((m, 3), np.nan)}
+    up, up_from = None, None
+    if params.up is not None:
+        up = np.asarray(params.up, np.float64) / np.linalg.norm(params.up)
+        up_from = "given"
+    if m:
+        centre = _exact_centre(pts)
+        pts = pts - centre
+        with watch.stage("ground"):
+            if up is None:
+                up, up_from = estimate_up(pts, cloud.origin - centre)
+        with watch.stage("tree"):
+            tree = kdtree.build_tree(pts)
+        with watch.stage("support"):
+            parts = terrain_parts(tree, up, r0=params.support_radius,
+                                  r_max=params.max_support_radius,
+                                  min_count=params.support_points,
+                                  slope_limit=params.slope_limit,
+                                  step_limit=params.step_limit)
+        for name in flat:
+            flat[name][tree.perm] = getattr(parts, name)
+    with watch.stage("classify"):
+        threshold, flat_label = classify(flat["score"], params.threshold, params.auto_mads)
+
+    def full(a, fill=np.nan):
+        out = np.full(shape + a.shape[1:], fill, a.dtype)
+        out[valid] = a
+        return out
+
+    parts_out = {"slope_deg": full(flat["slope"]), "step_m": full(flat["step"]),
+                 "support_m": full(flat["radius"])}
+    return ScoreResult(full(flat["score"]), full(flat_label, -1), full(flat["normals"]),
+                       np.full((0,) + shape + (3,), np.nan), (),
+                       params.radii_for(cloud.size), threshold, valid, params, watch.seconds,
+                       parts_out, up, up_from)
+
+
+def _exact_centre(pts: np.ndarray) -> np.ndarray:
+    """An offset near the points' mean whose subtraction is exact for every coordinate: the
+    mean rounded to a power of two no finer than the coarsest coordinate's ulp."""
+    mean = pts.mean(axis=0)
+    big = np.abs(pts).max(axis=0)
+    quantum = np.exp2(np.ceil(np.log2(np.maximum(np.spacing(big), 1e-300))) + 1)
+    return np.round(mean / quantum) * quantum
 
 
 def _stage_name(scales, radii, k):

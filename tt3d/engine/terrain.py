@@ -1,0 +1,312 @@
+"""tt3d's default score, ``terrain``: slope against the ground's up direction and step height
+above a slope-limited local ground, on neighbourhoods grown from the data.
+
+Three parts, each a pure function of (M, 3) float64 points (metres, centred):
+
+1. **Support from the data** (``grown_support``): each point's ball starts at ``r0`` and
+   grows by sqrt(2) until it holds at least ``min_count`` points that spread in two
+   directions (middle covariance eigenvalue >= ``spread`` x largest: not one lidar ring).
+   A ball still degenerate at ``r_max`` gives no normal: such a point is judged by its step
+   alone. The radius depends on the point spacing around the point, not on the cloud's size,
+   so dropping NaN points, shuffling or thinning a cloud leaves it (almost) unchanged.
+2. **A ground reference obstacles cannot tilt** (tt3d.engine.ground): ``up`` given, else
+   a RANSAC plane restricted to a cone around the sensor's usual up axis.
+3. **Slope and step** (``slope_degrees``, ``step_height``): slope is the angle between a
+   point's normal and up, folded to 0..90 degrees (a normal's sign says nothing about the
+   surface); step is the point's height above the lower envelope of the cloud within
+   ``reach`` metres, each neighbour cell raised by ``tan(slope limit)`` a metre of distance
+   (terrain no steeper than the limit gives no step).
+
+The score is ``max(slope / slope_limit, step / step_limit)``: dimensionless, an obstacle
+above 1 (either limit crossed). A point whose ball never qualified (a lone ring far away,
+an isolated return, a degenerate cloud) has no surface and is unknown (NaN).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+from tt3d.engine import kdtree
+from tt3d.engine.normals import _normals_from_cov
+
+GROWTH = math.sqrt(2.0)
+SPREAD = 0.05  # a ball qualifies when its middle eigenvalue >= SPREAD x the largest
+CELL = 0.2  # metres: cells of the lower envelope
+REACH = 1.0  # metres: how far the envelope looks for lower ground
+GROUND_SLOPE = 10.0  # degrees: ground this steep gives no step
+
+
+class Support(NamedTuple):
+    """Per point in tree order: covariance (M, 6: xx xy xz yy yz zz) of the chosen ball,
+    its point count (M,), radius (M,) in metres and centroid (M, 3); NaN where no ball
+    qualified."""
+
+    cov: np.ndarray
+    count: np.ndarray
+    radius: np.ndarray
+    mean: np.ndarray
+
+
+def radius_ladder(r0: float, r_max: float) -> list[float]:
+    """r0, r0 sqrt 2, r0 2, ... up to and including the last radius <= r_max (+1e-9).
+
+    >>> [round(r, 3) for r in radius_ladder(0.15, 0.6)]
+    [0.15, 0.212, 0.3, 0.424, 0.6]
+    """
+    out = []
+    k = 0
+    while True:
+        r = r0 * GROWTH ** k
+        if r > r_max * (1 + 1e-9):
+            return out
+        out.append(r)
+        k += 1
+
+
+def grown_support(tree: kdtree.KDTree, r0: float, r_max: float, min_count: int,
+                  spread: float) -> tuple[Support, Support]:
+    """Grow each point's ball over ``radius_ladder(r0, r_max)`` until it qualifies (see
+    the module doc); returns that ball's moments and the next ball's (radius x sqrt 2, the
+    same ball where the ladder ends). Each radius is computed only for the query groups that
+    still need it; results per point do not depend on the grouping."""
+    m = tree.points.shape[0]
+    chosen = Support(np.full((m, 6), np.nan), np.zeros(m), np.full(m, np.nan),
+                     np.full((m, 3), np.nan))
+    wider = Support(np.full((m, 6), np.nan), np.zeros(m), np.full(m, np.nan),
+                    np.full((m, 3), np.nan))
+    level = np.full(m, -1)  # ladder index of the chosen ball, -1 while none
+    groups = kdtree.query_groups(tree)
+    nodes = kdtree.position_node_moments(tree)
+    ladder = radius_ladder(r0, r_max)
+    for k, r in enumerate(ladder):
+        if not len(groups):
+            break
+        packed = kdtree.ball_moments_groups(tree, nodes, r, groups)
+        rows = _group_rows(groups)
+        nxt = rows[level[rows] == k - 1] if k else rows[:0]
+        _store(wider, nxt, packed, r)
+        rows = rows[level[rows] < 0]
+        take = rows[_qualifies(packed[rows], float(min_count), float(spread))]
+        _store(chosen, take, packed, r)
+        level[take] = k
+        groups = groups[_groups_pending(groups, level, k)]
+    last = (level == len(ladder) - 1) | ((level >= 0) & ~np.isfinite(wider.radius))
+    _store(wider, np.flatnonzero(last), np.c_[chosen.count, chosen.mean, chosen.cov],
+           chosen.radius[last] if last.any() else 0.0)
+    return chosen, wider
+
+
+def _store(support: Support, rows: np.ndarray, packed: np.ndarray, r) -> None:
+    support.cov[rows] = packed[rows, 4:10]
+    support.count[rows] = packed[rows, 0]
+    support.radius[rows] = r
+    support.mean[rows] = packed[rows, 1:4]
+
+
+def _group_rows(groups: np.ndarray) -> np.ndarray:
+    lengths = groups[:, 1] - groups[:, 0]
+    starts = np.repeat(groups[:, 0] - np.cumsum(lengths) + lengths, lengths)
+    return starts + np.arange(int(lengths.sum()))
+
+
+@njit(cache=True, nogil=True)
+def _groups_pending(groups, level, k):
+    """Groups with a point that has no ball yet, or whose ball was chosen at step k (it
+    still needs the next, wider one)."""
+    keep = np.zeros(groups.shape[0], np.bool_)
+    for g in range(groups.shape[0]):
+        for i in range(groups[g, 0], groups[g, 1]):
+            if level[i] < 0 or level[i] == k:
+                keep[g] = True
+                break
+    return keep
+
+
+@njit(cache=True, parallel=True)
+def _qualifies(packed, min_count, spread):
+    """Rows of packed ball moments whose count >= min_count and whose middle covariance
+    eigenvalue >= spread x the largest (Smith's closed-form eigenvalues)."""
+    n = packed.shape[0]
+    out = np.zeros(n, np.bool_)
+    for i in prange(n):
+        if not packed[i, 0] >= min_count:
+            continue
+        lo, mid, hi = _eigenvalues(packed[i, 4], packed[i, 5], packed[i, 6], packed[i, 7],
+                                   packed[i, 8], packed[i, 9])
+        out[i] = hi > 0.0 and mid >= spread * hi
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _eigenvalues(c00, c01, c02, c11, c12, c22):
+    """Ascending eigenvalues of a symmetric 3 x 3 matrix (Smith 1961)."""
+    p1 = c01 * c01 + c02 * c02 + c12 * c12
+    q = (c00 + c11 + c22) / 3.0
+    if p1 == 0.0:
+        a = min(c00, min(c11, c22))
+        c = max(c00, max(c11, c22))
+        return a, c00 + c11 + c22 - a - c, c
+    d0 = c00 - q
+    d1 = c11 - q
+    d2 = c22 - q
+    p2 = d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * p1
+    p = np.sqrt(p2 / 6.0)
+    b00 = d0 / p
+    b11 = d1 / p
+    b22 = d2 / p
+    b01 = c01 / p
+    b02 = c02 / p
+    b12 = c12 / p
+    det = (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
+           + b02 * (b01 * b12 - b11 * b02))
+    r = min(max(det / 2.0, -1.0), 1.0)
+    phi = np.arccos(r) / 3.0
+    hi = q + 2.0 * p * np.cos(phi)
+    lo = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    return lo, 3.0 * q - lo - hi, hi
+
+
+def support_normals(tree: kdtree.KDTree, support: Support, up: np.ndarray) -> np.ndarray:
+    """Unit PCA normals (M, 3) of the grown balls, tree order, on the side of ``up``; NaN
+    where no ball qualified."""
+    count = np.where(np.isfinite(support.radius), support.count, 0.0)
+    cov = np.where(np.isfinite(support.cov), support.cov, 0.0)
+    far = np.asarray(up, np.float64) * 1e12  # orientation toward "up": a point far above
+    n = _normals_from_cov(cov, count, tree.xyz, far, 3.0)
+    return n
+
+
+def slope_degrees(normals: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Angle (M,) in degrees between each normal (M, 3) and ``up`` (3,), folded to 0..90.
+
+    >>> slope_degrees(np.array([[0, 0, -1.0], [1, 0, 0], [0.6, 0, 0.8]]), np.r_[0, 0, 1.0])
+    array([ 0.        , 90.        , 36.86989765])
+    """
+    c = np.abs(normals @ np.asarray(up, np.float64))
+    return np.degrees(np.arccos(np.minimum(c, 1.0)))
+
+
+def step_height(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
+                rise: float) -> np.ndarray:
+    """Height (M,) in metres of each point above the slope-limited lower envelope.
+
+    points : (M, 3) float64. up : (3,) unit vector. The plane normal to ``up`` is cut into
+    square cells of ``cell`` metres (axes ``ground_axes(up)``, corner at the points' smallest
+    coordinates along them); each occupied cell holds its
+    lowest height. The envelope at a cell is the minimum, over occupied cells whose centres
+    lie within ``reach`` metres of its centre, of that cell's lowest height plus ``rise`` x
+    the centre distance; a point's step is its height minus its own cell's envelope (>= 0).
+    """
+    up = np.asarray(up, np.float64)
+    e1, e2 = ground_axes(up)
+    h = points @ up
+    u = points @ e1
+    v = points @ e2
+    iu = np.floor((u - u.min()) / cell).astype(np.int64)  # anchored at the points: the
+    iv = np.floor((v - v.min()) / cell).astype(np.int64)  # grid moves with a translation
+    key = iu * (int(iv.max()) + 1) + iv
+    cells, inverse = np.unique(key, return_inverse=True)
+    low = np.full(len(cells), np.inf)
+    np.minimum.at(low, inverse, h)
+    span = int(iv.max()) + 1
+    k = int(math.floor(reach / cell))
+    du, dv = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1), indexing="ij")
+    dist = cell * np.hypot(du, dv)
+    sel = dist <= reach * (1 + 1e-12)
+    env = _envelope(cells, low, span, du[sel].ravel(), dv[sel].ravel(),
+                    rise * dist[sel].ravel())
+    return h - env[inverse.ravel()]
+
+
+def ground_axes(up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors (3,) spanning the plane normal to ``up``: e1 from the world axis
+    least aligned with up, e2 = up x e1."""
+    axes = np.eye(3)
+    a = axes[int(np.argmin(np.abs(axes @ up)))]
+    e1 = a - (a @ up) * up
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(up, e1)
+
+
+@njit(cache=True, parallel=True)
+def _envelope(cells, low, span, du, dv, raise_by):
+    n = cells.shape[0]
+    out = np.empty(n)
+    for i in prange(n):
+        cu = cells[i] // span
+        cv = cells[i] % span
+        best = low[i]
+        for s in range(du.shape[0]):
+            u = cu + du[s]
+            v = cv + dv[s]
+            if u < 0 or v < 0 or v >= span:
+                continue
+            key = u * span + v
+            lo = 0
+            hi = n
+            while lo < hi:  # binary search of the sorted cell keys
+                mid = (lo + hi) // 2
+                if cells[mid] < key:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            if lo < n and cells[lo] == key:
+                cand = low[lo] + raise_by[s]
+                if cand < best:
+                    best = cand
+        out[i] = best
+    return out
+
+
+class TerrainParts(NamedTuple):
+    """Per point, tree order: score (M,) (max of the two ratios below; NaN where no ball
+    qualified), slope (M,) degrees (NaN there too), step (M,) metres, normals (M, 3),
+    support radius (M,), roughness (M,)."""
+
+    score: np.ndarray
+    slope: np.ndarray
+    step: np.ndarray
+    normals: np.ndarray
+    radius: np.ndarray
+    roughness: np.ndarray
+
+
+def terrain_parts(tree: kdtree.KDTree, up: np.ndarray, *, r0: float, r_max: float,
+                  min_count: int, slope_limit: float, step_limit: float,
+                  spread: float = SPREAD, cell: float = CELL, reach: float = REACH,
+                  ground_slope: float = GROUND_SLOPE) -> TerrainParts:
+    """The terrain score's parts for every tree point (see the module doc); ``up`` (3,) is
+    a unit vector."""
+    support, wider = grown_support(tree, r0, r_max, min_count, spread)
+    normals = support_normals(tree, support, up)
+    slope = np.fmin(slope_degrees(normals, up),
+                    slope_degrees(support_normals(tree, wider, up), up))
+    step = step_height(tree.points, up, cell, reach, math.tan(math.radians(ground_slope)))
+    score = np.fmax(slope / slope_limit, step / step_limit)
+    score[~np.isfinite(slope)] = np.nan  # no surface: unknown, never an obstacle
+    return TerrainParts(score, slope, step, normals, support.radius, roughness(support))
+
+
+def roughness(support: Support) -> np.ndarray:
+    """Surface variation (M,): smallest covariance eigenvalue / sum of the three, 0 (a
+    plane) .. 1/3 (isotropic scatter); NaN where no ball qualified."""
+    c = support.cov
+    out = _variation(np.where(np.isfinite(c), c, 0.0))
+    out[~np.isfinite(support.radius)] = np.nan
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _variation(cov):
+    n = cov.shape[0]
+    out = np.empty(n)
+    for i in prange(n):
+        lo, mid, hi = _eigenvalues(cov[i, 0], cov[i, 1], cov[i, 2], cov[i, 3], cov[i, 4],
+                                   cov[i, 5])
+        tot = lo + mid + hi
+        out[i] = max(lo, 0.0) / tot if tot > 0.0 else np.nan
+    return out
