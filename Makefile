@@ -42,6 +42,8 @@ test: $(STAMP) syslibs pcltools
 	$(PY) -m pytest -q
 
 bench: $(STAMP) syslibs
+	$(PY) -m pip install --quiet -e '.[bench]'
+	$(PY) bench/accuracy.py --out bench/accuracy.json
 	$(PY) bench/run.py --out bench/results.json
 	$(PY) bench/sequence.py --out bench/sequence.json
 

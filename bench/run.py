@@ -82,7 +82,7 @@ def run_cloud(name: str, repeats: int, workers: int) -> list[dict]:
     configs = {"default": ScoreParams(workers=workers),
                "paper": ScoreParams(method="paper", workers=workers),
                "paper-base": ScoreParams(method="paper", normals="base", workers=workers)}
-    labels = {"default": "full score (default: --method slope)",
+    labels = {"default": "full score (default: --method terrain)",
               "paper": "full score, --method paper",
               "paper-base": "full score, --method paper --normals base"}
     for mode, params in configs.items():
@@ -237,7 +237,7 @@ def ratios(rows: list[dict]) -> list[str]:
     """The issue's ratios, from medians measured in this run."""
     med = {(r["cloud"], r["stage"]): r["median_s"] for r in rows}
     cam = "camcube_204x204"
-    full = med.get((cam, "full score (default: --method slope)"))
+    full = med.get((cam, "full score (default: --method terrain)"))
     paper = med.get((cam, "full score, --method paper"))
     base = med.get((cam, "full score, --method paper --normals base"))
     o3d_r = next((v for (c, s), v in med.items() if c == cam and "radius r_6" in s), None)

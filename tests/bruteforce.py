@@ -72,3 +72,65 @@ def score(pts, origin, radii, normals="scale", k=16, min_points=3):
         taus.append(ball_std(pts, n, r, min_points))
     tau = np.abs(taus[0] - taus[1])
     return tau.std(axis=1), np.array(taus), used
+
+
+# ---------------------------------------------------------------- method "terrain"
+
+def grown_support(pts, r0, r_max, min_count, spread):
+    """Per point: the first radius of r0 * sqrt(2)^k (<= r_max) whose ball holds
+    >= min_count points with middle covariance eigenvalue >= spread x largest, that ball's
+    covariance (3, 3) and the next radius's (the same where the ladder ends); NaN if none."""
+    ladder = []
+    k = 0
+    while r0 * np.sqrt(2.0) ** k <= r_max * (1 + 1e-9):
+        ladder.append(r0 * np.sqrt(2.0) ** k)
+        k += 1
+    n = len(pts)
+    radius = np.full(n, np.nan)
+    cov = np.full((n, 3, 3), np.nan)
+    wider = np.full((n, 3, 3), np.nan)
+    for i in range(n):
+        covs = []
+        for r in ladder:
+            nb = pts[in_ball(pts, i, r)]
+            c = nb - nb.mean(axis=0)
+            covs.append((len(nb), c.T @ c / len(nb)))
+        for k, (cnt, c) in enumerate(covs):
+            w = np.linalg.eigvalsh(c)
+            if cnt >= min_count and w[2] > 0 and w[1] >= spread * w[2]:
+                radius[i] = ladder[k]
+                cov[i] = c
+                wider[i] = covs[min(k + 1, len(covs) - 1)][1]
+                break
+    return radius, cov, wider
+
+
+def slope_of(c, up):
+    """Degrees between the smallest-eigenvalue eigenvector of c and up, folded to 0..90."""
+    if not np.isfinite(c).all():
+        return np.nan
+    w, v = np.linalg.eigh(c)
+    if not w[1] > DEGENERATE_RATIO * w[2]:
+        return np.nan
+    return np.degrees(np.arccos(min(abs(v[:, 0] @ up), 1.0)))
+
+
+def step_height(pts, up, e1, e2, cell, reach, rise):
+    """Height of each point above the slope-limited lower envelope (tt3d.engine.terrain's
+    definition), by a loop over cells."""
+    h = pts @ up
+    u, v = pts @ e1, pts @ e2
+    iu = np.floor((u - u.min()) / cell).astype(int)
+    iv = np.floor((v - v.min()) / cell).astype(int)
+    low = {}
+    for a, b, z in zip(iu, iv, h):
+        low[(a, b)] = min(low.get((a, b), np.inf), z)
+    env = {}
+    for (a, b) in low:
+        best = low[(a, b)]
+        for (c, d), z in low.items():
+            dist = cell * np.hypot(c - a, d - b)
+            if dist <= reach * (1 + 1e-12):
+                best = min(best, z + rise * dist)
+        env[(a, b)] = best
+    return np.array([z - env[(a, b)] for a, b, z in zip(iu, iv, h)])

@@ -17,3 +17,11 @@ def shared_file(rel: str) -> Path:
     if not p.exists():
         pytest.skip(f"{p} not present (../shared/data is only on the developers' machines)")
     return p
+
+
+@pytest.fixture(scope="session")
+def demo_cloud():
+    """The bundled demo frame (simulated CamCube, 204 x 204), read once per session."""
+    from tt3d import io
+
+    return io.load(Path(__file__).resolve().parents[1] / "data" / "camcube_container.pcd")

@@ -52,8 +52,11 @@ def estimate_up(points: np.ndarray, origin: np.ndarray, tol: float | None = None
     if len(points) < 3:
         return prior, f"{name} (too few points to fit)"
     rng = np.random.default_rng(seed)
-    sample = points if len(points) <= _SAMPLE else points[rng.choice(len(points), _SAMPLE,
-                                                                      replace=False)]
+    # sampled in coordinate order, not input order: the same points are drawn whatever the
+    # order of the cloud, and after any translation (which keeps the order)
+    points = points[np.lexsort((points[:, 2], points[:, 1], points[:, 0]))]
+    sample = points if len(points) <= _SAMPLE else points[np.sort(
+        rng.choice(len(points), _SAMPLE, replace=False))]
     if tol is None:
         diag = float(np.linalg.norm(np.ptp(sample, axis=0)))
         tol = min(max(0.02 * diag, 0.02), 0.3)

@@ -1,0 +1,182 @@
+"""The default score, method "terrain": each part against its brute-force twin, and the laws
+it must obey (point order, translation, thinning, NaN points, obstacles that cannot tilt the
+ground)."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from tests import bruteforce as bf
+from tests.scenes import box_on_ground, rough_ground
+from tt3d.cloud import Cloud
+from tt3d.engine import kdtree
+from tt3d.engine.ground import estimate_up
+from tt3d.engine.score import score_cloud
+from tt3d.engine.terrain import (ground_axes, grown_support, step_height, support_normals,
+                                 terrain_parts)
+from tt3d.params import ScoreParams
+
+UP = np.array([0.0, 0.0, 1.0])
+
+
+def _clouds():
+    pts, _ = box_on_ground(300, 150, seed=3)
+    lattice = np.round(rough_ground(300, seed=4) * 50) / 50  # 2 cm lattice: ties in distance
+    sparse = rough_ground(120, size=4.0, seed=5)  # balls must grow
+    return {"box": pts, "lattice": lattice, "sparse": sparse}
+
+
+@pytest.mark.parametrize("name", ["box", "lattice", "sparse"])
+def test_grown_support_matches_brute_force(name):
+    pts = _clouds()[name]
+    tree = kdtree.build_tree(pts)
+    chosen, wider = grown_support(tree, 0.1, 1.6, 10, 0.05)
+    radius, cov, wide = bf.grown_support(tree.points, 0.1, 1.6, 10, 0.05)
+    np.testing.assert_array_equal(chosen.radius, radius)
+    ok = np.isfinite(radius)
+    assert ok.mean() > 0.5
+    packed = lambda c: c[:, [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]]  # noqa: E731
+    np.testing.assert_allclose(chosen.cov[ok], packed(cov[ok]), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(wider.cov[ok], packed(wide[ok]), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["box", "lattice"])
+def test_slope_is_the_smaller_of_two_balls_folded_to_90(name):
+    pts = _clouds()[name]
+    tree = kdtree.build_tree(pts)
+    parts = terrain_parts(tree, UP, r0=0.1, r_max=1.6, min_count=10, slope_limit=30.0,
+                          step_limit=0.2)
+    _, cov, wide = bf.grown_support(tree.points, 0.1, 1.6, 10, 0.05)
+    want = np.array([np.fmin(bf.slope_of(a, UP), bf.slope_of(b, UP))
+                     for a, b in zip(cov, wide)])
+    np.testing.assert_allclose(parts.slope, want, rtol=0, atol=1e-7)
+    assert np.nanmax(parts.slope) <= 90.0 and np.nanmin(parts.slope) >= 0.0
+
+
+@pytest.mark.parametrize("name", ["box", "lattice", "sparse"])
+def test_step_height_matches_brute_force(name):
+    pts = _clouds()[name]
+    up = np.array([0.1, -0.2, 1.0]) / np.linalg.norm([0.1, -0.2, 1.0])
+    e1, e2 = ground_axes(up)
+    got = step_height(pts, up, 0.2, 1.0, math.tan(math.radians(10)))
+    want = bf.step_height(pts, up, e1, e2, 0.2, 1.0, math.tan(math.radians(10)))
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    assert (got >= 0).all()
+
+
+def test_a_plane_has_no_slope_and_no_step_whatever_its_normals_orientation():
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-1, 1, (500, 2))
+    tilt = math.radians(8.0)  # ground rising 8 degrees: below both limits
+    pts = np.c_[xy, xy[:, 0] * math.tan(tilt)]
+    for origin in ([0, 0, 1.0], [0, 0, -1.0]):  # seen from above and from below
+        r = score_cloud(Cloud.from_xyz(pts, origin=origin), ScoreParams(up=(0, 0, 1)))
+        np.testing.assert_allclose(r.parts["slope_deg"], 8.0, atol=1e-6)
+        assert (r.label == 0).all()
+        assert r.parts["step_m"].max() < 0.2 * math.tan(tilt) * 1.5 + 1e-9
+
+
+def test_box_on_ground_flags_the_box_and_not_the_open_ground():
+    pts, is_box = box_on_ground(1500, 600, size=3.0, box=0.5, seed=1)
+    r = score_cloud(Cloud.from_xyz(pts, origin=[2.0, 0.0, 1.0]))
+    far_ground = ~is_box & (np.abs(pts[:, :2]).max(axis=1) > 0.6)
+    assert (r.label[far_ground] == 0).mean() > 0.99
+    assert (r.label[is_box] == 1).mean() > 0.9
+    assert r.up_from.startswith("ground plane")
+
+
+def test_obstacles_cannot_tilt_the_ground_reference():
+    """Ground tilted 12 degrees, a wall and a tall box holding 40 % of the points: the up
+    found is the ground's within 1 degree, in a lidar frame (+z) and a camera frame (-y)."""
+    rng = np.random.default_rng(2)
+    xy = rng.uniform(-5, 5, (3000, 2))
+    ground = np.c_[xy, 0.003 * rng.normal(size=3000)]
+    wall = np.c_[np.full(1200, 3.0), rng.uniform(-5, 5, 1200), rng.uniform(0, 3, 1200)]
+    box = np.c_[rng.uniform(-1, 0, 800), np.full(800, 1.0), rng.uniform(0, 2, 800)]
+    pts = np.concatenate([ground, wall, box])
+    a = math.radians(12.0)
+    tilt = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+    true_up = tilt @ UP
+    to_camera = np.array([[0, -1, 0], [0, 0, -1], [1, 0, 0.0]])  # x fwd -> z, z up -> -y
+    sensor = np.array([-4.5, 0.0, 1.0])
+    for frame in (np.eye(3), to_camera):
+        p = (frame @ tilt @ (pts - sensor).T).T
+        up, how = estimate_up(p, np.zeros(3))
+        angle = math.degrees(math.acos(min(1.0, up @ (frame @ true_up))))
+        assert angle < 1.0, (angle, how)
+
+
+def test_georeferenced_tiles_use_z_and_translation_with_the_sensor_changes_nothing():
+    pts = rough_ground(500, size=20.0, seed=6)
+    up, how = estimate_up(pts + [5e5, 5e6, 300.0], np.zeros(3))
+    assert up.tolist() == [0.0, 0.0, 1.0] and "georeferenced" in how
+    a, _ = estimate_up(pts, np.array([0, 0, 2.0]))
+    b, _ = estimate_up(pts + [5e5, 5e6, 300.0], np.array([5e5, 5e6, 302.0]))
+    np.testing.assert_allclose(a, b, atol=1e-9)
+
+
+def test_a_single_ring_is_unknown_not_an_obstacle():
+    """Points on one circle (one lidar ring far away): no ball spreads in two directions."""
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    ring = np.c_[20 * np.cos(t), 20 * np.sin(t), np.full(400, -1.7)]
+    r = score_cloud(Cloud.from_xyz(ring), ScoreParams(up=(0, 0, 1)))
+    assert (r.label == -1).all() and np.isnan(r.score).all()
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31), offset=st.tuples(*[st.floats(-1e6, 1e6)] * 3))
+def test_point_order_and_translation_do_not_change_the_labels(seed, offset):
+    pts, _ = box_on_ground(400, 200, seed=seed % 7)
+    origin = np.array([2.0, 0.5, 1.0])
+    base = score_cloud(Cloud.from_xyz(pts, origin=origin))
+    perm = np.random.default_rng(seed).permutation(len(pts))
+    shuffled = score_cloud(Cloud.from_xyz(pts[perm], origin=origin))
+    np.testing.assert_array_equal(shuffled.label, base.label[perm])
+    np.testing.assert_allclose(shuffled.score, base.score[perm], rtol=0, atol=1e-9)
+    off = np.array(offset)
+    moved = score_cloud(Cloud.from_xyz(pts + off, origin=origin + off))
+    same = moved.label == base.label
+    assert same.mean() >= 0.995  # a point on a cell edge may move by one rounding
+    np.testing.assert_allclose(moved.score[same], base.score[same], rtol=0, atol=1e-6)
+
+
+def test_nan_points_thinning_and_order_change_at_most_one_percent(demo_cloud):
+    """The bundled CamCube frame: dropping its NaN points, shuffling, and a 1 cm voxel
+    downsample (one point per occupied voxel) change at most 1 % of the labels."""
+    base = score_cloud(demo_cloud)
+    valid = demo_cloud.valid
+    pts = demo_cloud.xyz[valid]
+    flat = score_cloud(Cloud.from_xyz(pts, origin=demo_cloud.origin))
+    assert (flat.label != base.label[valid]).mean() <= 0.01
+    key = np.floor(pts / 0.01).astype(np.int64)
+    _, first = np.unique(key, axis=0, return_index=True)
+    thin = score_cloud(Cloud.from_xyz(pts[first], origin=demo_cloud.origin))
+    assert len(first) < 0.95 * len(pts)
+    assert (thin.label != base.label[valid][first]).mean() <= 0.01
+
+
+def test_support_normals_point_up():
+    pts = rough_ground(400, seed=8)
+    tree = kdtree.build_tree(pts)
+    chosen, _ = grown_support(tree, 0.2, 0.8, 10, 0.05)
+    n = support_normals(tree, chosen, UP)
+    ok = np.isfinite(n).all(axis=1)
+    assert ok.mean() > 0.9 and (n[ok] @ UP > 0).all()
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"slope_limit": 0.0}, "slope_limit must be in"),
+    ({"step_limit": -1.0}, "step_limit must be in"),
+    ({"support_radius": 1.0, "max_support_radius": 0.5}, "max_support_radius"),
+    ({"support_points": 2}, "support_points must be in"),
+    ({"up": (0, 0, 0)}, "up must be three finite numbers"),
+    ({"radii": (0.2, 5.0)}, "scales and radii are the paper's radius rule"),
+])
+def test_bad_terrain_parameters_are_refused(kwargs, message):
+    from tt3d.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=message):
+        ScoreParams(**kwargs).validate()
