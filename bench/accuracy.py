@@ -51,6 +51,10 @@ RELLIS_GROUND = {1, 3, 10, 23, 31, 33}  # building log person fence bush barrier
 # dirt grass asphalt concrete puddle mud; ignored: 0 void, 6 water, 7 sky
 
 
+def _rate(pred, mask):
+    return float(pred[mask].mean()) if mask.any() else float("nan")
+
+
 def _median_time(fn, repeats=5):
     fn()  # warm: compiled kernels, caches
     times = []
@@ -81,7 +85,7 @@ def simulated(tmp):
             pred = r.label == 1
             near = ok & (td < 5)
             m = classification(pred[near], (truth > 0)[near])
-            fp = [float(pred[ground & (td >= a) & (td < b)].mean()) for a, b in BANDS]
+            fp = [_rate(pred, ground & (td >= a) & (td < b)) for a, b in BANDS]
             far = ground & (td > 6)
             unscored = float((r.label[far] < 0).mean()) if far.any() else float("nan")
             rows.append({"scene": spec.name, "group": group, "score": name,

@@ -49,7 +49,8 @@ def test_existing_outputs_are_not_overwritten_without_force(frame):
     assert run.stderr.strip() == f"tt3d: error: {out}: exists; use --force to overwrite"
     assert out.read_text() == "precious"
     assert not (frame.parent / "frame.tt3d.map.png").exists()
-    assert tt3d("score", frame, "--method", "slope", "--radii", "0.2,10", "--force", "-q").returncode == 0
+    assert tt3d("score", frame, "--method", "slope", "--radii", "0.2,10", "--force",
+                "-q").returncode == 0
     assert io.load(out).shape == (len(np.load(frame)),)
 
 
@@ -81,7 +82,8 @@ def test_bad_input_exits_1_with_one_line(tmp_path, data_dir):
 
 def test_output_format_from_suffix_and_unknown_suffix(frame, tmp_path):
     out = tmp_path / "s.npz"
-    assert tt3d("score", frame, "--method", "slope", "--radii", "0.2,10", "-o", out, "--no-map").returncode == 0
+    assert tt3d("score", frame, "--method", "slope", "--radii", "0.2,10", "-o", out,
+                "--no-map").returncode == 0
     with np.load(out) as z:
         assert set(z.files) >= {"xyz", "score", "label", "normals", "tau", "scales", "params"}
         params = json.loads(str(z["params"]))
@@ -133,7 +135,8 @@ def test_version_and_formats():
 def test_pipes_stdin_to_stdout(frame):
     data = frame.read_bytes()
     run = subprocess.run([sys.executable, "-m", "tt3d", "score", "-", "--format", "npy",
-                          "-o", "-", "--method", "slope", "--radii", "0.2,10", "--json"], input=data,
+                          "-o", "-", "--method", "slope", "--radii", "0.2,10",
+                          "--json"], input=data,
                          capture_output=True, timeout=300)
     assert run.returncode == 0, run.stderr
     import io as pyio
@@ -157,8 +160,10 @@ def test_stdin_needs_format(frame):
 def test_traceback_and_min_points(frame, data_dir):
     run = tt3d("score", data_dir / "lying_points.pcd", "--no-map", "--traceback")
     assert run.returncode != 0 and "Traceback" in run.stderr and "InputError" in run.stderr
-    a = json.loads(tt3d("score", frame, "--method", "slope", "--radii", "0.05,10", "--no-map", "--json",
+    a = json.loads(tt3d("score", frame, "--method", "slope", "--radii", "0.05,10", "--no-map",
+                        "--json",
                         "-o", frame.parent / "a.npz").stdout)
-    b = json.loads(tt3d("score", frame, "--method", "slope", "--radii", "0.05,10", "--no-map", "--json",
+    b = json.loads(tt3d("score", frame, "--method", "slope", "--radii", "0.05,10", "--no-map",
+                        "--json",
                         "--min-points", "8", "-o", frame.parent / "b.npz").stdout)
     assert b["scored_points"] < a["scored_points"]  # sparser balls give NaN with 8

@@ -139,7 +139,8 @@ def test_organized_shape_is_kept():
 @pytest.mark.parametrize("pts", [np.zeros((0, 3)), np.ones((1, 3)), np.ones((2, 3)),
                                  np.ones((50, 3)), np.c_[np.arange(50.0), np.zeros((50, 2))]])
 def test_degenerate_clouds_give_nan_without_warnings(pts):
-    r = score_cloud(Cloud.from_xyz(pts, origin=[0, 0, -1]), ScoreParams(method="slope", radii=(0.5, 100.0)))
+    r = score_cloud(Cloud.from_xyz(pts, origin=[0, 0, -1]),
+                    ScoreParams(method="slope", radii=(0.5, 100.0)))
     assert r.score.shape == (len(pts),)
     assert np.isnan(r.score).all() and (r.label == -1).all()
 

@@ -64,7 +64,8 @@ def test_info_lists_topics_and_score_works(bag, tmp_path):
         "/cam/depth/camera_info": 1, "/cam/depth/image_raw": 1, "/lidar/points": 2}
     out = tmp_path / "s.npz"
     run = subprocess.run([sys.executable, "-m", "tt3d", "score", str(bag), "--topic",
-                          "/lidar/points", "--index", "1", "--method", "slope", "--radii", "1,10", "-o", str(out),
+                          "/lidar/points", "--index", "1", "--method", "slope", "--radii", "1,10",
+                          "-o", str(out),
                           "--no-map", "--json"], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
     assert json.loads(run.stdout)["topic"] == "/lidar/points"
@@ -76,7 +77,8 @@ def test_score_bag_topic_default_output_name(tmp_path):
     a, _ = _frames()
     bag = write_bag(tmp_path / "run.bag", 1, [("/lidar/points", cloud_msg(a))])
     run = subprocess.run([sys.executable, "-m", "tt3d", "score", f"{bag}:/lidar/points",
-                          "--method", "slope", "--radii", "1,10", "--no-map", "--json"], capture_output=True,
+                          "--method", "slope", "--radii", "1,10", "--no-map", "--json"],
+                         capture_output=True,
                          text=True, timeout=300)
     assert run.returncode == 0, run.stderr
     rec = json.loads(run.stdout)

@@ -15,8 +15,13 @@ from tt3d.cloud import Cloud
 from tt3d.engine import kdtree
 from tt3d.engine.ground import estimate_up
 from tt3d.engine.score import score_cloud
-from tt3d.engine.terrain import (ground_axes, grown_support, step_height, support_normals,
-                                 terrain_parts)
+from tt3d.engine.terrain import (
+    ground_axes,
+    grown_support,
+    step_height,
+    support_normals,
+    terrain_parts,
+)
 from tt3d.params import ScoreParams
 
 UP = np.array([0.0, 0.0, 1.0])
