@@ -17,6 +17,7 @@ an obstacle); the unscored share is reported beside.
 """
 
 import argparse
+import dataclasses
 import json
 import sys
 import tempfile
@@ -132,7 +133,7 @@ def rellis():
                      "scored": float(scored[keep].mean()), "seconds": seconds})
 
     for name, params in {**METHODS, **LIDAR_EXTRA}.items():
-        p = ScoreParams(**{**params.__dict__, "workers": 2})
+        p = dataclasses.replace(params, workers=2)
         r, seconds = _median_time(lambda p=p: score_cloud(cloud, p), 3)
         row(name, r.label == 1, r.score, seconds, r.label >= 0)
     try:

@@ -2,6 +2,7 @@
 it must obey (point order, translation, thinning, NaN points, obstacles that cannot tilt the
 ground)."""
 
+import json
 import math
 
 import numpy as np
@@ -185,3 +186,36 @@ def test_bad_terrain_parameters_are_refused(kwargs, message):
 
     with pytest.raises(ParameterError, match=message):
         ScoreParams(**kwargs).validate()
+
+
+def test_cli_limits_and_up_take_effect(tmp_path):
+    """--slope-limit, --step-limit and --up reach the score; --radii without a radius-rule
+    method is refused with one line and exit 2, before anything is written."""
+    from typer.testing import CliRunner
+
+    from tt3d.cli import app
+
+    pts, _ = box_on_ground(1500, 600, size=3.0, box=0.5, seed=1)
+    src = tmp_path / "box.npy"
+    np.save(src, pts)
+    runner = CliRunner()
+
+    def fraction(*opts):
+        r = runner.invoke(app, ["score", str(src), "-o", str(tmp_path / "s.npz"), "--no-map",
+                                "--json", "--force", *opts])
+        assert r.exit_code == 0, r.output
+        rec = json.loads(r.stdout)
+        return rec["obstacle_fraction"], rec["params"]
+
+    base, params = fraction()
+    assert params["slope_limit"] == 30.0 and params["step_limit"] == 0.2
+    lenient, params = fraction("--slope-limit", "89", "--step-limit", "5")
+    assert params["slope_limit"] == 89.0 and params["step_limit"] == 5.0
+    strict, _ = fraction("--step-limit", "0.01")
+    assert lenient < base < strict
+    _, params = fraction("--up", "0,0,1")
+    assert params["up_used"] == [0.0, 0.0, 1.0] and params["up_from"] == "given"
+    bad = runner.invoke(app, ["score", str(src), "-o", str(tmp_path / "r.npz"), "--radii",
+                              "0.2,5"])
+    assert bad.exit_code == 2 and "radius rule" in bad.stderr
+    assert bad.stderr.count("\n") == 1 and not (tmp_path / "r.npz").exists()

@@ -184,21 +184,23 @@ def _pair(text: str, kind, name: str):
     return vals
 
 
+def _up(text: str | None):
+    from tt3d.maps import parse_up
+
+    return None if text is None else parse_up(text)
+
+
 def _score_params(method, scales, radii, normals, normal_k, normal_radius, min_points,
                   threshold, workers=0, up=None, slope_limit=30.0, step_limit=0.2):
-    from tt3d.maps import parse_up
+    """ScoreParams from the options; ``up`` is a parsed (3,) vector or None."""
     from tt3d.params import ScoreParams
 
-    if method == "terrain" and (scales is not None or radii is not None):
-        raise ParameterError("--scales and --radii are the paper's radius rule: add --method "
-                             "paper (or slope, don, unevenness); the default method, terrain, "
-                             "grows each point's support from the data")
     return ScoreParams(
         method=method, scales=None if scales is None else _pair(scales, int, "scales"),
         radii=None if radii is None else _pair(radii, float, "radii"),
         normals=normals, normal_k=normal_k, normal_radius=normal_radius,
         min_points=min_points, threshold=_threshold(threshold), workers=workers,
-        up=None if up is None else tuple(float(v) for v in parse_up(up)),
+        up=None if up is None else tuple(float(v) for v in up),
         slope_limit=slope_limit, step_limit=step_limit,
     ).validate()
 
@@ -269,12 +271,12 @@ def score(
     IN or OUT '-' read stdin or write stdout (give --format, and --to for the output)."""
 
     def tool():
-        from tt3d.maps import parse_up
         from tt3d.pipeline import MapOptions, default_outputs, score_file
 
+        up_vec = _up(up)
         params = _score_params(method, scales, radii, normals, normal_k, normal_radius,
-                               min_points, threshold, workers, up, slope_limit, step_limit)
-        map_opts = MapOptions(cell=cell, up=None if up is None else parse_up(up))
+                               min_points, threshold, workers, up_vec, slope_limit, step_limit)
+        map_opts = MapOptions(cell=cell, up=up_vec)
         read = _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying,
                              no_flags, topic, index)
         piped_in = str(src) == "-"
@@ -492,13 +494,12 @@ def sweep(
     traceback: bool = TRACEBACK,
 ):
     """The per-scale deviation of the normals, tau^c, as top-down panels (the paper's Fig. 2)."""
-    from tt3d.maps import parse_up
     from tt3d.pipeline import parse_scales, sweep_file
 
     def tool():
         read = _read_options(camera, shape, None, None, None, None, 0.05, False)
         return sweep_file(src, output, parse_scales(scales), normals, cell,
-                          None if up is None else parse_up(up), fmt, read, force)
+                          _up(up), fmt, read, force)
 
     rec = _run(tool, traceback)
     typer.echo(f"wrote {rec['output']}: scales {rec['scales'][0]}..{rec['scales'][-1]}")
@@ -519,12 +520,11 @@ def view_cmd(
     traceback: bool = TRACEBACK,
 ):
     """The scored cloud in 3D, blue traversable to red obstacle (the paper's Fig. 4)."""
-    from tt3d.maps import parse_up
     from tt3d.pipeline import view_file
 
     def tool():
         read = _read_options(camera, shape, None, None, None, None, 0.05, False)
-        return view_file(src, output, kind, None, None if up is None else parse_up(up), fmt,
+        return view_file(src, output, kind, None, _up(up), fmt,
                          read, force)
 
     rec = _run(tool, traceback)
@@ -630,19 +630,19 @@ def batch(
     Exit 0 when every frame scored, 1 when any frame failed (each is recorded with its
     error), 130 when interrupted (finished frames are kept; continue with --resume)."""
     from tt3d.batch.runner import BatchConfig, run_batch
-    from tt3d.maps import parse_up
     from tt3d.pipeline import MapOptions
 
     progress = _Progress(quiet)
 
     def tool():
+        up_vec = _up(up)
         cfg = BatchConfig(
             tuple(inputs), output,
             _score_params(method, scales, radii, normals, normal_k, normal_radius, min_points,
-                          threshold, 0, up, slope_limit, step_limit),
+                          threshold, 0, up_vec, slope_limit, step_limit),
             _read_options(camera, shape, depth, columns, min_amplitude, max_range, flying,
                           no_flags, topic, 0),
-            fmt, None if no_map else MapOptions(cell, None if up is None else parse_up(up)),
+            fmt, None if no_map else MapOptions(cell, up_vec),
             tau, per_frame, per_frame_format, workers, threads, scheduler, resume, force,
             fuse, poses, pose_key, pose_tolerance, fuse_cell, fuse_map, fuse_rule, csv_path,
             plot, _memory_limit(max_memory), frame_timeout)

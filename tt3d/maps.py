@@ -94,7 +94,7 @@ def map_up(given: np.ndarray | None, result) -> tuple[np.ndarray | None, str]:
     None (the map fits its own dominant plane); and where it came from."""
     if given is not None:
         return given, "given (--up)"
-    if getattr(result, "up", None) is not None:
+    if result.up is not None:
         return np.asarray(result.up, np.float64), f"the score's ({result.up_from})"
     return None, ""
 

@@ -6,8 +6,6 @@ import math
 import os
 from dataclasses import asdict, dataclass
 
-import numpy as np
-
 from tt3d.errors import ParameterError
 
 NORMAL_MODES = ("scale", "base")
@@ -135,10 +133,10 @@ class ScoreParams:
             raise ParameterError(f"scales must lie in -30..60, got {self.scales}")
 
     def _validate_terrain(self) -> None:
-        if self.up is not None:
-            v = np.asarray(self.up, dtype=float)
-            if v.shape != (3,) or not np.isfinite(v).all() or not np.linalg.norm(v) > 0:
-                raise ParameterError(f"up must be three finite numbers, not all 0, got {self.up}")
+        if self.up is not None and not (
+                len(self.up) == 3 and all(math.isfinite(v) for v in self.up)
+                and any(v != 0 for v in self.up)):
+            raise ParameterError(f"up must be three finite numbers, not all 0, got {self.up}")
         for name, lo, hi in (("slope_limit", 0.0, 90.0), ("step_limit", 0.0, 1e3),
                              ("support_radius", 0.0, 1e4), ("max_support_radius", 0.0, 1e4)):
             v = getattr(self, name)

@@ -73,20 +73,19 @@ def _rotate(a, v, p, q):
 
 
 @njit(cache=True, nogil=True)
-def _analytic(c00, c01, c02, c11, c12, c22):
-    """Smallest-eigenvalue eigenvector of a symmetric 3 x 3 matrix in closed form (Smith's
-    trigonometric eigenvalues, the null vector of A - l0 I as the largest cross product of
-    two of its rows). Returns (n0, n1, n2, ok); ok is False where that is not accurate to
-    ~1e-13 (the two smallest eigenvalues closer than 1e-3 x the largest) and Jacobi must
-    decide instead."""
+def eigenvalues3(c00, c01, c02, c11, c12, c22):
+    """Ascending eigenvalues (l0, l1, l2) of the symmetric 3 x 3 matrix with entries xx xy
+    xz yy yz zz (Smith 1961, trigonometric; a diagonal matrix is read off directly)."""
     p1 = c01 * c01 + c02 * c02 + c12 * c12
     q = (c00 + c11 + c22) / 3.0
+    if p1 == 0.0:
+        lo = min(c00, min(c11, c22))
+        hi = max(c00, max(c11, c22))
+        return lo, c00 + c11 + c22 - lo - hi, hi
     d0 = c00 - q
     d1 = c11 - q
     d2 = c22 - q
     p2 = d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * p1
-    if p1 == 0.0 or p2 == 0.0:
-        return 0.0, 0.0, 0.0, False
     p = np.sqrt(p2 / 6.0)
     b00 = d0 / p
     b11 = d1 / p
@@ -100,7 +99,19 @@ def _analytic(c00, c01, c02, c11, c12, c22):
     phi = np.arccos(r) / 3.0
     l2 = q + 2.0 * p * np.cos(phi)
     l0 = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
-    l1 = 3.0 * q - l0 - l2
+    return l0, 3.0 * q - l0 - l2, l2
+
+
+@njit(cache=True, nogil=True)
+def _analytic(c00, c01, c02, c11, c12, c22):
+    """Smallest-eigenvalue eigenvector of a symmetric 3 x 3 matrix in closed form (Smith's
+    trigonometric eigenvalues, the null vector of A - l0 I as the largest cross product of
+    two of its rows). Returns (n0, n1, n2, ok); ok is False where that is not accurate to
+    ~1e-13 (the two smallest eigenvalues closer than 1e-3 x the largest, or a diagonal
+    matrix) and Jacobi must decide instead."""
+    if c01 * c01 + c02 * c02 + c12 * c12 == 0.0:  # diagonal: Jacobi orders the axes
+        return 0.0, 0.0, 0.0, False
+    l0, l1, l2 = eigenvalues3(c00, c01, c02, c11, c12, c22)
     if not (l1 - l0) > 1e-3 * abs(l2) or not l1 > DEGENERATE_RATIO * l2:
         return 0.0, 0.0, 0.0, False
     # rows of A - l0 I

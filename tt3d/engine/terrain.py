@@ -6,16 +6,16 @@ Three parts, each a pure function of (M, 3) float64 points (metres, centred):
 1. **Support from the data** (``grown_support``): each point's ball starts at ``r0`` and
    grows by sqrt(2) until it holds at least ``min_count`` points that spread in two
    directions (middle covariance eigenvalue >= ``spread`` x largest: not one lidar ring).
-   A ball still degenerate at ``r_max`` gives no normal: such a point is judged by its step
-   alone. The radius depends on the point spacing around the point, not on the cloud's size,
-   so dropping NaN points, shuffling or thinning a cloud leaves it (almost) unchanged.
+   A ball still degenerate at ``r_max`` gives no normal: the point is unknown. The radius
+   depends on the point spacing around the point, not on the cloud's size, so dropping NaN
+   points, shuffling or thinning a cloud leaves it (almost) unchanged.
 2. **A ground reference obstacles cannot tilt** (tt3d.engine.ground): ``up`` given, else
    a RANSAC plane restricted to a cone around the sensor's usual up axis.
 3. **Slope and step** (``slope_degrees``, ``step_height``): slope is the angle between a
    point's normal and up, folded to 0..90 degrees (a normal's sign says nothing about the
    surface); step is the point's height above the lower envelope of the cloud within
-   ``reach`` metres, each neighbour cell raised by ``tan(slope limit)`` a metre of distance
-   (terrain no steeper than the limit gives no step).
+   ``reach`` metres, each neighbour cell raised by ``tan(GROUND_SLOPE)`` a metre of distance
+   (ground no steeper than that gives no step).
 
 The score is ``max(slope / slope_limit, step / step_limit)``: dimensionless, an obstacle
 above 1 (either limit crossed). A point whose ball never qualified (a lone ring far away,
@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit, prange
 
 from tt3d.engine import kdtree
-from tt3d.engine.normals import _normals_from_cov
+from tt3d.engine.normals import _normals_from_cov, eigenvalues3
 
 GROWTH = math.sqrt(2.0)
 SPREAD = 0.05  # a ball qualifies when its middle eigenvalue >= SPREAD x the largest
@@ -42,13 +42,15 @@ GROUND_SLOPE = 10.0  # degrees: ground this steep gives no step
 
 class Support(NamedTuple):
     """Per point in tree order: covariance (M, 6: xx xy xz yy yz zz) of the chosen ball,
-    its point count (M,), radius (M,) in metres and centroid (M, 3); NaN where no ball
-    qualified."""
+    its point count (M,) and radius (M,) in metres; NaN (count 0) where no ball qualified."""
 
     cov: np.ndarray
     count: np.ndarray
     radius: np.ndarray
-    mean: np.ndarray
+
+    @classmethod
+    def empty(cls, m: int) -> Support:
+        return cls(np.full((m, 6), np.nan), np.zeros(m), np.full(m, np.nan))
 
 
 def radius_ladder(r0: float, r_max: float) -> list[float]:
@@ -74,10 +76,7 @@ def grown_support(tree: kdtree.KDTree, r0: float, r_max: float, min_count: int,
     same ball where the ladder ends). Each radius is computed only for the query groups that
     still need it; results per point do not depend on the grouping."""
     m = tree.points.shape[0]
-    chosen = Support(np.full((m, 6), np.nan), np.zeros(m), np.full(m, np.nan),
-                     np.full((m, 3), np.nan))
-    wider = Support(np.full((m, 6), np.nan), np.zeros(m), np.full(m, np.nan),
-                    np.full((m, 3), np.nan))
+    chosen, wider = Support.empty(m), Support.empty(m)
     level = np.full(m, -1)  # ladder index of the chosen ball, -1 while none
     groups = kdtree.query_groups(tree)
     nodes = kdtree.position_node_moments(tree)
@@ -94,9 +93,9 @@ def grown_support(tree: kdtree.KDTree, r0: float, r_max: float, min_count: int,
         _store(chosen, take, packed, r)
         level[take] = k
         groups = groups[_groups_pending(groups, level, k)]
-    last = (level == len(ladder) - 1) | ((level >= 0) & ~np.isfinite(wider.radius))
-    _store(wider, np.flatnonzero(last), np.c_[chosen.count, chosen.mean, chosen.cov],
-           chosen.radius[last] if last.any() else 0.0)
+    last = (level >= 0) & ~np.isfinite(wider.radius)  # chosen at the ladder's top rung
+    for mine, theirs in zip(wider, chosen):
+        mine[last] = theirs[last]
     return chosen, wider
 
 
@@ -104,7 +103,6 @@ def _store(support: Support, rows: np.ndarray, packed: np.ndarray, r) -> None:
     support.cov[rows] = packed[rows, 4:10]
     support.count[rows] = packed[rows, 0]
     support.radius[rows] = r
-    support.mean[rows] = packed[rows, 1:4]
 
 
 def _group_rows(groups: np.ndarray) -> np.ndarray:
@@ -135,39 +133,10 @@ def _qualifies(packed, min_count, spread):
     for i in prange(n):
         if not packed[i, 0] >= min_count:
             continue
-        lo, mid, hi = _eigenvalues(packed[i, 4], packed[i, 5], packed[i, 6], packed[i, 7],
+        lo, mid, hi = eigenvalues3(packed[i, 4], packed[i, 5], packed[i, 6], packed[i, 7],
                                    packed[i, 8], packed[i, 9])
         out[i] = hi > 0.0 and mid >= spread * hi
     return out
-
-
-@njit(cache=True, nogil=True)
-def _eigenvalues(c00, c01, c02, c11, c12, c22):
-    """Ascending eigenvalues of a symmetric 3 x 3 matrix (Smith 1961)."""
-    p1 = c01 * c01 + c02 * c02 + c12 * c12
-    q = (c00 + c11 + c22) / 3.0
-    if p1 == 0.0:
-        a = min(c00, min(c11, c22))
-        c = max(c00, max(c11, c22))
-        return a, c00 + c11 + c22 - a - c, c
-    d0 = c00 - q
-    d1 = c11 - q
-    d2 = c22 - q
-    p2 = d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * p1
-    p = np.sqrt(p2 / 6.0)
-    b00 = d0 / p
-    b11 = d1 / p
-    b22 = d2 / p
-    b01 = c01 / p
-    b02 = c02 / p
-    b12 = c12 / p
-    det = (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
-           + b02 * (b01 * b12 - b11 * b02))
-    r = min(max(det / 2.0, -1.0), 1.0)
-    phi = np.arccos(r) / 3.0
-    hi = q + 2.0 * p * np.cos(phi)
-    lo = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
-    return lo, 3.0 * q - lo - hi, hi
 
 
 def support_normals(tree: kdtree.KDTree, support: Support, up: np.ndarray) -> np.ndarray:
@@ -176,8 +145,7 @@ def support_normals(tree: kdtree.KDTree, support: Support, up: np.ndarray) -> np
     count = np.where(np.isfinite(support.radius), support.count, 0.0)
     cov = np.where(np.isfinite(support.cov), support.cov, 0.0)
     far = np.asarray(up, np.float64) * 1e12  # orientation toward "up": a point far above
-    n = _normals_from_cov(cov, count, tree.xyz, far, 3.0)
-    return n
+    return _normals_from_cov(cov, count, tree.xyz, far, 3.0)
 
 
 def slope_degrees(normals: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -265,14 +233,13 @@ def _envelope(cells, low, span, du, dv, raise_by):
 class TerrainParts(NamedTuple):
     """Per point, tree order: score (M,) (max of the two ratios below; NaN where no ball
     qualified), slope (M,) degrees (NaN there too), step (M,) metres, normals (M, 3),
-    support radius (M,), roughness (M,)."""
+    support radius (M,)."""
 
     score: np.ndarray
     slope: np.ndarray
     step: np.ndarray
     normals: np.ndarray
     radius: np.ndarray
-    roughness: np.ndarray
 
 
 def terrain_parts(tree: kdtree.KDTree, up: np.ndarray, *, r0: float, r_max: float,
@@ -288,25 +255,5 @@ def terrain_parts(tree: kdtree.KDTree, up: np.ndarray, *, r0: float, r_max: floa
     step = step_height(tree.points, up, cell, reach, math.tan(math.radians(ground_slope)))
     score = np.fmax(slope / slope_limit, step / step_limit)
     score[~np.isfinite(slope)] = np.nan  # no surface: unknown, never an obstacle
-    return TerrainParts(score, slope, step, normals, support.radius, roughness(support))
+    return TerrainParts(score, slope, step, normals, support.radius)
 
-
-def roughness(support: Support) -> np.ndarray:
-    """Surface variation (M,): smallest covariance eigenvalue / sum of the three, 0 (a
-    plane) .. 1/3 (isotropic scatter); NaN where no ball qualified."""
-    c = support.cov
-    out = _variation(np.where(np.isfinite(c), c, 0.0))
-    out[~np.isfinite(support.radius)] = np.nan
-    return out
-
-
-@njit(cache=True, parallel=True)
-def _variation(cov):
-    n = cov.shape[0]
-    out = np.empty(n)
-    for i in prange(n):
-        lo, mid, hi = _eigenvalues(cov[i, 0], cov[i, 1], cov[i, 2], cov[i, 3], cov[i, 4],
-                                   cov[i, 5])
-        tot = lo + mid + hi
-        out[i] = max(lo, 0.0) / tot if tot > 0.0 else np.nan
-    return out

@@ -27,7 +27,7 @@ def scored_columns(cloud: Cloud, result) -> dict[str, np.ndarray]:
         tau = result.tau[s].reshape(n, 3).astype(np.float32)
         for k, axis in enumerate("xyz"):
             cols[f"tau{scale_tag(result, s)}_{axis}"] = tau[:, k]
-    for name, arr in getattr(result, "parts", {}).items():
+    for name, arr in result.parts.items():
         cols[name] = arr.reshape(n).astype(np.float32)
     rgb = score_colors(result.score.reshape(n), result.threshold)
     for k, c in enumerate(("red", "green", "blue")):

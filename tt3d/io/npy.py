@@ -139,7 +139,7 @@ def write_npz(path, cloud: Cloud, result) -> None:
     savez(path, xyz=cloud.xyz, score=result.score, label=result.label, normals=result.normals,
           tau=result.tau, scales=np.array(result.scales), radii=np.array(result.radii),
           origin=cloud.origin, params=np.array(json.dumps(params)),
-          **{name: arr.astype(np.float32) for name, arr in getattr(result, "parts", {}).items()})
+          **{name: arr.astype(np.float32) for name, arr in result.parts.items()})
 
 
 def write_cloud_npz(path, cloud: Cloud) -> None:
