@@ -175,7 +175,7 @@ def speed():
     """Median seconds of the default on the demo frame and a RELLIS-size lidar scan (2
     threads, warm), and Patchwork++'s on the same scan."""
     demo = io.load(ROOT / "data" / "camcube_container.pcd")
-    p = ScoreParams(workers=2)
+    p = ScoreParams(threads=2)
     out = {"demo_204x204_s": _median_time(lambda: score_cloud(demo, p), 7)[1]}
     scan = SHARED / "rellis3d_offroad" / "000104.bin"
     if scan.exists():

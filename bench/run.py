@@ -79,9 +79,9 @@ def run_cloud(name: str, repeats: int, workers: int) -> list[dict]:
                      "min_s": min(times), "max_s": max(times), "repeats": len(times),
                      "workers": workers, **extra})
 
-    configs = {"default": ScoreParams(workers=workers),
-               "paper": ScoreParams(method="paper", workers=workers),
-               "paper-base": ScoreParams(method="paper", normals="base", workers=workers)}
+    configs = {"default": ScoreParams(threads=workers),
+               "paper": ScoreParams(method="paper", threads=workers),
+               "paper-base": ScoreParams(method="paper", normals="base", threads=workers)}
     labels = {"default": "full score (default: --method terrain)",
               "paper": "full score, --method paper",
               "paper-base": "full score, --method paper --normals base"}
@@ -152,21 +152,22 @@ def run_startup(repeats: int) -> list[dict]:
 
 def run_sweeps(workers: int) -> dict:
     """Time against N (same scene, finer frames) and against the radius (one frame)."""
+    import numba  # a benchmark script may set the process's thread count
     import numpy as np
 
     from tt3d.cloud import Cloud
     from tt3d.engine import kdtree
-    from tt3d.engine.score import _set_threads, ball_std, score_cloud
+    from tt3d.engine.score import ball_std, score_cloud
     from tt3d.params import ScoreParams
     from tt3d.sim import Camera, simulate
 
-    _set_threads(workers or os.cpu_count())
+    numba.set_num_threads(min(workers or os.cpu_count(), numba.config.NUMBA_NUM_THREADS))
     by_n = []
     for side in (102, 144, 204, 288, 408, 576):
         cloud = Cloud.from_xyz(simulate(camera=Camera(width=side, height=side), seed=0).xyz)
         for mode in ("slope", "paper"):
             def once(cloud=cloud, mode=mode):
-                score_cloud(cloud, ScoreParams(method=mode, workers=workers))
+                score_cloud(cloud, ScoreParams(method=mode, threads=workers))
 
             times = _time(once, 3)
             by_n.append({"side": side, "points": int(cloud.valid.sum()), "method": mode,

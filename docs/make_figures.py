@@ -105,8 +105,8 @@ def gallery():
     """docs/gallery.md's pictures: map, 3D view and scale sweep of each frame."""
     import tempfile
 
-    from tt3d.pipeline import simulate_to
     from tt3d.render import sweep, view
+    from tt3d.tools.simulate import simulate_to
 
     with tempfile.TemporaryDirectory() as tmp:
         for tag, (src, _read, kw, scales) in GALLERY.items():

@@ -22,12 +22,19 @@ from tt3d.batch.runner import BatchConfig, run_batch
 from tt3d.engine.score import score_cloud
 from tt3d.errors import InputError, ParameterError
 from tt3d.io.options import ReadOptions
-from tt3d.params import ScoreParams
-from tt3d.pipeline import MapOptions
+from tt3d.params import MapOptions, ScoreParams
 
 TT3D = [sys.executable, "-m", "tt3d"]
 # timings and the creation time are not data; everything else must match
 TIMING_ATTRS = {"seconds", "seconds_total", "created"}
+
+MAP = MapOptions(cell=0.1)
+
+
+def config(inputs, output, **kw) -> BatchConfig:
+    """A BatchConfig of one input (or several) and ``output``."""
+    inputs = (inputs,) if isinstance(inputs, str) else tuple(inputs)
+    return BatchConfig(inputs=inputs, output=output, **kw)
 
 
 def frames_of(path) -> dict:
@@ -70,7 +77,7 @@ def seq(tmp_path_factory):
 def reference(seq, tmp_path_factory):
     """One uninterrupted 2-worker run of ``seq``: the results everything else must equal."""
     out = tmp_path_factory.mktemp("ref") / "ref.h5"
-    rec = run_batch(BatchConfig((str(seq),), out, map_options=MapOptions(0.1), workers=2))
+    rec = run_batch(config(str(seq), out, map_options=MAP, threads=2))
     assert rec["scored"] == 12 and rec["failed"] == 0
     return out
 
@@ -95,14 +102,14 @@ def test_results_equal_tt3d_score_frame_by_frame(seq, reference):
 
 def test_any_worker_count_gives_the_same_file_contents(seq, reference, tmp_path):
     one = tmp_path / "one.h5"
-    run_batch(BatchConfig((str(seq),), one, map_options=MapOptions(0.1), workers=1))
+    run_batch(config(str(seq), one, map_options=MAP, threads=1))
     assert_same(frames_of(one), frames_of(reference))
 
 
 def test_resume_of_a_finished_run_recomputes_nothing(seq, reference, tmp_path):
     copy = tmp_path / "r.h5"
     copy.write_bytes(reference.read_bytes())
-    rec = run_batch(BatchConfig((str(seq),), copy, map_options=MapOptions(0.1), resume=True,
+    rec = run_batch(config(str(seq), copy, map_options=MAP, resume=True,
                                 workers=1))
     assert rec["scored"] == 0 and rec["skipped"] == 12
     assert_same(frames_of(copy), frames_of(reference))
@@ -113,19 +120,19 @@ def test_resume_refuses_other_options_and_other_inputs(seq, reference, tmp_path)
     copy = tmp_path / "r.h5"
     copy.write_bytes(reference.read_bytes())
     with pytest.raises(ParameterError, match="made with other options.*score"):
-        run_batch(BatchConfig((str(seq),), copy, ScoreParams(method="paper"),
-                              map_options=MapOptions(0.1), resume=True))
+        run_batch(config(str(seq), copy, params=ScoreParams(method="paper"),
+                              map_options=MAP, resume=True))
     other = sequences.write(tmp_path / "other.h5", 5)
     with pytest.raises(ParameterError, match="not the run's sequence.*12 frames then, 5 now"):
-        run_batch(BatchConfig((str(other),), copy, map_options=MapOptions(0.1), resume=True))
+        run_batch(config(str(other), copy, map_options=MAP, resume=True))
 
 
 def test_existing_outputs_are_refused_before_any_work(seq, reference, tmp_path):
     copy = tmp_path / "r.h5"
     copy.write_bytes(reference.read_bytes())
     before = copy.read_bytes()
-    with pytest.raises(Exception, match="exists; use --force"):
-        run_batch(BatchConfig((str(seq),), copy))
+    with pytest.raises(Exception, match="exists; use force"):
+        run_batch(config(str(seq), copy))
     assert copy.read_bytes() == before
     assert not (tmp_path / "r.frames.csv").exists()
 
@@ -222,7 +229,7 @@ def test_a_frame_that_kills_its_worker_fails_alone(seq, tmp_path):
     from tt3d.batch.work import Job
 
     refs = expand([str(seq)])[:6]
-    base = Job(refs[0], ScoreParams(workers=1).validate(), ReadOptions())
+    base = Job(refs[0], ScoreParams(threads=1).validate(), ReadOptions())
     pool = LocalPool(2, _die_on_frame_2)
     results = {}
     for job in _jobs(refs, set(), base, None, None, 0.0):
@@ -240,7 +247,7 @@ def test_per_frame_outputs_are_the_files_tt3d_score_writes(tmp_path):
     seq = sequences.write(tmp_path / "s.h5", 3)
     per = tmp_path / "per"
     per.mkdir()
-    run_batch(BatchConfig((str(seq),), tmp_path / "r.h5", map_options=MapOptions(0.1),
+    run_batch(config(str(seq), tmp_path / "r.h5", map_options=MAP,
                           per_frame=per, workers=1))
     names = sorted(p.name for p in per.iterdir())
     assert "s_000001.tt3d.ply" in names and "s_000001.tt3d.map.png" in names
@@ -271,7 +278,7 @@ def test_fused_map_equals_a_brute_force_accumulation(tmp_path):
     traj = sequences.tum(tmp_path / "poses.txt", n)
     out = tmp_path / "r.h5"
     params = ScoreParams(method="slope", threshold=3.0)  # degrees: some cells obstacle
-    rec = run_batch(BatchConfig((str(seq),), out, params, map_options=None, workers=2,
+    rec = run_batch(config(str(seq), out, params=params, map_options=None, workers=2,
                                 fuse=True, poses=traj, fuse_cell=0.2))
     assert rec["fused"]["frames"] == n
     grid = np.load(tmp_path / "r.fused.npy")
@@ -387,7 +394,7 @@ def test_a_bag_topic_is_a_sequence(tmp_path):
     bag = tmp_path / "run.bag"
     write_bag(bag, 1, [("/points", cloud_msg(c.astype(np.float32))) for c in clouds])
     out = tmp_path / "r.h5"
-    rec = run_batch(BatchConfig((f"{bag}:/points",), out, map_options=None, workers=2))
+    rec = run_batch(config(f"{bag}:/points", out, map_options=None, workers=2))
     assert rec["scored"] == 4
     with h5py.File(out, "r") as f:
         for k in range(4):
@@ -403,7 +410,7 @@ def test_dask_local_cluster_gives_the_local_results(seq, reference, tmp_path):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
         out = tmp_path / "dask.h5"
-        rec = run_batch(BatchConfig((str(seq),), out, map_options=MapOptions(0.1),
+        rec = run_batch(config(str(seq), out, map_options=MAP,
                                     scheduler=cluster.scheduler_address))
     assert rec["scored"] == 12 and rec["workers"] == 0
     assert_same(frames_of(out), frames_of(reference))
@@ -412,13 +419,13 @@ def test_dask_local_cluster_gives_the_local_results(seq, reference, tmp_path):
 def test_bad_options_are_refused_before_any_work(seq, tmp_path):
     out = tmp_path / "r.h5"
     cases = [
-        (replace(BatchConfig((str(seq),), out), tau=True), "--tau"),
-        (replace(BatchConfig((str(seq),), out), fuse=True), "--fuse needs --poses"),
-        (replace(BatchConfig((str(seq),), out), poses=Path("p.txt")), "add --fuse"),
-        (replace(BatchConfig((str(seq),), out), per_frame=tmp_path / "nope"), "does not exist"),
-        (replace(BatchConfig((str(seq),), out), per_frame=tmp_path, per_frame_format="xyz"),
-         r"--per-frame-format must be one of \['las', 'npy', 'npz', 'pcd', 'ply'\]"),
-        (replace(BatchConfig((str(seq),), tmp_path / "r.csv")), ".h5 or .hdf5"),
+        (replace(config(str(seq), out), tau=True), "tau stores"),
+        (replace(config(str(seq), out), fuse=True), "fuse needs poses"),
+        (replace(config(str(seq), out), poses=Path("p.txt")), "add fuse"),
+        (replace(config(str(seq), out), per_frame=tmp_path / "nope"), "does not exist"),
+        (replace(config(str(seq), out), per_frame=tmp_path, per_frame_format="xyz"),
+         r"per_frame_format must be one of \['las', 'npy', 'npz', 'pcd', 'ply'\]"),
+        (replace(config(str(seq), tmp_path / "r.csv")), ".h5 or .hdf5"),
     ]
     for cfg, message in cases:
         with pytest.raises(Exception, match=message):
@@ -464,7 +471,7 @@ def test_outputs_inside_the_input_folder_are_not_taken_for_frames(tmp_path):
         np.save(tmp_path / f"f{k}.npy", cloud.xyz)
         (tmp_path / f"s{k}.h5").unlink()
     out = tmp_path / "run.h5"
-    cfg = BatchConfig((str(tmp_path),), out, map_options=MapOptions(0.1), workers=1)
+    cfg = config(str(tmp_path), out, map_options=MAP, workers=1)
     assert run_batch(cfg)["frames"] == 3  # then run.h5, run.frames.csv/.png are in the folder
     rec = run_batch(replace(cfg, resume=True))
     assert rec["frames"] == 3 and rec["skipped"] == 3
@@ -528,7 +535,7 @@ def test_a_frame_that_hangs_fails_after_the_frame_timeout_and_the_rest_go_on(seq
     from tt3d.batch.work import Job
 
     refs = expand([str(seq)])[:4]
-    base = Job(refs[0], ScoreParams(workers=1).validate(), ReadOptions())
+    base = Job(refs[0], ScoreParams(threads=1).validate(), ReadOptions())
     pool = LocalPool(2, _hang_on_frame_1, frame_timeout=4.0)
     for job in _jobs(refs, set(), base, None, None, 0.0):
         pool.submit(job)
@@ -592,4 +599,4 @@ def test_batch_max_memory_fails_each_frame_alone_with_what_it_needs(tmp_path):
     assert p.returncode == 1 and "2 failed" in p.stderr
     with h5py.File(tmp_path / "r.h5", "r") as f:
         err = f["results/000000"].attrs["error"]
-    assert "480 points need about 0.3 GB to score; 0.0 GB allowed (--max-memory)" in err
+    assert "480 points need about 0.3 GB to score; 0.0 GB allowed (max_memory)" in err

@@ -26,7 +26,7 @@ def test_every_output_is_byte_identical_across_runs_and_workers(tmp_path):
     for run, workers in (("a", 1), ("b", 2)):
         (tmp_path / run).mkdir()
         for fmt in FORMATS:
-            tt3d("score", src, "-o", tmp_path / run / f"s.{fmt}", "--workers", workers,
+            tt3d("score", src, "-o", tmp_path / run / f"s.{fmt}", "--threads", workers,
                  "--map", tmp_path / run / f"m_{fmt}.png")
         if run == "a":
             time.sleep(2.1)  # zip and other stamps have 2 s steps: make any of them show

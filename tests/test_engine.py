@@ -148,8 +148,8 @@ def test_degenerate_clouds_give_nan_without_warnings(pts):
 def test_workers_give_bit_identical_results():
     pts, _ = box_on_ground(2000, 500, seed=9)
     c = Cloud.from_xyz(pts, origin=ORIGIN)
-    a = score_cloud(c, ScoreParams(method="slope", radii=(0.2, 5.0), workers=1))
-    b = score_cloud(c, ScoreParams(method="slope", radii=(0.2, 5.0), workers=2))
+    a = score_cloud(c, ScoreParams(method="slope", radii=(0.2, 5.0), threads=1))
+    b = score_cloud(c, ScoreParams(method="slope", radii=(0.2, 5.0), threads=2))
     assert np.array_equal(a.score, b.score, equal_nan=True)
     assert np.array_equal(a.tau, b.tau, equal_nan=True)
 

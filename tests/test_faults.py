@@ -114,11 +114,11 @@ def test_batch_that_hits_a_full_disk_keeps_its_results_and_resumes(tmp_path, mon
 
     monkeypatch.setattr(results, "_fsync", fsync)
     with pytest.raises(OutputError, match="No space left on device"):
-        run_batch(BatchConfig((str(seq),), out, workers=1))
+        run_batch(BatchConfig(inputs=(str(seq),), output=out, workers=1))
     with h5py.File(out, "r") as f:  # whole, with the frames committed before the fault
         held = len(f["results"])
     assert 1 <= held < 8
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.h5", "s.h5"]
     monkeypatch.setattr(results, "_fsync", real)
-    rec = run_batch(BatchConfig((str(seq),), out, workers=1, resume=True))
+    rec = run_batch(BatchConfig(inputs=(str(seq),), output=out, workers=1, resume=True))
     assert rec["skipped"] == held and rec["scored"] == 8 - held

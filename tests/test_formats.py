@@ -77,7 +77,7 @@ def test_depth_png_with_camera_and_cleaning(data_dir):
 
 
 def test_depth_image_needs_a_camera(data_dir):
-    with pytest.raises(InputError, match="needs a camera model: use --camera"):
+    with pytest.raises(InputError, match="needs a camera model: give camera"):
         io.load(data_dir / "tiny_depth.png")
 
 
@@ -90,9 +90,9 @@ def test_tof_npz_frame_flags_amplitude(data_dir):
 
 
 def test_raw_frame_needs_shape_and_size(data_dir):
-    with pytest.raises(InputError, match="--shape HxW"):
+    with pytest.raises(InputError, match="give shape HxW"):
         io.load(data_dir / "tiny_frame.raw", opts=_opts(data_dir))
-    with pytest.raises(InputError, match="--shape 4x10 needs 160 bytes of float32, the file "
+    with pytest.raises(InputError, match="shape 4x10 needs 160 bytes of float32, the file "
                                          "has 192"):
         io.load(data_dir / "tiny_frame.raw", opts=_opts(data_dir, shape=(4, 10)))
     c = io.load(data_dir / "tiny_frame.raw", opts=_opts(data_dir, shape=(6, 8),

@@ -56,7 +56,7 @@ def test_unreadable_file(tmp_path):
     import tempfile
 
     import tt3d.engine.score  # noqa: F401  (imported while we may still read everything)
-    import tt3d.pipeline  # noqa: F401
+    import tt3d.tools.score  # noqa: F401
     from tests.hostile import _valid
 
     folder = Path(tempfile.mkdtemp(prefix="tt3d-perm-", dir="/tmp"))
@@ -175,8 +175,8 @@ PARAMETERS = [
     (["--normals", "up"], "normals must be one of ['scale', 'base']"),
     (["--threshold", "high"], "--threshold must be 'default', 'auto' or a number"),
     (["--threshold", "nan"], "threshold must be finite"),
-    (["--normal-k", "1"], "normal_k must be in 3..1000"),
-    (["--min-points", "1"], "min_points must be at least 2"),
+    (["--normal-k", "1"], "--normal-k must be in 3..1000"),
+    (["--min-points", "1"], "--min-points must be at least 2"),
     (["--cell", "0"], "--cell must be positive"),
     (["--up", "sideways"], "--up must be x, y, z"),
     (["--shape", "3by4"], "--shape must be HxW"),

@@ -86,7 +86,7 @@ def test_missing_file_directory_and_unknown_suffix(tmp_path):
     (tmp_path / "d.pcd").mkdir()
     with pytest.raises(InputError, match="is a directory"):
         io.load(tmp_path / "d.pcd")
-    with pytest.raises(InputError, match="unknown format; known: bin, depth, .*; use --format"):
+    with pytest.raises(InputError, match="unknown format; known: bin, depth, .*; give fmt"):
         io.load(tmp_path / "scan.foo")
 
 
@@ -139,7 +139,7 @@ def test_existing_output_is_kept_without_force(tmp_path):
     cloud, result = _scored()
     path = tmp_path / "out.ply"
     path.write_text("precious")
-    with pytest.raises(OutputError, match="exists; use --force"):
+    with pytest.raises(OutputError, match="exists; use force"):
         io.save(path, cloud, result)
     assert path.read_text() == "precious"
     io.save(path, cloud, result, force=True)

@@ -68,13 +68,13 @@ def test_parse_up_and_bad_values():
     assert parse_up("-y").tolist() == [0, -1, 0]
     np.testing.assert_allclose(parse_up("0,0,2"), [0, 0, 1])
     for bad in ("w", "1,2", "0,0,0", "a,b,c"):
-        with pytest.raises(ParameterError, match="--up must be"):
+        with pytest.raises(ParameterError, match="up must be"):
             parse_up(bad)
 
 
 def test_too_many_cells_is_refused():
     pts, origin = _ground()
-    with pytest.raises(ParameterError, match="use a larger --cell"):
+    with pytest.raises(ParameterError, match="use a larger cell"):
         top_down_map(pts * 1000, np.zeros(len(pts)), np.ones(len(pts), bool), origin * 1000,
                      1.0, cell=0.05)
 

@@ -11,8 +11,8 @@ from PIL import Image
 from tests.scenes import box_on_ground
 from tt3d.cloud import Cloud
 from tt3d.errors import ParameterError
-from tt3d.pipeline import parse_scales
 from tt3d.render import sweep_taus, view
+from tt3d.tools.figures import parse_scales
 
 DEMO = Path(__file__).resolve().parents[1] / "data" / "camcube_container.pcd"
 
@@ -41,7 +41,7 @@ def test_view_draws_nearest_points_in_score_colours():
 def test_parse_scales():
     assert parse_scales("1..12") == list(range(1, 13))
     for bad in ("x", "3..", "1..40", ""):
-        with pytest.raises(ParameterError, match="--scales must be"):
+        with pytest.raises(ParameterError, match="scales must be"):
             parse_scales(bad)
 
 

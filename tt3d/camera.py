@@ -148,7 +148,7 @@ def load_camera(spec: str) -> CameraModel:
         return PRESETS[spec]
     path = Path(spec)
     if not path.is_file():
-        raise ParameterError(f"--camera must be a file or one of {sorted(PRESETS)}, "
+        raise ParameterError("camera", f"must be a file or one of {sorted(PRESETS)}, "
                              f"got {spec!r}")
     return parse_camera(path.read_text(), path, json_text=path.suffix.lower() == ".json")
 

@@ -49,6 +49,14 @@ class Cloud:
         return cls(xyz, MappingProxyType(fields), origin, str(source),
                    MappingProxyType(dict(meta or {})))
 
+    @classmethod
+    def of(cls, points, origin=None) -> Cloud:
+        """``points`` if it is a Cloud, else a Cloud of an (N, 3) or (H, W, 3) array (with
+        ``origin``, the sensor position, default 0)."""
+        if isinstance(points, Cloud):
+            return points
+        return cls.from_xyz(points, origin=origin)
+
     def __reduce__(self):  # MappingProxyType does not pickle: send plain dicts
         return (Cloud.from_xyz, (self.xyz, dict(self.fields), self.origin, self.source,
                                  dict(self.meta)))
@@ -95,7 +103,7 @@ OUTPUT_FIELDS = (
     FieldSpec("nz", "float32", "1", "unit normal, z component"),
     FieldSpec("tau{c}_{axis}", "float32", "1",
               "per-component std of the neighbours' normals at scale c (eq. 3); "
-              "method paper and the other radius-rule methods only"),
+              "method paper only (the other methods compute no tau)"),
     FieldSpec("slope_deg", "float32", "degree",
               "method terrain: the surface's slope against up, 0..90; NaN without support"),
     FieldSpec("step_m", "float32", "m", "method terrain: height above the local ground"),

@@ -1,31 +1,59 @@
-"""One error root for everything tt3d refuses; the CLI maps the subclasses to exit codes."""
+"""One error root for everything tt3d refuses; the CLI maps the subclasses to exit codes.
+
+Library errors name parameters by their Python names (``cell``, ``fuse_cell``); the CLI
+shows the matching flag (``--cell``) instead: ``tt3d.cli.common.message``.
+"""
 
 
 class TT3DError(Exception):
-    """Root of every error tt3d raises on purpose. ``str(err)`` is one line for the user."""
+    """Root of every error tt3d raises on purpose. ``str(err)`` is one line for the user.
+
+    params : the parameter names the message mentions (Python names), for the CLI to show
+        as flags.
+    """
 
     exit_code = 1
+    params: tuple[str, ...] = ()
 
 
 class InputError(TT3DError):
-    """A file or its content cannot be used (missing, malformed, unsupported). Exit code 1."""
+    """A file or its content cannot be used (missing, malformed, unsupported). Exit code 1.
 
-    def __init__(self, path, problem: str):
+    ``params`` names the read parameters the message suggests (``fmt``, ``shape``).
+    """
+
+    def __init__(self, path, problem: str, params: tuple[str, ...] = ()):
         self.path = str(path)
         self.problem = problem
+        self.params = tuple(params)
         super().__init__(f"{self.path}: {problem}")
 
 
 class OutputError(TT3DError):
-    """An output cannot be written (exists without --force, folder missing, disk full). Exit 1."""
+    """An output cannot be written (exists without ``force``, folder missing, disk full).
+    Exit code 1."""
 
-    def __init__(self, path, problem: str):
+    def __init__(self, path, problem: str, params: tuple[str, ...] = ()):
         self.path = str(path)
         self.problem = problem
+        self.params = tuple(params)
         super().__init__(f"{self.path}: {problem}")
 
 
 class ParameterError(TT3DError):
-    """A parameter value is out of its allowed range or set. Exit code 2 (usage)."""
+    """A parameter value is out of its allowed range or set. Exit code 2 (usage).
+
+    ``ParameterError("cell", "must be positive metres, got 0")`` reads "cell must be
+    positive metres, got 0"; with one argument the message names its parameters itself
+    (give them as ``params``).
+    """
 
     exit_code = 2
+
+    def __init__(self, param: str, problem: str | None = None, params: tuple[str, ...] = ()):
+        if problem is None:
+            param, problem = None, param
+        self.param = param
+        self.problem = problem
+        self.params = ((param,) if param else ()) + tuple(params)
+        super().__init__(problem if param is None else f"{param} {problem}")

@@ -114,7 +114,7 @@ def parse_up(text: str) -> np.ndarray:
     except ValueError:
         v = np.zeros(0)
     if v.shape != (3,) or not np.isfinite(v).all() or np.linalg.norm(v) == 0:
-        raise ParameterError(f"--up must be x, y, z, -x, -y, -z or three numbers 'a,b,c', "
+        raise ParameterError("up", f"must be x, y, z, -x, -y, -z or three numbers 'a,b,c', "
                              f"got {text!r}")
     return v / np.linalg.norm(v)
 
@@ -215,7 +215,7 @@ def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
     """The top-down grid of the valid points of ``xyz``; see the module doc for orientation.
     ``cell`` None picks one that fits the data (``auto_cell``)."""
     if cell is not None and not (np.isfinite(cell) and cell > 0):
-        raise ParameterError(f"--cell must be positive metres, got {cell}")
+        raise ParameterError("cell", f"must be positive metres, got {cell}")
     pts = xyz[valid]
     if len(pts) < 3:
         raise ValueError("too few valid points for a map")
@@ -230,8 +230,8 @@ def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
     cols = int(np.floor((a.max() - a0) / cell)) + 1
     rows = int(np.floor((b1 - b.min()) / cell)) + 1
     if rows * cols > MAX_CELLS:
-        raise ParameterError(f"a {cell:g} m cell gives a {rows} x {cols} map "
-                             f"(over {MAX_CELLS} cells); use a larger --cell")
+        raise ParameterError(f"a cell of {cell:g} m gives a {rows} x {cols} map "
+                             f"(over {MAX_CELLS} cells); use a larger cell", params=("cell",))
     c = np.minimum(((a - a0) / cell).astype(np.int64), cols - 1)
     r = np.minimum(((b1 - b) / cell).astype(np.int64), rows - 1)
     corner = centre + a0 * frame.right + b1 * frame.forward + h.min() * frame.up

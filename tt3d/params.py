@@ -21,7 +21,7 @@ METHOD_DEFAULTS = {
 }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ScoreParams:
     """Parameters of the score (eqs. 1-5) and its classification.
 
@@ -41,7 +41,7 @@ class ScoreParams:
     min_points : a ball with fewer points gives no normal and no deviation (NaN).
     threshold : "default" (the method's: 20 degrees for slope, the same limit for DoN, else
         "auto"), "auto" (median + ``auto_mads`` x MAD of the valid scores) or a number.
-    workers : threads for the engine; 0 means every core.
+    threads : engine threads; 0 means every core. Results do not depend on it.
     up : (3,) the ground's up direction in the cloud's frame ("terrain"); None = estimated
         (``tt3d.engine.ground``).
     slope_limit : degrees; "terrain" calls a surface steeper than this an obstacle.
@@ -60,7 +60,7 @@ class ScoreParams:
     min_points: int = 3
     threshold: float | str = "default"
     auto_mads: float = 2.0
-    workers: int = 0
+    threads: int = 0
     up: tuple[float, float, float] | None = None
     slope_limit: float = 30.0
     step_limit: float = 0.2
@@ -73,7 +73,7 @@ class ScoreParams:
         from dataclasses import replace
 
         if self.method not in METHODS:
-            raise ParameterError(f"method must be one of {list(METHODS)}, got {self.method!r}")
+            raise ParameterError("method", f"must be one of {list(METHODS)}, got {self.method!r}")
         scales, threshold = METHOD_DEFAULTS[self.method]
         return replace(self, scales=tuple(self.scales) if self.scales is not None else scales,
                        threshold=threshold if self.threshold == "default" else self.threshold)
@@ -93,60 +93,64 @@ class ScoreParams:
             self._validate_scales()
         if self.radii is not None:
             if len(self.radii) != 2:
-                raise ParameterError(f"radii must be two numbers 'fine,coarse', got {self.radii}")
+                raise ParameterError("radii",
+                                     f"must be two numbers 'fine,coarse', got {self.radii}")
             if not all(math.isfinite(r) and r > 0 for r in self.radii):
-                raise ParameterError(f"radii must be positive metres, got {self.radii}")
+                raise ParameterError("radii", f"must be positive metres, got {self.radii}")
             if not self.radii[0] < self.radii[1]:
-                raise ParameterError(f"radii must be increasing (fine < coarse), got {self.radii}")
+                raise ParameterError("radii",
+                                     f"must be increasing (fine < coarse), got {self.radii}")
         if self.method not in METHODS:
-            raise ParameterError(f"method must be one of {list(METHODS)}, got {self.method!r}")
+            raise ParameterError("method", f"must be one of {list(METHODS)}, got {self.method!r}")
         if self.normals not in NORMAL_MODES:
-            raise ParameterError(
-                f"normals must be one of {list(NORMAL_MODES)}, got {self.normals!r}")
+            raise ParameterError("normals",
+                                 f"must be one of {list(NORMAL_MODES)}, got {self.normals!r}")
         if not 3 <= self.normal_k <= 1000:
-            raise ParameterError(f"normal_k must be in 3..1000, got {self.normal_k}")
+            raise ParameterError("normal_k", f"must be in 3..1000, got {self.normal_k}")
         if self.normal_radius is not None and not (
                 math.isfinite(self.normal_radius) and self.normal_radius > 0):
-            raise ParameterError(f"normal_radius must be positive metres, got {self.normal_radius}")
+            raise ParameterError("normal_radius",
+                                 f"must be positive metres, got {self.normal_radius}")
         if self.min_points < 2:
-            raise ParameterError(f"min_points must be at least 2, got {self.min_points}")
+            raise ParameterError("min_points", f"must be at least 2, got {self.min_points}")
         if isinstance(self.threshold, str):
             if self.threshold not in THRESHOLD_RULES:
-                raise ParameterError(
-                    f"threshold must be a number or one of {list(THRESHOLD_RULES)}, "
+                raise ParameterError("threshold",
+                                     f"must be a number or one of {list(THRESHOLD_RULES)}, "
                     f"got {self.threshold!r}")
         elif not math.isfinite(self.threshold):
-            raise ParameterError(f"threshold must be finite, got {self.threshold}")
+            raise ParameterError("threshold", f"must be finite, got {self.threshold}")
         if not (math.isfinite(self.auto_mads) and self.auto_mads >= 0):
-            raise ParameterError(f"auto_mads must be >= 0, got {self.auto_mads}")
-        if self.workers < 0:
-            raise ParameterError(f"workers must be >= 0 (0 = every core), got {self.workers}")
+            raise ParameterError("auto_mads", f"must be >= 0, got {self.auto_mads}")
+        if not (isinstance(self.threads, int) and self.threads >= 0):
+            raise ParameterError("threads", f"must be >= 0 (0 = every core), got {self.threads}")
         return self
 
     def _validate_scales(self) -> None:
         if len(self.scales) != 2 or any(not isinstance(c, int) for c in self.scales):
-            raise ParameterError(f"scales must be two integers 'fine,coarse', got {self.scales}")
+            raise ParameterError("scales", f"must be two integers 'fine,coarse', got {self.scales}")
         if not self.scales[0] < self.scales[1]:
-            raise ParameterError(
-                f"scales must be increasing (fine < coarse), got {self.scales[0]},{self.scales[1]}")
+            raise ParameterError("scales",
+                                 "must be increasing (fine < coarse), got "
+                                 f"{self.scales[0]},{self.scales[1]}")
         if not all(-30 <= c <= 60 for c in self.scales):
-            raise ParameterError(f"scales must lie in -30..60, got {self.scales}")
+            raise ParameterError("scales", f"must lie in -30..60, got {self.scales}")
 
     def _validate_terrain(self) -> None:
         if self.up is not None and not (
                 len(self.up) == 3 and all(math.isfinite(v) for v in self.up)
                 and any(v != 0 for v in self.up)):
-            raise ParameterError(f"up must be three finite numbers, not all 0, got {self.up}")
+            raise ParameterError("up", f"must be three finite numbers, not all 0, got {self.up}")
         for name, lo, hi in (("slope_limit", 0.0, 90.0), ("step_limit", 0.0, 1e3),
                              ("support_radius", 0.0, 1e4), ("max_support_radius", 0.0, 1e4)):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo < v <= hi):
-                raise ParameterError(f"{name} must be in ({lo:g}, {hi:g}], got {v}")
+                raise ParameterError(name, f"must be in ({lo:g}, {hi:g}], got {v}")
         if self.max_support_radius < self.support_radius:
-            raise ParameterError(f"max_support_radius ({self.max_support_radius}) must be >= "
+            raise ParameterError("max_support_radius", f"({self.max_support_radius}) must be >= "
                                  f"support_radius ({self.support_radius})")
         if not (isinstance(self.support_points, int) and 3 <= self.support_points <= 10_000):
-            raise ParameterError(f"support_points must be in 3..10000, got "
+            raise ParameterError("support_points", f"must be in 3..10000, got "
                                  f"{self.support_points}")
 
     def radii_for(self, size: int) -> tuple[float, float]:
@@ -159,7 +163,7 @@ class ScoreParams:
         return tuple(2.0 ** c / math.sqrt(max(size, 1)) for c in self.resolved().scales)
 
     def thread_count(self) -> int:
-        return self.workers or (os.cpu_count() or 1)
+        return self.threads or (os.cpu_count() or 1)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -167,3 +171,31 @@ class ScoreParams:
         d["radii"] = None if self.radii is None else list(self.radii)
         d["up"] = None if self.up is None else [float(v) for v in self.up]
         return d
+
+
+@dataclass(frozen=True, kw_only=True)
+class MapOptions:
+    """Parameters of the top-down map (``tt3d.maps.top_down_map``).
+
+    cell : metres, or None to fit the data (``tt3d.maps.auto_cell``).
+    up : (3,) the map's up direction, or None: the score's up (method terrain), else the
+        dominant plane of the points.
+    """
+
+    cell: float | None = None
+    up: tuple[float, float, float] | None = None
+
+    def validate(self) -> MapOptions:
+        """Return self, or raise ParameterError naming the bad value."""
+        if self.cell is not None and not (
+                isinstance(self.cell, (int, float)) and math.isfinite(self.cell)
+                and self.cell > 0):
+            raise ParameterError("cell", f"must be positive metres, got {self.cell}")
+        if self.up is not None and not (
+                len(self.up) == 3 and all(math.isfinite(v) for v in self.up)
+                and any(v != 0 for v in self.up)):
+            raise ParameterError("up", f"must be three finite numbers, not all 0, got {self.up}")
+        return self
+
+    def to_dict(self) -> dict:
+        return {"cell": self.cell, "up": None if self.up is None else [float(v) for v in self.up]}

@@ -35,11 +35,11 @@ class ToFCleaning:
 
     def validate(self) -> ToFCleaning:
         if self.min_amplitude is not None and not np.isfinite(self.min_amplitude):
-            raise ParameterError(f"--min-amplitude must be a number, got {self.min_amplitude}")
+            raise ParameterError("min_amplitude", f"must be a number, got {self.min_amplitude}")
         if self.max_range is not None and not self.max_range > 0:
-            raise ParameterError(f"--max-range must be positive metres, got {self.max_range}")
+            raise ParameterError("max_range", f"must be positive metres, got {self.max_range}")
         if not (np.isfinite(self.flying) and self.flying >= 0):
-            raise ParameterError(f"--flying must be >= 0 (0 = off), got {self.flying}")
+            raise ParameterError("flying", f"must be >= 0 (0 = off), got {self.flying}")
         return self
 
 

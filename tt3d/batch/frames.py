@@ -159,6 +159,6 @@ def check_unique_names(refs: list[FrameRef]) -> None:
     seen: dict[str, str] = {}
     for r in refs:
         if r.name in seen:
-            raise ParameterError(f"--per-frame: {seen[r.name]} and {r.address} would both "
+            raise ParameterError("per_frame", f"{seen[r.name]} and {r.address} would both "
                                  f"write {r.name}.tt3d.*; rename one or score them apart")
         seen[r.name] = r.address

@@ -40,7 +40,7 @@ def frame_cells(xyz: np.ndarray, score: np.ndarray, pose: np.ndarray, cell: floa
     world = p @ pose[:3, :3].T + pose[:3, 3]
     ij = np.floor(world[:, :2] / cell)
     if len(ij) and np.abs(ij).max() >= 2 ** 31 - 1:
-        raise ParameterError(f"--fuse-cell {cell:g} m: the world coordinates are too far "
+        raise ParameterError("fuse_cell", f"{cell:g} m: the world coordinates are too far "
                              "from the origin for the cell index")
     ij = ij.astype(np.int64)
     cells, inverse = np.unique(ij, axis=0, return_inverse=True)
@@ -135,7 +135,8 @@ def fuse_results(f, rule: str = "majority") -> FusedMap | None:
     cell = float(config_of(f)["fuse"]["cell"])
     if rows * cols > MAX_CELLS:
         raise ParameterError(f"the fused map would be {rows} x {cols} cells (over "
-                             f"{MAX_CELLS}); use a larger --fuse-cell than {cell:g} m")
+                             f"{MAX_CELLS}); use a larger fuse_cell than {cell:g} m",
+                             params=("fuse_cell",))
     best = np.full(rows * cols, -np.inf)
     count = np.zeros(rows * cols, np.uint32)
     votes = np.zeros(rows * cols, np.uint32)

@@ -140,25 +140,25 @@ class DaskPool:
         try:
             from distributed import Client
         except ImportError:
-            raise ParameterError("--scheduler needs Dask: pip install 'tt3d[cluster]' "
+            raise ParameterError("scheduler", "needs Dask: pip install 'tt3d[cluster]' "
                                  "(dask[distributed])") from None
         _reachable(address)
         try:
             self.client = Client(address, timeout="15s")
         except (OSError, TimeoutError, ValueError) as e:
-            raise ParameterError(f"--scheduler {address}: cannot connect ({e})") from None
+            raise ParameterError("scheduler", f"{address}: cannot connect ({e})") from None
         versions = self.client.run(worker_version)
         mine = worker_version()
         other = {w: v for w, v in versions.items() if v != mine}
         if other:
             self.client.close()
             w, v = next(iter(other.items()))
-            raise ParameterError(f"--scheduler {address}: worker {w} runs tt3d {v}, this is "
+            raise ParameterError("scheduler", f"{address}: worker {w} runs tt3d {v}, this is "
                                  f"tt3d {mine}; install the same version everywhere")
         threads = sum(self.client.nthreads().values())
         if not threads:
             self.client.close()
-            raise ParameterError(f"--scheduler {address}: the cluster has no workers")
+            raise ParameterError("scheduler", f"{address}: the cluster has no workers")
         self.window = 2 * threads
         self.running: dict = {}
 
@@ -211,5 +211,5 @@ def _reachable(address: str) -> None:
     try:
         socket.create_connection((u.hostname, u.port or 8786), timeout=5).close()
     except (OSError, ValueError) as e:
-        raise ParameterError(f"--scheduler {address}: cannot connect "
+        raise ParameterError("scheduler", f"{address}: cannot connect "
                              f"({getattr(e, 'strerror', None) or e})") from None

@@ -16,13 +16,12 @@ from tt3d.batch.work import Job, PerFrame
 from tt3d.errors import OutputError, ParameterError
 from tt3d.io.atomic import check_writable
 from tt3d.io.options import ReadOptions
-from tt3d.params import ScoreParams
-from tt3d.pipeline import MapOptions
+from tt3d.params import MapOptions, ScoreParams
 
 POSE_KEYS = ("auto", "time", "index")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class BatchConfig:
     """Every choice of a batch run. Paths left None get defaults beside ``output``:
     ``<stem>.frames.csv``, ``<stem>.frames.png`` and, with ``fuse``, ``<stem>.fused.png``.
@@ -74,34 +73,38 @@ def _validate(cfg: BatchConfig) -> tuple[BatchConfig, ScoreParams]:
     if cfg.map_options is not None:
         cfg.map_options.validate()
     if cfg.tau and params.method != "paper":
-        raise ParameterError("--tau stores eq. 3's tau, which only --method paper computes")
+        raise ParameterError("tau", "stores eq. 3's tau, which only method paper computes",
+                             params=("method",))
     if cfg.workers < 0 or cfg.threads < 0:
-        raise ParameterError("--workers and --threads must be >= 0 (0 = automatic)")
+        raise ParameterError("workers and threads must be >= 0 (0 = automatic)",
+                             params=("workers", "threads"))
     if not (math.isfinite(cfg.frame_timeout) and cfg.frame_timeout >= 0):
-        raise ParameterError(f"--frame-timeout must be >= 0 s (0 = none), got "
+        raise ParameterError("frame_timeout", f"must be >= 0 s (0 = none), got "
                              f"{cfg.frame_timeout}")
     if cfg.fuse:
         if cfg.poses is None:
-            raise ParameterError("--fuse needs --poses FILE (TUM: key tx ty tz qx qy qz qw)")
+            raise ParameterError("fuse",
+                                 "needs poses, a trajectory file (TUM: key tx ty tz qx qy qz qw)",
+                                 params=("poses",))
         if not (math.isfinite(cfg.fuse_cell) and cfg.fuse_cell > 0):
-            raise ParameterError(f"--fuse-cell must be positive metres, got {cfg.fuse_cell}")
+            raise ParameterError("fuse_cell", f"must be positive metres, got {cfg.fuse_cell}")
         from tt3d.batch.fuse import RULES
 
         if cfg.fuse_rule not in RULES:
-            raise ParameterError(f"--fuse-rule must be one of {list(RULES)}, got "
+            raise ParameterError("fuse_rule", f"must be one of {list(RULES)}, got "
                                  f"{cfg.fuse_rule!r}")
         if cfg.pose_key not in POSE_KEYS:
-            raise ParameterError(f"--pose-key must be one of {list(POSE_KEYS)}, got "
+            raise ParameterError("pose_key", f"must be one of {list(POSE_KEYS)}, got "
                                  f"{cfg.pose_key!r}")
         if not (math.isfinite(cfg.pose_tolerance) and cfg.pose_tolerance >= 0):
-            raise ParameterError(f"--pose-tolerance must be >= 0, got {cfg.pose_tolerance}")
+            raise ParameterError("pose_tolerance", f"must be >= 0, got {cfg.pose_tolerance}")
     elif cfg.poses is not None:
-        raise ParameterError("--poses is used by --fuse; add --fuse")
+        raise ParameterError("poses", "is used by fuse; add fuse", params=("fuse",))
     if cfg.per_frame is not None:
         from tt3d import io
 
         if cfg.per_frame_format not in io.WRITERS:
-            raise ParameterError(f"--per-frame-format must be one of {sorted(io.WRITERS)}, "
+            raise ParameterError("per_frame_format", f"must be one of {sorted(io.WRITERS)}, "
                                  f"got {cfg.per_frame_format!r}")
         if not Path(cfg.per_frame).is_dir():
             raise OutputError(cfg.per_frame, "folder does not exist")
@@ -111,12 +114,11 @@ def _validate(cfg: BatchConfig) -> tuple[BatchConfig, ScoreParams]:
 def _config_record(cfg: BatchConfig, params: ScoreParams, poses_digest: str | None) -> dict:
     """What a resumed run must share with the first (so that it gives the same results)."""
     score = params.to_dict()
-    score.pop("workers")
+    score.pop("threads")
     m = cfg.map_options
     return {
         "score": score, "read": asdict(cfg.read), "format": cfg.fmt, "tau": cfg.tau,
-        "map": None if m is None else {"cell": m.cell,
-                                       "up": None if m.up is None else list(map(float, m.up))},
+        "map": None if m is None else m.to_dict(),
         "fuse": None if not cfg.fuse else {"cell": cfg.fuse_cell, "poses_sha256": poses_digest,
                                            "pose_key": cfg.pose_key,
                                            "pose_tolerance": cfg.pose_tolerance},
@@ -219,9 +221,8 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
                              force=cfg.force or cfg.resume)
         if not per_frame.force:
             for r in refs:
-                for p in per_frame.paths(r.name, cfg.map_options is not None):
-                    if p is not None:
-                        check_writable(p, False)
+                for p in per_frame.paths(r.name, cfg.map_options is not None).all():
+                    check_writable(p, False)
     poses = digest = None
     key = None
     if cfg.fuse:
@@ -234,7 +235,7 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
     cores = os.cpu_count() or 1
     workers = cfg.workers or cores
     threads = cfg.threads or (1 if cfg.scheduler else max(1, cores // workers))
-    base = Job(refs[0], replace(params, workers=threads), cfg.read, cfg.fmt, cfg.map_options,
+    base = Job(refs[0], replace(params, threads=threads), cfg.read, cfg.fmt, cfg.map_options,
                cfg.tau, per_frame, None, cfg.fuse_cell, max_memory=cfg.max_memory)
     from tt3d.batch.pools import DaskPool, LocalPool
 

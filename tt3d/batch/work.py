@@ -19,7 +19,7 @@ from tt3d.batch.frames import FrameRef
 from tt3d.cloud import Cloud
 from tt3d.errors import TT3DError
 from tt3d.io.options import ReadOptions
-from tt3d.params import ScoreParams
+from tt3d.params import MapOptions, ScoreParams
 
 _ENGINE = threading.Lock()
 
@@ -33,9 +33,13 @@ class PerFrame:
     fmt: str = "ply"
     force: bool = False
 
-    def paths(self, name: str, with_map: bool) -> tuple[Path, Path | None]:
+    def paths(self, name: str, with_map: bool):
+        """The frame's ``tt3d.frame.FramePaths``."""
+        from tt3d.frame import FramePaths
+
         out = self.folder / f"{name}.tt3d.{self.fmt}"
-        return out, (self.folder / f"{name}.tt3d.map.png") if with_map else None
+        return FramePaths(out, (self.folder / f"{name}.tt3d.map.png") if with_map else None,
+                          self.fmt)
 
 
 @dataclass(frozen=True)
@@ -47,7 +51,7 @@ class Job:
     params: ScoreParams
     read: ReadOptions
     fmt: str | None = None
-    map_options: object | None = None  # pipeline.MapOptions; None = no map
+    map_options: MapOptions | None = None  # None = no map
     tau: bool = False
     per_frame: PerFrame | None = None
     pose: np.ndarray | None = None  # (4, 4) world from sensor, for --fuse
@@ -149,47 +153,27 @@ def one_line(e) -> str:
 
 
 def _score(job: Job) -> FrameResult:
-    from tt3d import io
     from tt3d.batch.fuse import frame_cells
     from tt3d.batch.results import pack
-    from tt3d.engine import memory
-    from tt3d.engine.score import score_cloud
-    from tt3d.io import mapfiles
-    from tt3d.maps import map_up, top_down_map
+    from tt3d.frame import process_frame, write_products
 
     ref = job.ref
-    seconds: dict[str, float] = {}
     t0 = time.perf_counter()
     cloud, digest = load_frame(job)
-    seconds["load"] = time.perf_counter() - t0
-    memory.check(ref.address, cloud.size, job.params.method, job.max_memory)
+    seconds = {"load": time.perf_counter() - t0}
     with _ENGINE:  # numba's workqueue layer takes one parallel caller per process
-        result = score_cloud(cloud, job.params)
-    seconds.update(result.timings)
-    valid = int(result.valid.sum())
+        products = process_frame(cloud, job.params, job.map_options,
+                                 max_memory=job.max_memory, name=ref.address)
+    seconds.update(products.seconds)
+    result, topdown = products.result, products.topdown
     res = FrameResult(ref.index, ref.address, "ok", "", ref.name, ref.timestamp, digest)
     res.arrays = {"score": result.score.astype(np.float32), "label": result.label}
     if job.tau:
         res.arrays["tau"] = result.tau.astype(np.float32)
-    res.record = {
-        "points": cloud.size, "shape": list(cloud.shape), "valid_points": valid,
-        "scored_points": int((result.label >= 0).sum()),
-        "obstacle_fraction": _num(result.obstacle_fraction),
-        "threshold": _num(result.threshold), "radii": [float(r) for r in result.radii],
-    }
-    topdown = None
-    if job.map_options is not None and valid >= 3:
-        t0 = time.perf_counter()
-        try:
-            up, up_from = map_up(job.map_options.up, result)
-            topdown = top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
-                                   result.threshold, job.map_options.cell, up, up_from)
-        except (ValueError, TT3DError):  # too few points or a degenerate frame: no map
-            topdown = None
-        seconds["map"] = time.perf_counter() - t0
-        if topdown is not None:
-            res.map_score = topdown.score.astype(np.float32)
-            res.map_sidecar = topdown.sidecar()
+    res.record = products.record()
+    if topdown is not None:
+        res.map_score = topdown.score.astype(np.float32)
+        res.map_sidecar = topdown.sidecar()
     if job.pose is not None:
         t0 = time.perf_counter()
         res.fuse_cells, res.fuse_score = frame_cells(cloud.xyz, result.score, job.pose,
@@ -197,12 +181,8 @@ def _score(job: Job) -> FrameResult:
         seconds["fuse"] = time.perf_counter() - t0
     if job.per_frame is not None:
         t0 = time.perf_counter()
-        out, png = job.per_frame.paths(ref.name, topdown is not None)
-        io.save(out, cloud, result, force=job.per_frame.force)
-        res.outputs.append(str(out))
-        if png is not None:
-            res.outputs += [str(p) for p in mapfiles.write_map(png, topdown,
-                                                                 job.per_frame.force)]
+        paths = job.per_frame.paths(ref.name, job.map_options is not None)
+        res.outputs = write_products(products, paths, job.per_frame.force)
         seconds["write"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     res.arrays = {k: pack(v) for k, v in res.arrays.items()}

@@ -23,12 +23,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numba
 import numpy as np
 from numba import njit, prange
-
-# OpenMP, else numba's own work queue; TBB last (an old system TBB only warns)
-numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 
 LEAF_SIZE = 16
 _STACK = 128  # tree depth is ~log2(N / LEAF_SIZE); 128 covers any cloud that fits in memory

@@ -51,7 +51,8 @@ def check(source, points: int, method: str, limit_bytes: int | None = None) -> i
     if room is not None and need > room:
         raise InputError(source, f"{points} points need about {need / 2 ** 30:.1f} GB to "
                                  f"score; {room / 2 ** 30:.1f} GB "
-                                 + ("allowed (--max-memory)" if limit_bytes is not None
+                                 + ("allowed (max_memory)" if limit_bytes is not None
                                     else "available") + "; split the cloud or use a "
-                                 "machine with more memory")
+                                 "machine with more memory",
+                         params=("max_memory",) if limit_bytes is not None else ())
     return need

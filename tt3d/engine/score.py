@@ -7,8 +7,10 @@ alternative scores measured against it (``ScoreParams.method``).
 4. tau_i = |tau_i^fine - tau_i^coarse| component-wise;
 5. score_i = population std of the 3 components of tau_i.
 
-Coordinates are centred on the mean of the valid points before anything else, so clouds far
-from the origin (map frames, survey offsets) keep their precision.
+Coordinates are centred near the mean of the valid points before anything else, so clouds
+far from the origin (map frames, survey offsets) keep their precision; the offset is chosen
+so that the subtraction is exact (``exact_centre``): the engine's differences of points are
+the file's, bit for bit.
 """
 
 from __future__ import annotations
@@ -33,7 +35,8 @@ class ScoreResult:
     score : S float64, eq. 5; NaN where invalid or unscored.
     label : S int8, 1 obstacle, 0 traversable, -1 invalid or unscored.
     normals : S + (3,) float64, unit normals used at the fine scale (NaN where none).
-    tau : (2,) + S + (3,) float64, tau^c for (fine, coarse).
+    tau : (2,) + S + (3,) float64, tau^c for (fine, coarse), for method "paper"; the
+        other methods compute no tau: (0,) + S + (3,).
     radii : (fine, coarse) metres.
     threshold : the score above which a point is an obstacle.
     timings : seconds per stage (tree, normals, scale_<c>, score, classify).
@@ -63,7 +66,7 @@ class ScoreResult:
         actually used (metres). The thread count is left out: results do not depend on it,
         and files written with any count are byte-identical."""
         rec = self.params.to_dict()
-        rec.pop("workers")
+        rec.pop("threads")
         rec["radii_from"] = "scales" if self.params.radii is None else "given"
         if self.params.method == "terrain":
             rec["radii_from"] = "support grown from the data"
@@ -102,9 +105,15 @@ def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams()) -> ScoreResul
     True
     """
     params = params.validate()
-    _set_threads(params.thread_count())
-    if params.method == "terrain":
-        return _score_terrain(cloud, params)
+    cloud = Cloud.of(cloud)
+    with engine_threads(params.thread_count()):
+        if params.method == "terrain":
+            return _score_terrain(cloud, params)
+        return _score_radii(cloud, params)
+
+
+def _score_radii(cloud: Cloud, params: ScoreParams) -> ScoreResult:
+    """The methods of the paper's radius rule (paper, slope, don, unevenness)."""
     watch = _Stopwatch()
     shape = cloud.shape
     valid = cloud.valid
@@ -113,10 +122,11 @@ def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams()) -> ScoreResul
 
     pts = cloud.xyz[valid]
     m = pts.shape[0]
+    paper = params.method == "paper"
     flat_normals = np.full((m, 3), np.nan)
-    flat_tau = np.full((2, m, 3), np.nan)
+    flat_tau = np.full((2 if paper else 0, m, 3), np.nan)  # tau only where eq. 3 is used
     if m:
-        centre = pts.mean(axis=0)
+        centre = exact_centre(pts)
         pts = pts - centre
         origin = cloud.origin - centre
         with watch.stage("tree"):
@@ -145,7 +155,7 @@ def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams()) -> ScoreResul
     label[valid] = flat_label
     normals = np.full(shape + (3,), np.nan)
     normals[valid] = flat_normals
-    tau = np.full((2,) + shape + (3,), np.nan)
+    tau = np.full(flat_tau.shape[:1] + shape + (3,), np.nan)
     tau[:, valid] = flat_tau
     return ScoreResult(score, label, normals, tau, tuple(params.scales), radii, threshold,
                        valid, params, watch.seconds)
@@ -169,7 +179,7 @@ def _score_terrain(cloud: Cloud, params: ScoreParams) -> ScoreResult:
         up = np.asarray(params.up, np.float64) / np.linalg.norm(params.up)
         up_from = "given"
     if m:
-        centre = _exact_centre(pts)
+        centre = exact_centre(pts)
         pts = pts - centre
         with watch.stage("ground"):
             if up is None:
@@ -200,13 +210,33 @@ def _score_terrain(cloud: Cloud, params: ScoreParams) -> ScoreResult:
                        parts_out, up, up_from)
 
 
-def _exact_centre(pts: np.ndarray) -> np.ndarray:
-    """An offset near the points' mean whose subtraction is exact for every coordinate: the
-    mean rounded to a power of two no finer than the coarsest coordinate's ulp."""
+def exact_centre(pts: np.ndarray) -> np.ndarray:
+    """(3,) an offset near the points' mean whose subtraction is exact for every
+    coordinate, so that differences of centred points equal differences of the file's
+    points bit for bit (ball membership as defined, also on lattice data with ties).
+
+    Per axis: the mean rounded to a power of two no finer than the coarsest coordinate's
+    ulp; where that subtraction would round for some point (values of very different
+    magnitudes, e.g. around 0), the offset is 0 (subtracting 0 is exact). Exactness is
+    proved with Knuth's TwoSum: ``x - c`` is exact iff its rounding error is 0.
+    """
     mean = pts.mean(axis=0)
     big = np.abs(pts).max(axis=0)
     quantum = np.exp2(np.ceil(np.log2(np.maximum(np.spacing(big), 1e-300))) + 1)
-    return np.round(mean / quantum) * quantum
+    centre = np.round(mean / quantum) * quantum
+    for k in range(pts.shape[1]):
+        if centre[k] != 0 and not _subtraction_exact(pts[:, k], centre[k]):
+            centre[k] = 0.0
+    return centre
+
+
+def _subtraction_exact(x: np.ndarray, c: float) -> bool:
+    """Whether ``x - c`` is exact for every x (TwoSum error term all zero)."""
+    s = x - c
+    bp = s - x
+    ap = s - bp
+    err = (x - ap) + (-c - bp)
+    return bool(np.all(err == 0))
 
 
 def _stage_name(scales, radii, k):
@@ -280,7 +310,15 @@ def ball_std(tree, normals: np.ndarray, radius: float, min_points: int) -> np.nd
     return out
 
 
-def _set_threads(n: int) -> None:
+@contextmanager
+def engine_threads(n: int):
+    """Run the numba kernels on ``n`` threads (at most numba's pool), then restore the
+    caller's count: scoring leaves no global state behind."""
     import numba
 
+    before = numba.get_num_threads()
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)

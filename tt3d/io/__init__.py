@@ -23,7 +23,7 @@ from tt3d.errors import InputError, OutputError
 from tt3d.io import depth, h5seq, kitti, las, npy, pcd, ply, rosbag, text
 from tt3d.io.atomic import atomic_path
 from tt3d.io.columns import cloud_columns, scored_columns
-from tt3d.io.options import ReadOptions
+from tt3d.io.options import ReadOptions, check_usable
 
 
 class Format(NamedTuple):
@@ -92,7 +92,7 @@ def format_of(path, registry: dict, override: str | None = None) -> str:
         known = ", ".join(sorted(registry))
         what = f"format {override!r}" if override else "unknown format"
         if registry is READERS:
-            raise InputError(path, f"{what}; known: {known}; use --format")
+            raise InputError(path, f"{what}; known: {known}; give fmt", params=("fmt",))
         raise OutputError(path, f"{what}; known: {known}")
     return fmt
 
@@ -111,6 +111,7 @@ def load(path, fmt: str | None = None, opts: ReadOptions | None = None) -> Cloud
     if topic is not None:
         opts = replace(opts, topic=topic)
     fmt = format_of(p, READERS, fmt)
+    check_usable(fmt, opts)
     if p.is_dir() and fmt != "rosbag":
         raise InputError(path, "is a directory, not a point-cloud file")
     try:
@@ -152,8 +153,8 @@ def organize(path, cloud: Cloud, shape: tuple[int, int]) -> Cloud:
     """An unorganized cloud stored row by row, as an organized (H, W) one (``--shape``)."""
     h, w = shape
     if h * w != cloud.size:
-        raise InputError(path, f"--shape {h}x{w} needs {h * w} points, the file has "
-                               f"{cloud.size}")
+        raise InputError(path, f"shape {h}x{w} needs {h * w} points, the file has "
+                               f"{cloud.size}", params=("shape",))
     fields = {k: np.asarray(v).reshape((h, w) + np.shape(v)[1:]) for k, v in
               cloud.fields.items()}
     return Cloud.from_xyz(cloud.xyz.reshape(h, w, 3), fields, cloud.origin, cloud.source,

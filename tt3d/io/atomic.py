@@ -16,7 +16,7 @@ def check_writable(path: Path, force: bool) -> None:
     if path.is_dir():
         raise OutputError(path, "is a directory")
     if path.exists() and not force:
-        raise OutputError(path, "exists; use --force to overwrite")
+        raise OutputError(path, "exists; use force to overwrite", params=("force",))
     if not path.parent.resolve().is_dir():
         raise OutputError(path, f"folder {str(path.parent)!r} does not exist")
 

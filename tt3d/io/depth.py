@@ -43,8 +43,9 @@ def find_camera(path: Path, spec: str | None) -> CameraModel:
     for c in candidates:
         if c.is_file():
             return load_camera(str(c))
-    raise InputError(path, "a depth image needs a camera model: use --camera FILE or "
-                           "--camera camcube2|camcube3, or put <stem>.camera.yaml beside it")
+    raise InputError(path, "a depth image needs a camera model: give camera (a file, "
+                           "camcube2 or camcube3), or put <stem>.camera.yaml beside it",
+                     params=("camera",))
 
 
 def frame_to_cloud(path, distance, camera: CameraModel, opts, amplitude=None, flags=None,
@@ -94,11 +95,12 @@ def read_image(path, opts) -> Cloud:
 def read_raw(path, opts) -> Cloud:
     """A raw little-endian float32 frame of depth values in metres, --shape HxW."""
     if opts.shape is None:
-        raise InputError(path, "a raw frame needs its size: use --shape HxW (e.g. 204x204)")
+        raise InputError(path, "a raw frame needs its size: give shape HxW (e.g. 204x204)",
+                         params=("shape",))
     h, w = opts.shape
     size = Path(path).stat().st_size
     if size != h * w * 4:
-        raise InputError(path, f"--shape {h}x{w} needs {h * w * 4} bytes of float32, the "
-                               f"file has {size}")
+        raise InputError(path, f"shape {h}x{w} needs {h * w * 4} bytes of float32, the "
+                               f"file has {size}", params=("shape",))
     d = np.fromfile(path, dtype="<f4").reshape(h, w)
     return frame_to_cloud(path, d, find_camera(Path(path), opts.camera), opts)

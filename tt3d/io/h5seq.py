@@ -197,7 +197,7 @@ def _read(path, opts) -> Cloud:
                                   json_text=text.lstrip().startswith("{"))
         else:
             raise InputError(path, "distance frames need a camera: a 'camera' attribute on "
-                                   "/frames or --camera")
+                                   "/frames, or give camera", params=("camera",))
     cloud = frame_to_cloud(source, frame, camera, opts, extra.get("amplitude"),
                            extra.get("flags"))
     return Cloud.from_xyz(cloud.xyz, cloud.fields, None, source, dict(cloud.meta) | meta)

@@ -22,7 +22,7 @@ def read(path, opts) -> Cloud:
     row = 4 * len(names)
     if size % row:
         raise InputError(path, f"{size} bytes are not whole rows of {len(names)} float32 "
-                               f"({','.join(names)}); set --columns")
+                               f"({','.join(names)}); give columns", params=("columns",))
     table = np.fromfile(path, dtype="<f4").reshape(-1, len(names))
     col = {n: table[:, k] for k, n in enumerate(names)}
     xyz = np.stack([col["x"], col["y"], col["z"]], axis=-1).astype(np.float64)

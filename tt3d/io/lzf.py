@@ -1,16 +1,18 @@
-"""LZF decompression (the codec of PCD ``binary_compressed``), compiled with numba."""
+"""LZF decompression (the codec of PCD ``binary_compressed``), compiled with numba on first
+use (reading other files never imports numba)."""
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+_compiled = None
 
 
 def decompress(data: bytes, size: int) -> bytes:
     """Decompress LZF ``data`` into exactly ``size`` bytes; ValueError if it is corrupt."""
     src = np.frombuffer(data, dtype=np.uint8)
     out = np.empty(size, dtype=np.uint8)
-    n = _decompress(src, out)
+    n = _kernel()(src, out)
     if n < 0:
         raise ValueError("corrupt LZF data")
     if n != size:
@@ -18,8 +20,18 @@ def decompress(data: bytes, size: int) -> bytes:
     return out.tobytes()
 
 
-@njit(cache=True, nogil=True)
+def _kernel():
+    global _compiled
+    if _compiled is None:
+        from numba import njit
+
+        _compiled = njit(cache=True, nogil=True)(_decompress)
+    return _compiled
+
+
 def _decompress(src, out):
+    """The LZF decoder loop (plain Python; ``_kernel`` compiles it): bytes written, or -1
+    if ``src`` is corrupt or would overflow ``out``."""
     ip = 0
     op = 0
     n_in = src.shape[0]

@@ -56,7 +56,8 @@ def _check_header(path, f) -> None:
     fmt = np.lib.format
     magic = f.read(6)
     if magic.startswith(b"PK"):
-        raise InputError(path, "a zip archive (an NPZ?), not an NPY file; use --format npz")
+        raise InputError(path, "a zip archive (an NPZ?), not an NPY file; give fmt npz",
+                         params=("fmt",))
     if magic != b"\x93NUMPY":
         f.seek(0)
         return  # not an NPY: np.load says so
@@ -133,11 +134,13 @@ def _cloud_from_array(path, arr, extra: dict, origin) -> Cloud:
 
 
 def write_npz(path, cloud: Cloud, result) -> None:
-    """The scored cloud as NPZ: xyz, score, label, normals, tau (scales first), scales,
-    radii, origin and params (a JSON string of every parameter; ``radii`` = the radii used)."""
+    """The scored cloud as NPZ: xyz, score, label, normals, tau (scales first; method paper
+    only), scales, radii, origin and params (a JSON string of every parameter; ``radii`` =
+    the radii used)."""
     params = result.params_record()
+    tau = {"tau": result.tau} if result.tau.shape[0] else {}
     savez(path, xyz=cloud.xyz, score=result.score, label=result.label, normals=result.normals,
-          tau=result.tau, scales=np.array(result.scales), radii=np.array(result.radii),
+          **tau, scales=np.array(result.scales), radii=np.array(result.radii),
           origin=cloud.origin, params=np.array(json.dumps(params)),
           **{name: arr.astype(np.float32) for name, arr in result.parts.items()})
 

@@ -207,7 +207,8 @@ def _depth(path, topic, msg, info, opts) -> Cloud:
         cam = CameraModel(int(info.width), int(info.height), k[0], k[4], k[2], k[5], d, "z",
                           0.001, None, f"{topic} camera_info", f"{path}")
     else:
-        raise InputError(path, f"{topic}: no CameraInfo beside the depth image; use --camera")
+        raise InputError(path, f"{topic}: no CameraInfo beside the depth image; give camera",
+                         params=("camera",))
     cloud = frame_to_cloud(f"{path}:{topic}", depth, cam, opts, scaled=metres)
     return Cloud.from_xyz(cloud.xyz, cloud.fields, None, cloud.source,
                           dict(cloud.meta) | {"topic": topic,

@@ -19,7 +19,7 @@ def read(path, opts) -> Cloud:
     with open(path, "rb") as f:
         raw = f.read()
     if b"\0" in raw[:4096]:
-        raise InputError(path, "not a text file (binary data); use --format")
+        raise InputError(path, "not a text file (binary data); give fmt", params=("fmt",))
     lines = [ln.strip() for ln in raw.decode("utf-8", "replace").splitlines()]
     lines = [ln for ln in lines if ln and not ln.startswith(("#", "//"))]
     if not lines:
@@ -42,7 +42,8 @@ def read(path, opts) -> Cloud:
     if names is None:
         names = ["x", "y", "z"] + [f"c{k}" for k in range(3, width)]
     if not {"x", "y", "z"} <= set(names):
-        raise InputError(path, f"columns {','.join(names)} lack x, y, z; use --columns")
+        raise InputError(path, f"the header's names {','.join(names)} lack x, y, z; give columns",
+                         params=("columns",))
     col = {n: table[:, k] for k, n in enumerate(names)}
     xyz = np.stack([col["x"], col["y"], col["z"]], axis=-1)
     return Cloud.from_xyz(xyz, {n: v for n, v in col.items() if n not in "xyz"}, None,

@@ -1,0 +1,144 @@
+"""What every command shares: error handling (exit codes, parameter names shown as flags),
+``-`` for stdin/stdout, small parsers and the progress bar. Imports no numerics."""
+
+import re
+import shutil
+import sys
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+import typer
+
+from tt3d.errors import InputError, OutputError, ParameterError, TT3DError
+
+#: library parameter name -> the CLI's flag, where it is not ``--`` + name with dashes
+FLAGS = {"fmt": "--format", "out_fmt": "--to", "use_flags": "--no-flags",
+         "map_png": "--map", "csv": "--csv"}
+
+
+def flag(name: str) -> str:
+    """The CLI flag of a library parameter: ``fuse_cell`` -> ``--fuse-cell``."""
+    return FLAGS.get(name, "--" + name.replace("_", "-"))
+
+
+def message(err: TT3DError) -> str:
+    """The error's one line, with the parameters it names shown as the CLI's flags."""
+    def as_flags(text: str) -> str:
+        for name in err.params:
+            text = re.sub(rf"(?<![\w-]){re.escape(name)}(?![\w-])", flag(name), text)
+        return text
+
+    if isinstance(err, (InputError, OutputError)):
+        return f"{err.path}: {as_flags(err.problem)}"
+    if isinstance(err, ParameterError) and err.param:
+        return f"{flag(err.param)} {as_flags(err.problem)}"
+    return as_flags(str(err))
+
+
+def fail(err: BaseException, code: int, traceback: bool):
+    if traceback:
+        raise err
+    text = message(err) if isinstance(err, TT3DError) else str(err)
+    typer.echo(f"tt3d: error: {text}", err=True)
+    raise typer.Exit(code)
+
+
+def run(fn, traceback: bool = False):
+    """``fn()``'s value; a tt3d error becomes one line on stderr and its exit code."""
+    try:
+        return fn()
+    except TT3DError as e:
+        fail(e, e.exit_code, traceback)
+    except MemoryError:
+        fail(RuntimeError("out of memory"), 1, traceback)
+    except KeyboardInterrupt:
+        typer.echo("tt3d: interrupted", err=True)
+        raise typer.Exit(130) from None
+
+
+@contextmanager
+def streams(src: Path, out: Path | None, fmt: str | None, out_fmt: str | None):
+    """Let ``-`` stand for stdin (IN) and stdout (OUT): stdin is saved to a temporary file
+    first, and OUT is written to a temporary file that is copied to stdout on success.
+    Yields (input path, output path or None, whether stdout carries data)."""
+    with tempfile.TemporaryDirectory(prefix="tt3d-") as tmp:
+        if str(src) == "-":
+            if fmt is None:
+                raise ParameterError("reading stdin ('-') needs --format (e.g. --format npy)")
+            src = Path(tmp) / f"stdin.{fmt}"
+            with open(src, "wb") as f:
+                shutil.copyfileobj(sys.stdin.buffer, f)
+        to_stdout = out is not None and str(out) == "-"
+        if to_stdout:
+            kind = out_fmt or fmt
+            if kind is None:
+                raise ParameterError("writing stdout ('-o -') needs --to (e.g. --to npy)")
+            out = Path(tmp) / f"stdout.{kind}"
+        yield src, out, to_stdout
+        if to_stdout and out.exists():
+            with open(out, "rb") as f:
+                shutil.copyfileobj(f, sys.stdout.buffer)
+            sys.stdout.buffer.flush()
+
+
+def pair(text: str, kind, name: str) -> tuple:
+    """'a,b' -> (kind(a), kind(b)); ParameterError naming ``--name`` otherwise."""
+    try:
+        vals = tuple(kind(p) for p in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 2:
+        raise ParameterError(f"--{name} takes two comma-separated {kind.__name__}s "
+                             f"'fine,coarse', got {text!r}")
+    return vals
+
+
+def memory_limit(gb: float | None) -> int | None:
+    """``--max-memory`` GB -> bytes (None: what is free)."""
+    if gb is None:
+        return None
+    if not (gb > 0 and gb < 2 ** 33):
+        raise ParameterError(f"--max-memory must be positive GB (below 2^33), got {gb}")
+    return int(gb * 2 ** 30)
+
+
+def frame_list(text: str) -> list[int]:
+    """'0,10,20' or '100..200' (inclusive) -> frame indices."""
+    try:
+        if ".." in text:
+            a, b = (int(v) for v in text.split(".."))
+            return list(range(a, b + 1))
+        return [int(v) for v in text.split(",")]
+    except ValueError:
+        raise ParameterError(f"--frames must be 'a,b,c' or 'a..b', got {text!r}") from None
+
+
+def pct(x) -> str:
+    return "n/a" if x is None else f"{100 * x:.1f} %"
+
+
+class Progress:
+    """tqdm on stderr: frames done, frames per second, ETA, failures so far."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.bar = None
+        self.failed = 0
+
+    def start(self, total: int, done: int) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, initial=done, unit="frame", file=sys.stderr,
+                        disable=self.quiet, dynamic_ncols=True, smoothing=0.05,
+                        desc="tt3d batch")
+
+    def __call__(self, n: int, failed: int) -> None:
+        self.failed += failed
+        if failed:
+            self.bar.set_postfix(failed=self.failed, refresh=False)
+        self.bar.update(n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()

@@ -1,0 +1,83 @@
+"""``tt3d simulate`` (scenes with ground truth) and ``tt3d eval`` (scores against truth)."""
+
+import json
+from pathlib import Path
+
+import typer
+
+from tt3d.cli.app import app
+from tt3d.cli.common import run
+from tt3d.cli.options import TRACEBACK
+
+
+@app.command()
+def simulate(
+    spec: Path = typer.Argument(..., metavar="SCENE", help="Scene file (YAML), e.g. "
+                                "data/scenes/container_rocks.yaml."),
+    outdir: Path = typer.Option(Path("."), "-o", "--out", help="Folder for the outputs."),
+    seed: int | None = typer.Option(None, "--seed", help="Overrides the scene's seed."),
+    frames: int = typer.Option(1, "--frames", help="More than 1: a sequence (NAME.h5 + "
+                               "NAME.poses.txt), the camera driving forward."),
+    step: float = typer.Option(0.05, "--step", help="Sequences: metres driven per frame."),
+    force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
+    traceback: bool = TRACEBACK,
+):
+    """Simulate a ToF frame with ground truth: NAME.npz (distance, amplitude, label),
+    NAME.camera.yaml, NAME.pcd (cloud + label), NAME.scene.yaml. With --frames N: an HDF5
+    sequence NAME.h5 and its trajectory NAME.poses.txt (TUM) for tt3d batch."""
+    from tt3d.tools.simulate import simulate_sequence_to, simulate_to
+
+    def tool():
+        if frames > 1:
+            return simulate_sequence_to(spec, outdir, frames, step, seed, force)
+        return simulate_to(spec, outdir, seed, force)
+
+    rec = run(tool, traceback)
+    if as_json:
+        typer.echo(json.dumps(rec))
+        return
+    if "frames" in rec:
+        typer.echo(f"{rec['name']} (seed {rec['seed']}): {rec['frames']} frames of "
+                   f"{rec['shape'][0]} x {rec['shape'][1]}, {rec['step_m']:g} m apart")
+    else:
+        typer.echo(f"{rec['name']} (seed {rec['seed']}): {rec['shape'][0]} x "
+                   f"{rec['shape'][1]}, "
+                   + ", ".join(f"{k} {v}" for k, v in rec["labels"].items()))
+    for p in rec["outputs"]:
+        typer.echo(f"  wrote {p}")
+
+
+@app.command("eval")
+def evaluate_cmd(
+    scored: Path = typer.Argument(..., metavar="SCORED", help="A scored cloud (tt3d score "
+                                  "output)."),
+    labels: Path = typer.Argument(..., metavar="LABELS", help="Truth: tt3d simulate's NPZ "
+                                  "or any cloud with a label field."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
+    traceback: bool = TRACEBACK,
+):
+    """Precision, recall, F1, IoU, ROC AUC of the obstacle class, by range, and the
+    false-obstacle rates at shadow edges and beyond 6 m."""
+    from tt3d.tools.evaluate import evaluate_files
+
+    rec = run(lambda: evaluate_files(scored, labels), traceback)
+    if as_json:
+        typer.echo(json.dumps(rec))
+        return
+
+    def f(x):
+        return "n/a" if x is None else f"{x:.3f}"
+
+    typer.echo(f"{rec['scored']} against {rec['labels']}: {rec['points']} points, "
+               f"{rec['obstacles']} obstacles")
+    typer.echo(f"  precision {f(rec['precision'])}  recall {f(rec['recall'])}  F1 "
+               f"{f(rec['f1'])}  IoU {f(rec['iou'])}  ROC AUC {f(rec['roc_auc'])}")
+    for name, m in rec["by_range"].items():
+        typer.echo(f"  {name:>9}: {m['points']:6d} points  F1 {f(m['f1'])}  precision "
+                   f"{f(m['precision'])}  recall {f(m['recall'])}")
+    for key in ("false_obstacles_shadow_edges", "false_obstacles_beyond_6m"):
+        if key in rec:
+            r = rec[key]
+            typer.echo(f"  {key.replace('_', ' ')}: {f(r['rate'])} of {r['points']} ground "
+                       "points")

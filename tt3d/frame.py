@@ -1,0 +1,171 @@
+"""One frame, the one pipeline: a cloud in, everything tt3d makes of it out.
+
+``process_frame`` is pure (no files): it scores the cloud and draws its map.
+``plan_outputs`` checks every path a frame will write before any work, and
+``write_products`` is the one writer of a frame's files. ``tt3d score`` and every batch
+worker (local or Dask) run these three, so both share one error policy:
+
+- a bad parameter (including a map cell too fine for the cloud's extent) raises
+  ParameterError before anything is written;
+- a cloud with no ground to draw (fewer than 3 valid points, all collinear) gives no map,
+  and ``FrameProducts.map_skipped`` says why;
+- a cloud too large for the memory budget raises InputError before scoring.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tt3d.cloud import Cloud
+from tt3d.errors import OutputError, ParameterError
+from tt3d.params import MapOptions, ScoreParams
+
+
+@dataclass(frozen=True, kw_only=True)
+class FrameProducts:
+    """What one frame gives.
+
+    cloud : the cloud scored (unchanged).
+    result : ``tt3d.engine.score.ScoreResult``, arrays of the cloud's shape.
+    topdown : ``tt3d.maps.TopDownMap``, or None (no map asked for, or none could be drawn).
+    map_skipped : why a map that was asked for was not drawn; None otherwise.
+    seconds : wall seconds per stage (score stages, ``map``).
+    """
+
+    cloud: Cloud
+    result: object
+    topdown: object | None = None
+    map_skipped: str | None = None
+    seconds: dict = field(default_factory=dict)
+
+    def record(self) -> dict:
+        """The frame's summary, JSON-ready: counts, threshold, radii, map and parameters."""
+        r = self.result
+        if self.topdown is not None:
+            t = self.topdown
+            map_info = {"shape": list(t.score.shape), "cell_m": t.cell,
+                        "up": t.frame.up.tolist(), "up_from": t.frame.method}
+        else:
+            map_info = None if self.map_skipped is None else {"skipped": self.map_skipped}
+        p = r.params
+        return {
+            "points": self.cloud.size, "shape": list(self.cloud.shape),
+            "valid_points": int(r.valid.sum()), "scored_points": int((r.label >= 0).sum()),
+            "scales": list(r.scales) if p.radii is None and r.scales else None,
+            "radii": [float(v) for v in r.radii], "method": p.method, "normals": p.normals,
+            "threshold": _num(r.threshold), "obstacle_fraction": _num(r.obstacle_fraction),
+            "map": map_info, "params": r.params_record(),
+        }
+
+
+def process_frame(cloud: Cloud, score: ScoreParams = ScoreParams(),
+                  map: MapOptions | None = None, *, max_memory: int | None = None,
+                  name: str | None = None) -> FrameProducts:
+    """Score ``cloud`` and, if ``map`` is given, draw its top-down map; no I/O.
+
+    max_memory : bytes the score may need (estimated from the point count); None = what
+        the machine has free. name : how errors name the frame (default ``cloud.source``).
+    """
+    from tt3d.engine import memory
+    from tt3d.engine.score import score_cloud
+
+    score = score.validate()
+    if map is not None:
+        map.validate()
+    memory.check(name or cloud.source, cloud.size, score.method, max_memory)
+    result = score_cloud(cloud, score)
+    seconds = dict(result.timings)
+    topdown = skipped = None
+    if map is not None:
+        t0 = time.perf_counter()
+        topdown, skipped = _draw_map(cloud, result, map)
+        seconds["map"] = time.perf_counter() - t0
+    return FrameProducts(cloud=cloud, result=result, topdown=topdown, map_skipped=skipped,
+                         seconds=seconds)
+
+
+def _draw_map(cloud: Cloud, result, options: MapOptions):
+    """(map, None), or (None, why not) when the points hold no ground to draw."""
+    from tt3d.maps import map_up, top_down_map
+
+    if int(result.valid.sum()) < 3:
+        return None, "too few valid points for a map"
+    given = None if options.up is None else np.asarray(options.up, np.float64)
+    up, up_from = map_up(given, result)
+    try:
+        return top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
+                            result.threshold, options.cell, up, up_from), None
+    except ParameterError:
+        raise
+    except ValueError as e:  # no ground plane in the points (collinear, identical)
+        return None, str(e)
+
+
+@dataclass(frozen=True)
+class FramePaths:
+    """Where a frame's files go: the scored cloud (format from the suffix, or ``fmt``)
+    and the map picture (``x.png``; its grid ``x.npy`` and sidecar ``x.json`` beside it).
+    Either may be None (not written)."""
+
+    cloud: Path | None = None
+    map: Path | None = None
+    fmt: str | None = None
+
+    def all(self) -> list[Path]:
+        """Every file these paths stand for, map grid and sidecar included."""
+        from tt3d.io.mapfiles import map_paths
+
+        out = [] if self.cloud is None else [Path(self.cloud)]
+        return out + ([] if self.map is None else list(map_paths(self.map)))
+
+
+def plan_outputs(paths: FramePaths, force: bool, inputs=()) -> None:
+    """Fail before any work if a frame's outputs cannot all be written: a format no
+    writer has, a map that is not a .png, two outputs on one file, an output that is an
+    input, an existing file without ``force``, a folder that does not exist."""
+    from tt3d import io
+    from tt3d.io.atomic import check_writable
+
+    if paths.cloud is not None:
+        io.format_of(paths.cloud, io.WRITERS, paths.fmt)
+    if paths.map is not None and Path(paths.map).suffix.lower() != ".png":
+        raise OutputError(paths.map, "the map must be a .png path")
+    seen: dict[Path, Path] = {}
+    for p in paths.all():
+        key = _same_file_key(p)
+        if key in seen:
+            raise OutputError(p, f"two outputs would write this file ({seen[key]} and {p})")
+        seen[key] = p
+    for src in inputs:
+        if _same_file_key(Path(src)) in seen:
+            raise OutputError(src, "is an input of this run; choose another output path")
+    for p in paths.all():
+        check_writable(p, force)
+
+
+def _same_file_key(p: Path) -> Path:
+    return Path(p).expanduser().resolve()
+
+
+def write_products(products: FrameProducts, paths: FramePaths, force: bool = False
+                   ) -> list[str]:
+    """Write the scored cloud and the map (each atomically: temporary file, then rename);
+    return the paths written. A map that was not drawn writes nothing."""
+    from tt3d import io
+    from tt3d.io import mapfiles
+
+    written = []
+    if paths.cloud is not None:
+        io.save(paths.cloud, products.cloud, products.result, paths.fmt, force)
+        written.append(str(paths.cloud))
+    if paths.map is not None and products.topdown is not None:
+        written += [str(p) for p in mapfiles.write_map(paths.map, products.topdown, force)]
+    return written
+
+
+def _num(x) -> float | None:
+    return None if x is None or not np.isfinite(x) else float(x)
