@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from tests import sequences
+from tests.cli import tt3d as cli
 from tt3d import io
 from tt3d.batch import poses as poses_mod
 from tt3d.batch.frames import expand, natural_key, stamp_from_name
@@ -145,8 +146,7 @@ def test_a_corrupted_frame_fails_alone_and_is_recorded(tmp_path):
         np.save(folder / f"f_{k}.npy", cloud.xyz)
     (folder / "f_3.npy").write_bytes(b"\x93NUMPY garbage")
     out = tmp_path / "r.h5"
-    p = subprocess.run(TT3D + ["batch", str(folder), "-o", str(out), "--workers", "2", "-q"],
-                       capture_output=True, text=True)
+    p = cli("batch", str(folder), "-o", str(out), "--workers", "2", "-q")
     assert p.returncode == 1, p.stderr
     assert "5 scored, 1 failed" in p.stderr and "Traceback" not in p.stderr
     with h5py.File(out, "r") as f:
@@ -158,7 +158,7 @@ def test_a_corrupted_frame_fails_alone_and_is_recorded(tmp_path):
     assert rows[0].startswith("frame,address,status") and len(rows) == 7
     assert ",failed," in rows[4]
     assert (tmp_path / "r.frames.png").stat().st_size > 1000
-    rep = subprocess.run(TT3D + ["report", str(out), "--json"], capture_output=True, text=True)
+    rep = cli("report", str(out), "--json")
     summary = json.loads(rep.stdout)
     assert summary["ok"] == 5 and summary["failed"] == 1
     assert summary["failures"][0]["frame"] == 3
@@ -251,23 +251,21 @@ def test_per_frame_outputs_are_the_files_tt3d_score_writes(tmp_path):
                           per_frame=per, workers=1))
     names = sorted(p.name for p in per.iterdir())
     assert "s_000001.tt3d.ply" in names and "s_000001.tt3d.map.png" in names
-    subprocess.run(TT3D + ["score", str(seq), "--index", "1", "-o", str(tmp_path / "one.ply"),
-                           "--map", str(tmp_path / "one.png"), "--cell", "0.1"], check=True,
-                   capture_output=True)
+    cli("score", str(seq), "--index", "1", "-o", str(tmp_path / "one.ply"),
+                           "--map", str(tmp_path / "one.png"), "--cell", "0.1", check=True)
     assert (per / "s_000001.tt3d.ply").read_bytes() == (tmp_path / "one.ply").read_bytes()
     assert (per / "s_000001.tt3d.map.npy").read_bytes() == (tmp_path / "one.npy").read_bytes()
 
 
 def test_report_renders_the_stored_maps_as_tt3d_score_does(seq, reference, tmp_path):
-    p = subprocess.run(TT3D + ["report", str(reference), "--maps", str(tmp_path), "--frames",
-                               "4..5"], capture_output=True, text=True)
+    p = cli("report", str(reference), "--maps", str(tmp_path), "--frames",
+                               "4..5")
     assert p.returncode == 0, p.stderr
     assert "12 frames, 12 scored, 0 failed" in p.stdout
     assert sorted(q.name for q in tmp_path.glob("*.png")) == [
         "seq_000004.tt3d.map.png", "seq_000005.tt3d.map.png"]
-    subprocess.run(TT3D + ["score", str(seq), "--index", "4", "-o", str(tmp_path / "x.npz"),
-                           "--map", str(tmp_path / "x.png"), "--cell", "0.1"], check=True,
-                   capture_output=True)
+    cli("score", str(seq), "--index", "4", "-o", str(tmp_path / "x.npz"),
+                           "--map", str(tmp_path / "x.png"), "--cell", "0.1", check=True)
     assert (tmp_path / "seq_000004.tt3d.map.npy").read_bytes() == \
         (tmp_path / "x.npy").read_bytes()
 
@@ -431,8 +429,8 @@ def test_bad_options_are_refused_before_any_work(seq, tmp_path):
         with pytest.raises(Exception, match=message):
             run_batch(cfg)
         assert not out.exists()
-    p = subprocess.run(TT3D + ["batch", str(seq), "-o", str(out), "--scheduler",
-                               "tcp://127.0.0.1:9"], capture_output=True, text=True)
+    p = cli("batch", str(seq), "-o", str(out), "--scheduler",
+                               "tcp://127.0.0.1:9")
     assert p.returncode == 2 and "cannot connect" in p.stderr and "Traceback" not in p.stderr
 
 
@@ -481,16 +479,16 @@ def test_simulated_sequence_through_the_cli_with_fuse(tmp_path):
     scene = tmp_path / "tiny.yaml"
     scene.write_text("name: tiny\nartefacts: false\ncamera: {width: 32, height: 24}\n"
                      "boxes:\n  - {center: [3.0, 0.0], size: [0.5, 0.5, 0.5]}\n")
-    subprocess.run(TT3D + ["simulate", str(scene), "--frames", "3", "--step", "0.1", "-o",
-                           str(tmp_path)], check=True, capture_output=True)
+    cli("simulate", str(scene), "--frames", "3", "--step", "0.1", "-o",
+                           str(tmp_path), check=True)
     with h5py.File(tmp_path / "tiny.h5", "r") as f:
         assert f["frames/distance"].shape == (3, 24, 32)
         assert f["frames/label"].shape == (3, 24, 32)
     traj = poses_mod.read_poses(tmp_path / "tiny.poses.txt")
     assert traj.at(0.2, 0)[0, 3] == pytest.approx(0.2)  # 0.1 m a frame, 10 Hz
-    p = subprocess.run(TT3D + ["batch", str(tmp_path / "tiny.h5"), "-o", str(tmp_path / "r.h5"),
+    p = cli("batch", str(tmp_path / "tiny.h5"), "-o", str(tmp_path / "r.h5"),
                                "--fuse", "--poses", str(tmp_path / "tiny.poses.txt"), "--json",
-                               "-q"], capture_output=True, text=True)
+                               "-q")
     assert p.returncode == 0, p.stderr
     rec = json.loads(p.stdout)
     assert rec["fused"]["frames"] == 3 and rec["fused"]["cells_seen"] > 0
@@ -559,13 +557,13 @@ def test_every_batch_and_report_option_takes_effect(tmp_path):
     per = tmp_path / "per"
     per.mkdir()
     out = tmp_path / "r.h5"
-    p = subprocess.run(TT3D + [
+    p = cli(
         "batch", str(seq), "-o", str(out), "--method", "paper", "--tau", "--per-frame",
         str(per), "--per-frame-format", "npz", "--csv", str(tmp_path / "t.csv"), "--plot",
         str(tmp_path / "t.png"), "--fuse", "--poses", str(traj), "--pose-key", "index",
         "--pose-tolerance", "0", "--fuse-rule", "max", "--fuse-map", str(tmp_path / "w.png"),
         "--fuse-cell", "0.2", "--max-memory", "8", "--frame-timeout", "600", "--threads", "1",
-        "--workers", "1", "-q", "--json"], capture_output=True, text=True)
+        "--workers", "1", "-q", "--json")
     assert p.returncode == 0, p.stderr
     rec = json.loads(p.stdout)
     assert rec["fused"]["frames"] == 3 and rec["fused"]["rule"] == "max"
@@ -579,23 +577,21 @@ def test_every_batch_and_report_option_takes_effect(tmp_path):
     assert sorted(q.name for q in per.glob("*.npz")) == [f"s_{k:06d}.tt3d.npz" for k in range(3)]
     assert (tmp_path / "t.csv").read_text().count("\n") == 4 and (tmp_path / "t.png").exists()
     assert json.loads((tmp_path / "w.json").read_text())["rule"] == "max"
-    rep = subprocess.run(TT3D + ["report", str(out), "--fuse-map", str(tmp_path / "m.png"),
+    rep = cli("report", str(out), "--fuse-map", str(tmp_path / "m.png"),
                                  "--fuse-rule", "majority", "--csv", str(tmp_path / "c.csv"),
-                                 "--plot", str(tmp_path / "p.png")], capture_output=True,
-                         text=True)
+                                 "--plot", str(tmp_path / "p.png"))
     assert rep.returncode == 0, rep.stderr
     assert json.loads((tmp_path / "m.json").read_text())["rule"] == "majority"
     assert (tmp_path / "c.csv").read_text() == (tmp_path / "t.csv").read_text()
     assert (tmp_path / "p.png").exists()
-    again = subprocess.run(TT3D + ["report", str(out), "--csv", str(tmp_path / "c.csv")],
-                           capture_output=True, text=True)
+    again = cli("report", str(out), "--csv", str(tmp_path / "c.csv"))
     assert again.returncode == 1 and "exists; use --force" in again.stderr
 
 
 def test_batch_max_memory_fails_each_frame_alone_with_what_it_needs(tmp_path):
     seq = sequences.write(tmp_path / "s.h5", 2)
-    p = subprocess.run(TT3D + ["batch", str(seq), "-o", str(tmp_path / "r.h5"), "--max-memory",
-                               "0.01", "--workers", "1", "-q"], capture_output=True, text=True)
+    p = cli("batch", str(seq), "-o", str(tmp_path / "r.h5"), "--max-memory",
+                               "0.01", "--workers", "1", "-q")
     assert p.returncode == 1 and "2 failed" in p.stderr
     with h5py.File(tmp_path / "r.h5", "r") as f:
         err = f["results/000000"].attrs["error"]

@@ -1,4 +1,5 @@
-"""The command line through a real subprocess: outputs, --json, exit codes, messages."""
+"""The command line: outputs, --json, exit codes, messages. In this process (tests.cli),
+except the pipe test, which runs the real ``python -m tt3d`` entry point."""
 
 import json
 import subprocess
@@ -7,13 +8,9 @@ import sys
 import numpy as np
 import pytest
 
+from tests.cli import tt3d
 from tests.scenes import box_on_ground
 from tt3d import io
-
-
-def tt3d(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "tt3d", *map(str, args)], capture_output=True,
-                          text=True, cwd=cwd, timeout=300)
 
 
 @pytest.fixture
@@ -85,7 +82,8 @@ def test_output_format_from_suffix_and_unknown_suffix(frame, tmp_path):
     assert tt3d("score", frame, "--method", "slope", "--radii", "0.2,10", "-o", out,
                 "--no-map").returncode == 0
     with np.load(out) as z:
-        assert set(z.files) >= {"xyz", "score", "label", "normals", "tau", "scales", "params"}
+        assert set(z.files) >= {"xyz", "score", "label", "normals", "scales", "params"}
+        assert "tau" not in z.files  # slope computes no tau (method paper alone does)
         params = json.loads(str(z["params"]))
     assert params["radii"] == [0.2, 10.0] and params["radii_from"] == "given"
     assert params["normals"] == "scale" and params["threshold_used"] > 0
@@ -152,8 +150,7 @@ def test_pipes_stdin_to_stdout(frame):
 
 
 def test_stdin_needs_format(frame):
-    run = subprocess.run([sys.executable, "-m", "tt3d", "score", "-"], input="",
-                         capture_output=True, text=True, timeout=300)
+    run = tt3d("score", "-", input="")
     assert run.returncode == 2 and "needs --format" in run.stderr
 
 

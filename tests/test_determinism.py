@@ -1,22 +1,20 @@
 """The same input and parameters give byte-identical outputs across runs and worker counts
 (the results file: identical data and attributes, timings and creation time aside)."""
 
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 
 from tests import sequences
+from tests.cli import tt3d as cli_run
 from tests.scenes import box_on_ground
 
 FORMATS = ["ply", "pcd", "npz", "npy", "las", "laz"]
 
 
 def tt3d(*args):
-    subprocess.run([sys.executable, "-m", "tt3d", *map(str, args)], check=True,
-                   capture_output=True)
+    cli_run(*args, check=True)
 
 
 def test_every_output_is_byte_identical_across_runs_and_workers(tmp_path):

@@ -130,7 +130,7 @@ def test_invalid_points_are_scored_nan_and_left_out():
 def test_organized_shape_is_kept():
     pts = rough_ground(12 * 15, seed=8).reshape(12, 15, 3)
     pts[0, 0] = np.nan
-    r = score_cloud(Cloud.from_xyz(pts), ScoreParams(method="slope", radii=(0.4, 3.0)))
+    r = score_cloud(Cloud.from_xyz(pts), ScoreParams(method="paper", radii=(0.4, 3.0)))
     assert r.score.shape == r.label.shape == (12, 15)
     assert r.normals.shape == (12, 15, 3) and r.tau.shape == (2, 12, 15, 3)
     assert np.isnan(r.score[0, 0]) and r.label[0, 0] == -1

@@ -2,8 +2,6 @@
 structured NPZ; every real file of ../shared/data (skipped where it is absent)."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -134,8 +132,9 @@ def test_shape_organizes_flat_clouds(data_dir):
 @pytest.mark.parametrize("fmt", sorted(io.CLOUD_WRITERS))
 def test_convert_round_trips_organized(tmp_path, data_dir, fmt):
     src = data_dir / "rgb_compressed.pcd"
-    run = subprocess.run([sys.executable, "-m", "tt3d", "convert", str(src),
-                          str(tmp_path / f"o.{fmt}"), "--json"], capture_output=True, text=True)
+    from tests.cli import tt3d
+
+    run = tt3d("convert", src, tmp_path / f"o.{fmt}", "--json")
     assert run.returncode == 0, run.stderr
     assert json.loads(run.stdout)["shape"] == [30, 40]
     a, b = io.load(src), io.load(tmp_path / f"o.{fmt}")

@@ -106,7 +106,7 @@ def _scored(shape=(6, 7)):
     xyz = np.c_[rng.uniform(-1, 1, (np.prod(shape), 2)), 0.02 * rng.normal(size=np.prod(shape))]
     xyz[3] = np.nan
     cloud = Cloud.from_xyz(xyz.reshape(shape + (3,)), origin=[0.1, 0.2, 1.0])
-    return cloud, score_cloud(cloud, ScoreParams(method="slope", radii=(0.6, 5.0)))
+    return cloud, score_cloud(cloud, ScoreParams(method="paper", radii=(0.6, 5.0)))
 
 
 @pytest.mark.parametrize("fmt", sorted(io.WRITERS))

@@ -1,7 +1,5 @@
 """tt3d sweep and tt3d view: pictures of the paper's figures, headless."""
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -46,9 +44,7 @@ def test_parse_scales():
 
 
 def test_sweep_and_view_commands(tmp_path):
-    def tt3d(*args):
-        return subprocess.run([sys.executable, "-m", "tt3d", *map(str, args)],
-                              capture_output=True, text=True, timeout=300)
+    from tests.cli import tt3d
 
     run = tt3d("sweep", DEMO, "--scales", "4..7", "-o", tmp_path / "s.png")
     assert run.returncode == 0, run.stderr

@@ -1,12 +1,11 @@
 """ROS 1 and ROS 2 bags written by rosbags' own writers, read back by tt3d."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
+from tests.cli import tt3d
 from tests.rosbags_util import cloud_msg, depth_msgs, write_bag
 from tt3d import io
 from tt3d.errors import InputError
@@ -56,17 +55,14 @@ def test_depth_image_with_camera_info(bag):
 
 
 def test_info_lists_topics_and_score_works(bag, tmp_path):
-    run = subprocess.run([sys.executable, "-m", "tt3d", "info", str(bag), "--json"],
-                         capture_output=True, text=True, timeout=300)
+    run = tt3d("info", bag, "--json")
     assert run.returncode == 0, run.stderr
     rec = json.loads(run.stdout)
     assert {t["topic"]: t["messages"] for t in rec["topics"]} == {
         "/cam/depth/camera_info": 1, "/cam/depth/image_raw": 1, "/lidar/points": 2}
     out = tmp_path / "s.npz"
-    run = subprocess.run([sys.executable, "-m", "tt3d", "score", str(bag), "--topic",
-                          "/lidar/points", "--index", "1", "--method", "slope", "--radii", "1,10",
-                          "-o", str(out),
-                          "--no-map", "--json"], capture_output=True, text=True, timeout=300)
+    run = tt3d("score", bag, "--topic", "/lidar/points", "--index", "1", "--method", "slope",
+               "--radii", "1,10", "-o", out, "--no-map", "--json")
     assert run.returncode == 0, run.stderr
     assert json.loads(run.stdout)["topic"] == "/lidar/points"
     with np.load(out) as z:
@@ -76,10 +72,8 @@ def test_info_lists_topics_and_score_works(bag, tmp_path):
 def test_score_bag_topic_default_output_name(tmp_path):
     a, _ = _frames()
     bag = write_bag(tmp_path / "run.bag", 1, [("/lidar/points", cloud_msg(a))])
-    run = subprocess.run([sys.executable, "-m", "tt3d", "score", f"{bag}:/lidar/points",
-                          "--method", "slope", "--radii", "1,10", "--no-map", "--json"],
-                         capture_output=True,
-                         text=True, timeout=300)
+    run = tt3d("score", f"{bag}:/lidar/points", "--method", "slope", "--radii", "1,10",
+               "--no-map", "--json")
     assert run.returncode == 0, run.stderr
     rec = json.loads(run.stdout)
     assert rec["format"] == "rosbag" and rec["outputs"] == [str(tmp_path /

@@ -1,8 +1,6 @@
 """tt3d simulate (scene files) and tt3d eval (metrics against truth)."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -60,11 +58,10 @@ def test_scene_files_make_their_obstacles():
 
 
 def test_simulate_score_eval_end_to_end(tmp_path):
+    from tests.cli import tt3d as cli
+
     def tt3d(*args):
-        run = subprocess.run([sys.executable, "-m", "tt3d", *map(str, args)],
-                             capture_output=True, text=True, timeout=300, cwd=tmp_path)
-        assert run.returncode == 0, run.stderr
-        return run
+        return cli(*args, cwd=tmp_path, check=True)
 
     rec = json.loads(tt3d("simulate", SCENES / "container_rocks.yaml", "-o", tmp_path,
                           "--json").stdout)
@@ -75,7 +72,5 @@ def test_simulate_score_eval_end_to_end(tmp_path):
     m = json.loads(tt3d("eval", "s.npz", "container_rocks.npz", "--json").stdout)
     assert m["obstacles"] > 5000 and 0 < m["f1"] < 1 and 0.5 < m["roc_auc"] < 1
     assert set(m["by_range"]) == {"0-2 m", "2-4 m", "4-6 m", "6-7.5 m"}
-    again = subprocess.run([sys.executable, "-m", "tt3d", "simulate",
-                            SCENES / "container_rocks.yaml", "-o", tmp_path],
-                           capture_output=True, text=True, timeout=300)
+    again = cli("simulate", SCENES / "container_rocks.yaml", "-o", tmp_path)
     assert again.returncode == 1 and "exists; use --force" in again.stderr

@@ -14,9 +14,27 @@ fails it; floating-point subtraction is monotone, so both decisions agree with t
 test for every point inside the node. Moments are accumulated shifted by the query's own
 value (``v - s``), which keeps the variance accurate where all values nearly agree.
 
-Layouts: node boxes ``(K, 6)`` as lo_x hi_x lo_y hi_y lo_z hi_z; moments ``(K, 10)`` as
-count, mean (3), co-moment (6: xx xy xz yy yz zz). Points, values and weights are in tree
-order, split into x, y, z arrays so leaf loops read contiguous memory.
+Layouts: node boxes ``(K, 6)`` as lo_x hi_x lo_y hi_y lo_z hi_z; packed moments ``(K, 10)``
+as count (``COUNT``), mean (3, ``MEAN``), co-moment (6, ``COMOMENT``: xx xy xz yy yz zz;
+``DIAGONAL`` picks xx yy zz within it). Points, values and weights are in tree order, split
+into x, y, z arrays so leaf loops read contiguous memory.
+
+Invariants the kernels rely on (checked where they enter, tested in
+tests/test_kdtree_reference.py):
+
+- Points, values and weights are finite (``build_tree`` and ``ball_moments`` refuse
+  others): a NaN would make box tests false both ways and poison whole-node sums. Callers
+  give a missing value weight 0 and value 0.
+- No ``fastmath``, and no reassociation: every kernel is compiled with numba's default
+  strict IEEE semantics, so LLVM fuses no multiply-add and the compiled kernels return
+  what their own Python code returns, bit for bit (``kernel.py_func``; tested). The
+  membership test is written ``(dx*dx + dy*dy) + dz*dz <= r*r`` everywhere, the
+  brute-force twin's order.
+- The walk stacks (``_STACK`` entries) hold at most depth + 1 nodes; ``build_tree`` checks
+  the tree's depth against it (median splits keep the depth near log2(M / LEAF_SIZE)).
+- A lane of a grouped query adds exactly the nodes and points a lone query would, in the
+  same order (other lanes add +0.0): results per point do not depend on the grouping, and
+  a plain Python walk of one query (tests/kdtree_walk.py) gives the same bits.
 """
 
 from __future__ import annotations
@@ -28,6 +46,13 @@ from numba import njit, prange
 
 LEAF_SIZE = 16
 _STACK = 128  # tree depth is ~log2(N / LEAF_SIZE); 128 covers any cloud that fits in memory
+
+#: columns of packed moments (K, 10)
+COUNT = 0
+MEAN = slice(1, 4)
+COMOMENT = slice(4, 10)
+#: the variances xx, yy, zz within a co-moment (6,)
+DIAGONAL = [0, 3, 5]
 _CHUNK = 64  # queries per parallel task: neighbours in tree order share cache
 
 
@@ -65,15 +90,32 @@ class Moments(NamedTuple):
 
     @classmethod
     def from_packed(cls, packed: np.ndarray) -> Moments:
-        return cls(packed[:, 0], packed[:, 1:4], packed[:, 4:10])
+        return cls(packed[:, COUNT], packed[:, MEAN], packed[:, COMOMENT])
 
 
 def build_tree(points: np.ndarray, leaf_size: int = LEAF_SIZE) -> KDTree:
     """Build a median-split k-d tree over finite ``points`` ((M, 3) float64, M >= 1)."""
     points = np.ascontiguousarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or not points.shape[0]:
+        raise ValueError(f"points must be (M >= 1, 3), got {points.shape}")
+    if not np.isfinite(points).all():
+        raise ValueError("points must be finite (leave invalid points out)")
     perm, start, end, left, right, box = _build(points, leaf_size)
+    if tree_depth(left, right) + 2 > _STACK:
+        raise ValueError(f"tree deeper than the walk stack ({_STACK})")
     tp = np.ascontiguousarray(points[perm])
     return KDTree(tp, np.ascontiguousarray(tp.T), perm, start, end, left, right, box)
+
+
+def tree_depth(left: np.ndarray, right: np.ndarray) -> int:
+    """Levels below the root (0 for a single leaf)."""
+    depth, level = 0, np.array([0])
+    while True:
+        kids = np.concatenate([left[level], right[level]])
+        level = kids[kids >= 0]
+        if not level.size:
+            return depth
+        depth += 1
 
 
 def ball_moments(tree: KDTree, values: np.ndarray, weights: np.ndarray, radius: float,
@@ -88,6 +130,8 @@ def ball_moments(tree: KDTree, values: np.ndarray, weights: np.ndarray, radius: 
     """
     vals = np.ascontiguousarray(values, dtype=np.float64)
     w = np.ascontiguousarray(weights, dtype=np.float64)
+    if not (np.isfinite(vals).all() and np.isfinite(w).all()):
+        raise ValueError("values and weights must be finite (give missing values weight 0)")
     rows = vals.T.copy()  # x, y, z rows: contiguous in the leaf loops
     nodes = _node_moments(tree.start, tree.end, tree.left, tree.right, rows, w)
     shifts = vals if shifts is None else np.ascontiguousarray(shifts, dtype=np.float64)

@@ -305,7 +305,7 @@ def ball_std(tree, normals: np.ndarray, radius: float, min_points: int) -> np.nd
     ``min_points`` normals gives NaN.
     """
     ball = normal_ball(tree, normals, radius)
-    out = np.sqrt(ball.comoment[:, [0, 3, 5]])
+    out = np.sqrt(ball.comoment[:, kdtree.DIAGONAL])
     out[ball.count < min_points] = np.nan
     return out
 

@@ -100,8 +100,8 @@ def grown_support(tree: kdtree.KDTree, r0: float, r_max: float, min_count: int,
 
 
 def _store(support: Support, rows: np.ndarray, packed: np.ndarray, r) -> None:
-    support.cov[rows] = packed[rows, 4:10]
-    support.count[rows] = packed[rows, 0]
+    support.cov[rows] = packed[rows, kdtree.COMOMENT]
+    support.count[rows] = packed[rows, kdtree.COUNT]
     support.radius[rows] = r
 
 
