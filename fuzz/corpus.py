@@ -5,8 +5,19 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-FORMATS = ["pcd", "ply", "npy", "npz", "las", "bin", "xyz", "depth", "raw", "hdf5", "rosbag",
-           "pcd_ascii", "pcd_compressed", "ply_ascii"]
+#: encodings of a format that its first seed does not cover
+VARIANTS = {"pcd_ascii": ("pcd", "organized_ascii.pcd"),
+            "pcd_compressed": ("pcd", "rgb_compressed.pcd"), "ply_ascii": ("ply", "tiny_ascii.ply")}
+
+
+def _formats() -> list[str]:
+    """Every format of tt3d's reader registry, then the variants."""
+    from tt3d import io
+
+    return [n for n, f in io.FORMATS.items() if f.read is not None] + list(VARIANTS)
+
+
+FORMATS = _formats()
 
 
 def seeds() -> dict[str, bytes]:
@@ -20,15 +31,18 @@ def seeds() -> dict[str, bytes]:
             _valid(fmt, p)
             out[fmt] = p.read_bytes()
     root = Path(__file__).resolve().parents[1] / "tests" / "data"
-    out["pcd_ascii"] = (root / "organized_ascii.pcd").read_bytes()
-    out["pcd_compressed"] = (root / "rgb_compressed.pcd").read_bytes()
-    out["ply_ascii"] = (root / "tiny_ascii.ply").read_bytes()
+    for name, (_, fixture) in VARIANTS.items():
+        out[name] = (root / fixture).read_bytes()
     return out
 
 
-SUFFIX = {"pcd": ".pcd", "pcd_ascii": ".pcd", "pcd_compressed": ".pcd", "ply": ".ply",
-          "ply_ascii": ".ply", "npy": ".npy", "npz": ".npz", "las": ".las", "bin": ".bin",
-          "xyz": ".xyz", "depth": ".png", "raw": ".raw", "hdf5": ".h5", "rosbag": ".bag"}
+def _suffix() -> dict[str, str]:
+    from tests.hostile import SUFFIX as BASE
+
+    return BASE | {name: BASE[fmt] for name, (fmt, _) in VARIANTS.items()}
+
+
+SUFFIX = _suffix()
 CAMERA = "width: 12\nheight: 10\nfx: 10\nfy: 10\ncx: 5.5\ncy: 4.5\ndepth: z\n"
 
 

@@ -52,9 +52,15 @@ def _valid(fmt: str, path: Path) -> None:
         raise ValueError(fmt)
 
 
-SUFFIX = {"pcd": ".pcd", "ply": ".ply", "npy": ".npy", "npz": ".npz", "las": ".las",
-          "bin": ".bin", "xyz": ".xyz", "depth": ".png", "raw": ".raw", "hdf5": ".h5",
-          "rosbag": ".bag"}
+def _suffixes() -> dict[str, str]:
+    """Every format tt3d reads (``io.FORMATS``), with its first suffix: a format added to the
+    registry joins every hostile case, and ``_valid`` must learn to write it."""
+    from tt3d import io
+
+    return {name: f.suffixes[0] for name, f in io.FORMATS.items() if f.read is not None}
+
+
+SUFFIX = _suffixes()
 
 
 def read_args(fmt: str) -> list[str]:

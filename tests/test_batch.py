@@ -551,9 +551,9 @@ def test_a_frame_that_hangs_fails_after_the_frame_timeout_and_the_rest_go_on(seq
 def test_every_batch_and_report_option_takes_effect(tmp_path):
     seq = sequences.write(tmp_path / "s.h5", 3, timestamps=False)
     traj = tmp_path / "poses.txt"  # keyed by frame index: the sequence has no timestamps
-    poses = np.repeat(sequences.POSE[None], 3, axis=0)
-    poses[:, 0, 3] = [0.0, 0.05, 0.1]
-    traj.write_text(poses_mod.tum_text([0, 1, 2], poses))
+    poses = np.repeat(sequences.POSE[None], 2, axis=0)  # frame 2 lies 1 frame past the end:
+    poses[:, 0, 3] = [0.0, 0.05]  # fused only because --pose-tolerance 1 lets it
+    traj.write_text(poses_mod.tum_text([0, 1], poses))
     per = tmp_path / "per"
     per.mkdir()
     out = tmp_path / "r.h5"
@@ -561,12 +561,14 @@ def test_every_batch_and_report_option_takes_effect(tmp_path):
         "batch", str(seq), "-o", str(out), "--method", "paper", "--tau", "--per-frame",
         str(per), "--per-frame-format", "npz", "--csv", str(tmp_path / "t.csv"), "--plot",
         str(tmp_path / "t.png"), "--fuse", "--poses", str(traj), "--pose-key", "index",
-        "--pose-tolerance", "0", "--fuse-rule", "max", "--fuse-map", str(tmp_path / "w.png"),
+        "--pose-tolerance", "1", "--fuse-rule", "max", "--fuse-map", str(tmp_path / "w.png"),
         "--fuse-cell", "0.2", "--max-memory", "8", "--frame-timeout", "600", "--threads", "1",
         "--workers", "1", "-q", "--json")
     assert p.returncode == 0, p.stderr
     rec = json.loads(p.stdout)
     assert rec["fused"]["frames"] == 3 and rec["fused"]["rule"] == "max"
+    assert rec["fused"]["frames_without_pose"] == 0  # (the default 0.1 leaves frame 2 out)
+    assert rec["max_memory_bytes"] == 8 * 2 ** 30 and rec["frame_timeout_s"] == 600
     assert rec["threads_per_worker"] == 1 and rec["workers"] == 1
     with h5py.File(out, "r") as f:
         g = f["results/000001"]

@@ -164,3 +164,97 @@ def test_traceback_and_min_points(frame, data_dir):
                         "--json",
                         "--min-points", "8", "-o", frame.parent / "b.npz").stdout)
     assert b["scored_points"] < a["scored_points"]  # sparser balls give NaN with 8
+
+
+def test_formats_json_agrees_with_the_table_in_docs_formats_md():
+    """The documented table (written by hand for readers) and ``tt3d formats --json``
+    (built from the registry) must tell the same: names, suffixes, writers, read options."""
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "formats.md").read_text()
+    start = doc.index("| format | suffixes |")
+    rows = doc[start:].split("\n\n")[0].splitlines()[2:]  # the table, to its blank line
+    table = {}
+    for line in rows:
+        cells = [c.strip() for c in line.split("|")[1:-1]]
+        name = cells[0].strip("`")
+        suffixes = [t.strip(",") for t in cells[1].split() if t.startswith(".")]
+        options = {"no_flags": "use_flags"}
+        table[name] = {"suffixes": suffixes, "write": cells[3].startswith("yes"),
+                       "convert": cells[3].endswith("yes") or "/ yes" in cells[3],
+                       "read_options": sorted(options.get(o, o) for o in cells[4].split())}
+    rec = json.loads(tt3d("formats", "--json").stdout)
+    assert set(table) == set(rec["formats"])
+    for name, want in table.items():
+        got = rec["formats"][name]
+        assert got["suffixes"] == want["suffixes"], name
+        assert got["write"] == want["write"] and (name in rec["convert"]) == want["convert"], name
+        assert sorted(set(got["read_options"]) - {"shape"}) == want["read_options"], name
+
+
+def test_many_inputs_in_one_process_and_every_output_checked_first(tmp_path):
+    pts, _ = box_on_ground(1200, 400, size=3.0, seed=1)
+    srcs = []
+    for k in range(3):
+        srcs.append(tmp_path / f"f{k}.npy")
+        np.save(srcs[-1], pts + [0.01 * k, 0, -1.0])
+    run = tt3d("score", *srcs, "--json", "--no-map")
+    assert run.returncode == 0, run.stderr
+    recs = [json.loads(line) for line in run.stdout.splitlines()]
+    assert [r["input"] for r in recs] == [str(s) for s in srcs]
+    assert all((tmp_path / f"f{k}.tt3d.ply").exists() for k in range(3))
+    alone = json.loads(tt3d("score", srcs[1], "--json", "--no-map", "-o",
+                            tmp_path / "alone.ply").stdout)
+    assert alone["obstacle_fraction"] == recs[1]["obstacle_fraction"]
+    assert (tmp_path / "alone.ply").read_bytes() == (tmp_path / "f1.tt3d.ply").read_bytes()
+    # a quoted glob, into a folder; then again: every output exists, nothing is rewritten
+    out = tmp_path / "out"
+    out.mkdir()
+    assert tt3d("score", str(tmp_path / "f*.npy"), "-o", out, "-q").returncode == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        f"f{k}.tt3d{e}" for k in range(3) for e in (".ply", ".map.png", ".map.npy",
+                                                       ".map.json"))
+    before = {p: p.stat().st_mtime_ns for p in out.iterdir()}
+    for p in out.glob("f0.*"):  # the first input's outputs gone, the others' there:
+        p.unlink()  # refused before the first is scored
+    again = tt3d("score", str(tmp_path / "f*.npy"), "-o", out)
+    assert again.returncode == 1 and "f1.tt3d.ply: exists" in again.stderr
+    assert not (out / "f0.tt3d.ply").exists()  # nothing was scored
+    assert all(p.stat().st_mtime_ns == t for p, t in before.items() if p.exists())
+    assert tt3d("score", str(tmp_path / "f*.npy"), "-o", out, "-q", "--force").returncode == 0
+    assert (out / "f0.tt3d.ply").read_bytes() == (tmp_path / "f0.tt3d.ply").read_bytes()
+
+
+def test_many_inputs_one_bad_file_fails_alone(tmp_path, data_dir):
+    pts, _ = box_on_ground(800, 300, size=3.0, seed=2)
+    good = tmp_path / "good.npy"
+    np.save(good, pts)
+    run = tt3d("score", data_dir / "lying_points.pcd", good, "-o", tmp_path, "--no-map")
+    assert run.returncode == 1
+    assert "lying_points.pcd" in run.stderr and "1 of 2 inputs failed" in run.stderr
+    assert (tmp_path / "good.tt3d.ply").exists()
+
+
+def test_outputs_that_collide_with_each_other_or_an_input_are_refused(tmp_path):
+    pts, _ = box_on_ground(600, 200, size=3.0, seed=3)
+    src = tmp_path / "frame.npy"
+    np.save(src, pts)
+    for args, what in ((["--map", tmp_path / "frame.png"], "is an input"),
+                       (["-o", tmp_path / "x.npy", "--map", tmp_path / "x.png"],
+                        "two outputs would write this file")):
+        run = tt3d("score", src, *args, "--force")
+        assert run.returncode == 1 and what in run.stderr, run.stderr
+        assert np.array_equal(np.load(src), pts)  # the input is intact
+    both = tt3d("score", src, tmp_path / "sub" / ".." / "frame.npy", "-o", tmp_path)
+    assert both.returncode == 1 and "written for both" in both.stderr
+
+
+def test_read_options_a_format_cannot_use_are_refused(frame, tmp_path):
+    run = tt3d("score", frame, "--min-amplitude", "50", "-o", tmp_path / "x.ply")
+    assert run.returncode == 2
+    assert run.stderr.strip() == ("tt3d: error: --min-amplitude does nothing for npy input "
+                                  "(it is used by npz, hdf5, rosbag)")
+    assert not (tmp_path / "x.ply").exists()
+    b = tt3d("batch", frame, "-o", tmp_path / "r.h5", "--columns", "x,y,z")
+    assert b.returncode == 2 and "--columns does nothing for npy input" in b.stderr
+    assert not (tmp_path / "r.h5").exists()

@@ -47,3 +47,17 @@ def test_mutated_files_give_a_cloud_or_an_input_error(fmt):
                 assert "\n" not in str(e)
 
     check()
+
+
+def test_corpora_cover_every_reader_of_the_registry():
+    """The fuzz and hostile corpora come from ``io.FORMATS``: a new reader is fuzzed and
+    attacked from the day it is registered (its seed writer must exist)."""
+    from tests.hostile import CASES
+    from tt3d import io
+
+    readers = {n for n, f in io.FORMATS.items() if f.read is not None}
+    assert readers <= set(SEEDS) and readers <= set(FORMATS)
+    assert readers <= {fmt for fmt, _, _ in CASES}
+    for fmt in readers:  # each seed is a readable file of its format
+        with tempfile.TemporaryDirectory() as d:
+            load(Path(d), fmt, SEEDS[fmt])

@@ -224,7 +224,7 @@ def test_the_memory_estimate_bounds_the_real_peak(tmp_path):
     proc.returncode = os.waitstatus_to_exitcode(status)
     assert proc.returncode == 0
     peak = usage.ru_maxrss * 1024
-    assert estimate_bytes(n) >= peak
+    assert estimate_bytes(n) >= peak, (estimate_bytes(n), peak)
     assert estimate_bytes(n) < 2 * peak  # and not uselessly generous
 
 

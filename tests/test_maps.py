@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tt3d.errors import ParameterError
-from tt3d.io.mapfiles import render_png, write_map
+from tt3d.io.mapfiles import write_map
 from tt3d.maps import fit_ground_up, parse_up, top_down_map
 
 
@@ -91,8 +91,17 @@ def test_map_files_png_npy_json(tmp_path):
     np.testing.assert_array_equal(grid, m.score.astype(np.float32))
     side = json.loads((tmp_path / "m.json").read_text())
     assert side["shape"] == list(grid.shape) and side["cell_m"] == 0.1
-    img = np.asarray(Image.open(tmp_path / "m.png"))
-    assert img.shape == render_png(m).shape
-    # the three classes appear in the picture with distinct colours
-    colours = {tuple(p) for p in img[: grid.shape[0] * 1].reshape(-1, 3)}
-    assert {(59, 76, 192), (180, 4, 38)} <= colours
+    img = np.asarray(Image.open(tmp_path / "m.png").convert("RGB"))
+    rows, cols = grid.shape
+    assert max(rows, cols) <= 80
+    k = 8  # a map up to 80 cells wide is drawn with 8 x 8 pixels a cell (docs/formats.md)
+    colour = {1: (180, 4, 38), 0: (59, 76, 192), -1: (235, 235, 235)}
+    # label from the grid file itself: obstacle where the max score > the threshold
+    label = np.where(np.isnan(grid), -1, (grid > 0.5).astype(int))
+    want = np.array([colour[v] for v in label.ravel()], np.uint8).reshape(rows, cols, 3)
+    np.testing.assert_array_equal(img[: rows * k, : cols * k],
+                                  np.kron(want, np.ones((k, k, 1), np.uint8)))
+    # the obstacle strip (y > 1.5 m: the left of a sensor looking along +x) is on the left
+    strip = label[:, : cols // 10]
+    assert (strip[strip >= 0] == 1).all() and (strip >= 0).mean() > 0.5
+    assert (label[:, cols // 2:] == 1).sum() == 0

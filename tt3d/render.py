@@ -90,6 +90,30 @@ def _look_at(eye, target, up):
     return np.stack([x, y, z])
 
 
+def zbuffer(u: np.ndarray, v: np.ndarray, depth: np.ndarray, colours: np.ndarray,
+            width: int, height: int) -> np.ndarray:
+    """Draw points as 2 x 2 pixel splats, the nearest point of every pixel on top.
+
+    u, v : (P,) int pixel column and row of each point's splat's top-left pixel.
+    depth : (P,) distance along the viewing axis (smaller = nearer). colours : (P, 3) uint8.
+    Returns (height, width, 3) uint8, white where no point lands; the drawing order does
+    not matter (ties in depth: the later point).
+    """
+    image = np.full((height, width, 3), 255, np.uint8)
+    nearest = np.full(height * width, np.inf)
+    splats = []
+    for du in (0, 1):
+        for dv in (0, 1):
+            uu, vv = u + du, v + dv
+            inside = (uu >= 0) & (uu < width) & (vv >= 0) & (vv < height)
+            splats.append((vv[inside] * width + uu[inside], inside))
+            np.minimum.at(nearest, splats[-1][0], depth[inside])
+    for flat, inside in splats:
+        won = depth[inside] <= nearest[flat]
+        image.reshape(-1, 3)[flat[won]] = colours[inside][won]
+    return image
+
+
 def view(cloud: Cloud, score: np.ndarray, threshold: float, kind: str = "oblique",
          width: int = 800, height: int = 600, fov_deg: float = 60.0, up=None) -> np.ndarray:
     """The scored cloud rendered from ``kind`` ('sensor' or 'oblique'): (h, w, 3) uint8."""
@@ -117,21 +141,7 @@ def view(cloud: Cloud, score: np.ndarray, threshold: float, kind: str = "oblique
     f = (width / 2) / np.tan(np.radians(fov_deg) / 2)
     u = np.round(f * cam[:, 0] / cam[:, 2] + width / 2).astype(np.int64)
     v = np.round(f * cam[:, 1] / cam[:, 2] + height / 2).astype(np.int64)
-    image = np.full((height, width, 3), 255, np.uint8)
-    depth = np.full(height * width, np.inf)
-    for du in (0, 1):
-        for dv in (0, 1):  # 2 x 2 pixel splats
-            uu, vv = u + du, v + dv
-            inside = (uu >= 0) & (uu < width) & (vv >= 0) & (vv < height)
-            flat = vv[inside] * width + uu[inside]
-            np.minimum.at(depth, flat, cam[inside, 2])
-    for du in (0, 1):
-        for dv in (0, 1):
-            uu, vv = u + du, v + dv
-            inside = (uu >= 0) & (uu < width) & (vv >= 0) & (vv < height)
-            flat = vv[inside] * width + uu[inside]
-            nearest = cam[inside, 2] <= depth[flat]
-            image.reshape(-1, 3)[flat[nearest]] = colours[inside][nearest]
+    image = zbuffer(u, v, cam[:, 2], colours, width, height)
     canvas = Image.fromarray(image)
     ImageDraw.Draw(canvas).text((8, height - 16), f"{kind} view; blue traversable, red "
                                 f"obstacle (threshold {threshold:.3g}), grey invalid",

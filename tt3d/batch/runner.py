@@ -111,6 +111,20 @@ def _validate(cfg: BatchConfig) -> tuple[BatchConfig, ScoreParams]:
     return cfg, params
 
 
+def _check_read_options(refs, cfg: BatchConfig) -> None:
+    """Refuse, before any frame is scored, a read option that some input's format cannot
+    use (the same rule as ``io.load``'s, once for the run instead of once a frame)."""
+    from tt3d import io
+    from tt3d.io.options import check_usable
+
+    seen = set()
+    for r in refs:
+        fmt = r.kind if r.kind in ("hdf5", "rosbag") else io.input_format(r.path, cfg.fmt)
+        if fmt not in seen:
+            seen.add(fmt)
+            check_usable(fmt, cfg.read, f" ({r.address})")
+
+
 def _config_record(cfg: BatchConfig, params: ScoreParams, poses_digest: str | None) -> dict:
     """What a resumed run must share with the first (so that it gives the same results)."""
     score = params.to_dict()
@@ -211,6 +225,7 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
     own += [Path(o).with_suffix(e) for o in outputs.values() if str(o).endswith(".png")
             for e in (".npy", ".json")]
     refs = frames_mod.expand(cfg.inputs, cfg.fmt, cfg.read, own)
+    _check_read_options(refs, cfg)
     if not cfg.resume:
         for p in outputs.values():
             check_writable(p, cfg.force)
@@ -292,6 +307,7 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
         "frames_per_second": (counts["ok"] + counts["failed"]) / wall if wall > 0 else None,
         "workers": 0 if cfg.scheduler else workers, "threads_per_worker": threads,
         "scheduler": cfg.scheduler, "interrupted": bool(stop), "outputs": [str(cfg.output)],
+        "max_memory_bytes": cfg.max_memory, "frame_timeout_s": cfg.frame_timeout,
     }
     status = report.statuses(cfg.output)
     record["failed"] = sum(s == "failed" for s in status.values())
