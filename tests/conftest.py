@@ -25,3 +25,16 @@ def demo_cloud():
     from tt3d import io
 
     return io.load(Path(__file__).resolve().parents[1] / "data" / "camcube_container.pcd")
+
+
+@pytest.fixture(autouse=True)
+def _hermetic_environment():
+    """Each test sees the environment the suite started with: CLI tests run in this process,
+    and a Dask LocalCluster sets OMP_NUM_THREADS, MALLOC_TRIM_THRESHOLD_ and more in it."""
+    import os
+
+    before = dict(os.environ)
+    yield
+    if os.environ != before:
+        os.environ.clear()
+        os.environ.update(before)

@@ -218,12 +218,20 @@ def test_the_memory_estimate_bounds_the_real_peak(tmp_path):
     rng = np.random.default_rng(1)
     xy = rng.uniform(0, 13, (n, 2))
     np.save(tmp_path / "t.npy", np.c_[xy, 0.1 * np.sin(xy[:, 0]) + 0.01 * rng.normal(size=n)])
-    proc = subprocess.Popen([sys.executable, "-m", "tt3d", "score", tmp_path / "t.npy", "-o",
-                             tmp_path / "t.ply", "-q"])
-    _, status, usage = os.wait4(proc.pid, 0)  # this child's own peak, not the suite's
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    assert proc.returncode == 0
-    peak = usage.ru_maxrss * 1024
+    # the child reports its own high-water mark (VmHWM of its address space after exec):
+    # the rusage of a child counts the parent's pages it held between fork and exec
+    code = ("import atexit, runpy, sys\n"
+            "def hwm():\n"
+            "    for line in open('/proc/self/status'):\n"
+            "        if line.startswith('VmHWM:'):\n"
+            "            sys.stderr.write('HWM ' + line.split()[1] + '\\n')\n"
+            "atexit.register(hwm)\n"
+            "sys.argv = ['tt3d', 'score', sys.argv[1], '-o', sys.argv[2], '-q']\n"
+            "runpy.run_module('tt3d', run_name='__main__')\n")
+    run = subprocess.run([sys.executable, "-c", code, str(tmp_path / "t.npy"),
+                          str(tmp_path / "t.ply")], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    peak = int(run.stderr.split("HWM ")[1].split()[0]) * 1024
     assert estimate_bytes(n) >= peak, (estimate_bytes(n), peak)
     assert estimate_bytes(n) < 2 * peak  # and not uselessly generous
 

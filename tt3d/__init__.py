@@ -22,7 +22,7 @@ _PUBLIC = {
     "ScoreParams": "tt3d.params", "MapOptions": "tt3d.params",
     "ReadOptions": "tt3d.io.options", "ToFCleaning": "tt3d.tof",
     "TT3DError": "tt3d.errors", "InputError": "tt3d.errors", "OutputError": "tt3d.errors",
-    "ParameterError": "tt3d.errors",
+    "ParameterError": "tt3d.errors", "GeometryError": "tt3d.errors",
 }
 
 __all__ = ["__version__", *_PUBLIC]

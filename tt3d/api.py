@@ -142,7 +142,7 @@ def top_down_map(points, result, *, cell: float | None = None, up=None):
     ------
     ParameterError
         A cell that is not positive, or so fine the grid would exceed 25 million cells.
-    ValueError
+    GeometryError
         The points hold no ground to draw (fewer than 3 valid, all on one line).
     """
     from tt3d.maps import map_up

@@ -57,3 +57,9 @@ class ParameterError(TT3DError):
         self.problem = problem
         self.params = ((param,) if param else ()) + tuple(params)
         super().__init__(problem if param is None else f"{param} {problem}")
+
+
+class GeometryError(TT3DError, ValueError):
+    """The points hold no geometry for what was asked (fewer than 3 valid points, all on
+    one line): no ground plane, so no map. Exit code 1. A ValueError too, for callers
+    that catch that."""

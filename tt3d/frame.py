@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from tt3d.cloud import Cloud
-from tt3d.errors import OutputError, ParameterError
+from tt3d.errors import GeometryError, OutputError
 from tt3d.params import MapOptions, ScoreParams
 
 
@@ -99,9 +99,7 @@ def _draw_map(cloud: Cloud, result, options: MapOptions):
     try:
         return top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
                             result.threshold, options.cell, up, up_from), None
-    except ParameterError:
-        raise
-    except ValueError as e:  # no ground plane in the points (collinear, identical)
+    except GeometryError as e:  # no ground plane in the points (collinear, identical)
         return None, str(e)
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tt3d.errors import ParameterError
+from tt3d.errors import GeometryError, ParameterError
 
 MAX_CELLS = 25_000_000
 #: cell sizes ``auto_cell`` picks from, metres
@@ -137,7 +137,7 @@ def fit_ground_up(points: np.ndarray, origin: np.ndarray, tol: float | None = No
     norm = np.linalg.norm(n, axis=1)
     ok = norm > 0
     if not ok.any():
-        raise ValueError("no plane: the points are collinear")
+        raise GeometryError("no plane: the points are collinear")
     n, a = n[ok] / norm[ok, None], a[ok]
     offset = np.einsum("ij,ij->i", a, n)
     # hypotheses are ranked on at most 4000 of the points (the plane is then refit on all
@@ -218,7 +218,7 @@ def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
         raise ParameterError("cell", f"must be positive metres, got {cell}")
     pts = xyz[valid]
     if len(pts) < 3:
-        raise ValueError("too few valid points for a map")
+        raise GeometryError("too few valid points for a map")
     centre = pts.mean(axis=0)
     frame = ground_frame(pts - centre, origin - centre, up, up_from)
     a = (pts - centre) @ frame.right

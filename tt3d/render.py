@@ -28,8 +28,10 @@ def sweep_taus(cloud: Cloud, scales, normals: str = "scale", normal_k: int = 16,
     from tt3d.engine.score import tau_per_radius
     from tt3d.params import ScoreParams
 
+    from tt3d.engine.score import exact_centre
+
     pts = cloud.xyz[cloud.valid]
-    centre = pts.mean(axis=0)
+    centre = exact_centre(pts)
     tree = kdtree.build_tree(pts - centre)
     radii = [2.0 ** c / np.sqrt(cloud.size) for c in scales]
     params = ScoreParams(method="paper", normals=normals, normal_k=normal_k,
