@@ -133,7 +133,7 @@ def rellis():
                      "scored": float(scored[keep].mean()), "seconds": seconds})
 
     for name, params in {**METHODS, **LIDAR_EXTRA}.items():
-        p = dataclasses.replace(params, workers=2)
+        p = dataclasses.replace(params, threads=2)
         r, seconds = _median_time(lambda p=p: score_cloud(cloud, p), 3)
         row(name, r.label == 1, r.score, seconds, r.label >= 0)
     try:

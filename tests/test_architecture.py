@@ -85,10 +85,10 @@ def test_the_package_root_imports_only_on_demand():
 @pytest.mark.parametrize("argv", [["--help"], ["formats"], ["score", "--help"],
                                   ["info", "data/camcube_container.pcd"]])
 def test_commands_without_numerics_load_no_numba(argv):
-    code = ("import sys, runpy; sys.argv = ['tt3d'] + %r\n"
+    code = (f"import sys, runpy; sys.argv = ['tt3d'] + {argv!r}\n"
             "try:\n    runpy.run_module('tt3d', run_name='__main__')\n"
             "except SystemExit:\n    pass\n"
-            "assert 'numba' not in sys.modules, 'numba was imported'") % argv
+            "assert 'numba' not in sys.modules, 'numba was imported'")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=PKG.parent, timeout=120)
     assert run.returncode == 0, run.stderr

@@ -230,8 +230,8 @@ def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
     cols = int(np.floor((a.max() - a0) / cell)) + 1
     rows = int(np.floor((b1 - b.min()) / cell)) + 1
     if rows * cols > MAX_CELLS:
-        raise ParameterError(f"a cell of {cell:g} m gives a {rows} x {cols} map "
-                             f"(over {MAX_CELLS} cells); use a larger cell", params=("cell",))
+        raise ParameterError("cell", f"{cell:g} m gives a {rows} x {cols} map (over "
+                                     f"{MAX_CELLS} cells); use a larger cell")
     c = np.minimum(((a - a0) / cell).astype(np.int64), cols - 1)
     r = np.minimum(((b1 - b) / cell).astype(np.int64), rows - 1)
     corner = centre + a0 * frame.right + b1 * frame.forward + h.min() * frame.up

@@ -250,8 +250,9 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
     cores = os.cpu_count() or 1
     workers = cfg.workers or cores
     threads = cfg.threads or (1 if cfg.scheduler else max(1, cores // workers))
-    base = Job(refs[0], replace(params, threads=threads), cfg.read, cfg.fmt, cfg.map_options,
-               cfg.tau, per_frame, None, cfg.fuse_cell, max_memory=cfg.max_memory)
+    base = Job(ref=refs[0], params=replace(params, threads=threads), read=cfg.read,
+               fmt=cfg.fmt, map_options=cfg.map_options, tau=cfg.tau, per_frame=per_frame,
+               fuse_cell=cfg.fuse_cell, max_memory=cfg.max_memory)
     from tt3d.batch.pools import DaskPool, LocalPool
 
     pool = DaskPool(cfg.scheduler) if cfg.scheduler else \
