@@ -258,3 +258,24 @@ def test_read_options_a_format_cannot_use_are_refused(frame, tmp_path):
     b = tt3d("batch", frame, "-o", tmp_path / "r.h5", "--columns", "x,y,z")
     assert b.returncode == 2 and "--columns does nothing for npy input" in b.stderr
     assert not (tmp_path / "r.h5").exists()
+
+
+def test_score_and_batch_share_one_error_policy(tmp_path):
+    """A map cell too fine for the cloud: tt3d score writes nothing and exits 2; tt3d batch
+    fails that frame with the same message (it used to store no map without a word)."""
+    from tests import sequences
+
+    seq = sequences.write(tmp_path / "s.h5", 2)
+    one = tt3d("score", seq, "-o", tmp_path / "one.ply", "--cell", "1e-5")
+    assert one.returncode == 2 and "--cell 1e-05 m gives a" in one.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.h5"]  # nothing written
+    run = tt3d("batch", seq, "-o", tmp_path / "r.h5", "--cell", "1e-5", "--workers", "1",
+               "-q")
+    assert run.returncode == 1 and "2 failed" in run.stderr
+    import h5py
+
+    with h5py.File(tmp_path / "r.h5", "r") as f:
+        errors = [f[f"results/{k:06d}"].attrs["error"] for k in range(2)]
+    assert all("cell 1e-05 m gives a" in e and "use a larger cell" in e for e in errors)
+    ok = tt3d("batch", seq, "-o", tmp_path / "r2.h5", "--workers", "1", "-q", "--json")
+    assert ok.returncode == 0 and json.loads(ok.stdout)["scored"] == 2
