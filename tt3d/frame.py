@@ -126,27 +126,13 @@ def plan_outputs(paths: FramePaths, force: bool, inputs=()) -> None:
     writer has, a map that is not a .png, two outputs on one file, an output that is an
     input, an existing file without ``force``, a folder that does not exist."""
     from tt3d import io
-    from tt3d.io.atomic import check_writable
+    from tt3d.io.plan import check_plan
 
     if paths.cloud is not None:
         io.format_of(paths.cloud, io.WRITERS, paths.fmt)
     if paths.map is not None and Path(paths.map).suffix.lower() != ".png":
         raise OutputError(paths.map, "the map must be a .png path")
-    seen: dict[Path, Path] = {}
-    for p in paths.all():
-        key = _same_file_key(p)
-        if key in seen:
-            raise OutputError(p, f"two outputs would write this file ({seen[key]} and {p})")
-        seen[key] = p
-    for src in inputs:
-        if _same_file_key(Path(src)) in seen:
-            raise OutputError(src, "is an input of this run; choose another output path")
-    for p in paths.all():
-        check_writable(p, force)
-
-
-def _same_file_key(p: Path) -> Path:
-    return Path(p).expanduser().resolve()
+    check_plan(paths.all(), inputs, force)
 
 
 def write_products(products: FrameProducts, paths: FramePaths, force: bool = False

@@ -60,6 +60,48 @@ def _stats(x: np.ndarray) -> dict | None:
             "max": float(x.max())}
 
 
+def plan_report(results, csv=None, plot=None, fuse_map=None, maps=None, frames=None,
+                force: bool = False) -> None:
+    """Check every file ``tt3d report`` would write before writing any: none may be the
+    results file or another output, none may exist without ``force``; map names come from
+    the results file and must be plain, distinct file names."""
+    from tt3d.errors import OutputError, ParameterError
+    from tt3d.io.mapfiles import map_paths
+    from tt3d.io.plan import check_plan
+
+    outputs = [p for p in (csv, plot) if p is not None]
+    for name, p in (("plot", plot), ("fuse_map", fuse_map)):
+        if p is not None and Path(p).suffix.lower() != ".png":
+            raise ParameterError(name, f"must be a .png path, got {str(p)!r}")
+    if fuse_map is not None:
+        outputs += list(map_paths(fuse_map))
+    if maps is not None:
+        if not Path(maps).is_dir():
+            raise OutputError(maps, "folder does not exist")
+        for name in map_names(results, frames):
+            outputs += list(map_paths(Path(maps) / f"{name}.tt3d.map.png"))
+    check_plan(outputs, [results], force)
+
+
+def map_names(results, frames=None) -> list[str]:
+    """The file names ``write_maps`` gives the stored maps (frames: only these indices);
+    InputError for a name that is not a plain file name (a hand-edited file: ``../x``)."""
+    from tt3d.errors import InputError
+
+    names = []
+    with open_results(results) as f:
+        for key in sorted(f["results"], key=int):
+            g = f["results"][key]
+            if "map" not in g or (frames is not None and int(g.attrs["index"]) not in frames):
+                continue
+            name = str(g.attrs.get("name", key))
+            if not name or name in (".", "..") or "/" in name or "\\" in name or "\0" in name:
+                raise InputError(results, f"frame {key} has the name {name!r}, not a plain "
+                                          "file name")
+            names.append(name)
+    return names
+
+
 def write_csv(path, out: Path, force: bool = False) -> Path:
     """The per-frame CSV: frame, address, status, points, valid points, obstacle fraction,
     seconds, error."""
@@ -122,6 +164,10 @@ def write_maps(path, folder: Path, force: bool = False, frames=None) -> list[Pat
     folder = Path(folder)
     if not folder.is_dir():
         raise OutputError(folder, "folder does not exist")
+    names = map_names(path, frames)
+    if len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        raise OutputError(folder / f"{dup}.tt3d.map.png", "two frames have this name")
     written = []
     with open_results(path) as f:
         g = f["results"]

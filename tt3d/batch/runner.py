@@ -14,7 +14,6 @@ from tt3d.batch import frames as frames_mod
 from tt3d.batch.results import ResultsWriter
 from tt3d.batch.work import Job, PerFrame
 from tt3d.errors import OutputError, ParameterError
-from tt3d.io.atomic import check_writable
 from tt3d.io.options import ReadOptions
 from tt3d.params import MapOptions, ScoreParams
 
@@ -100,6 +99,9 @@ def _validate(cfg: BatchConfig) -> tuple[BatchConfig, ScoreParams]:
             raise ParameterError("pose_tolerance", f"must be >= 0, got {cfg.pose_tolerance}")
     elif cfg.poses is not None:
         raise ParameterError("poses", "is used by fuse; add fuse", params=("fuse",))
+    for name, path in (("plot", cfg.plot), ("fuse_map", cfg.fuse_map)):
+        if path is not None and Path(path).suffix.lower() != ".png":
+            raise ParameterError(name, f"must be a .png path, got {str(path)!r}")
     if cfg.per_frame is not None:
         from tt3d import io
 
@@ -109,6 +111,25 @@ def _validate(cfg: BatchConfig) -> tuple[BatchConfig, ScoreParams]:
         if not Path(cfg.per_frame).is_dir():
             raise OutputError(cfg.per_frame, "folder does not exist")
     return cfg, params
+
+
+def _plan(cfg: BatchConfig, refs, outputs: dict, per_frame, resuming: bool) -> None:
+    """Every path the run writes, checked before any work: the results file, the CSV, the
+    plot, the world map (+ grid, sidecar), the per-frame files. No two may be one file,
+    none may be an input (a frame's file, the poses), none may exist without ``force``;
+    a resumed run may replace its own (the results file is resumed, not replaced)."""
+    from tt3d.io.mapfiles import map_paths
+    from tt3d.io.plan import check_plan
+
+    own = [outputs["csv"], outputs["plot"]]
+    if "fused" in outputs:
+        own += list(map_paths(outputs["fused"]))
+    if per_frame is not None:
+        for r in refs:
+            own += per_frame.paths(r.name, cfg.map_options is not None).all()
+    inputs = sorted({Path(r.path) for r in refs}) + ([cfg.poses] if cfg.poses else [])
+    check_plan([cfg.output, *own], inputs, cfg.force,
+               replaceable=[cfg.output, *own] if resuming else ())
 
 
 def _check_read_options(refs, cfg: BatchConfig) -> None:
@@ -226,18 +247,13 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
             for e in (".npy", ".json")]
     refs = frames_mod.expand(cfg.inputs, cfg.fmt, cfg.read, own)
     _check_read_options(refs, cfg)
-    if not cfg.resume:
-        for p in outputs.values():
-            check_writable(p, cfg.force)
+    resuming = cfg.resume and Path(cfg.output).exists()
     per_frame = None
     if cfg.per_frame is not None:
         frames_mod.check_unique_names(refs)
         per_frame = PerFrame(Path(cfg.per_frame), cfg.per_frame_format,
-                             force=cfg.force or cfg.resume)
-        if not per_frame.force:
-            for r in refs:
-                for p in per_frame.paths(r.name, cfg.map_options is not None).all():
-                    check_writable(p, False)
+                             force=cfg.force or resuming)
+    _plan(cfg, refs, outputs, per_frame, resuming)
     poses = digest = None
     key = None
     if cfg.fuse:

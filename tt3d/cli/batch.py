@@ -126,14 +126,15 @@ def report(
     from tt3d.batch import report as rep
 
     def tool():
+        pick = None if frames is None else set(frame_list(frames))
         rec = rep.summary(results)
+        rep.plan_report(results, csv_path, plot, fuse_map, maps, pick, force)
         written = []
         if csv_path is not None:
             written.append(str(rep.write_csv(results, csv_path, force)))
         if plot is not None:
             written.append(str(rep.write_plot(results, plot, force)))
         if maps is not None:
-            pick = None if frames is None else set(frame_list(frames))
             written += [str(p) for p in rep.write_maps(results, maps, force, pick)]
         if fuse_map is not None:
             from tt3d.batch.fuse import RULES

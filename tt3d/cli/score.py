@@ -106,6 +106,7 @@ def _plan(inputs, output, map_png, no_map, force, fmt):
     """(input, FramePaths) for every input; every output path checked against the others,
     the inputs and existing files before any work."""
     from tt3d.frame import plan_outputs
+    from tt3d.io.plan import file_key
     from tt3d.io.rosbag import split_address
     from tt3d.tools.score import default_paths
 
@@ -125,11 +126,11 @@ def _plan(inputs, output, map_png, no_map, force, fmt):
             out = Path(output) / f"{stem}.tt3d.ply"
         plans.append((src, default_paths(src, out, map_png, not no_map)))
     seen = {}
-    inputs_resolved = {split_address(str(s))[0].resolve(): s for s in srcs}
+    inputs = [split_address(str(s))[0] for s in srcs]
     for src, paths in plans:
-        plan_outputs(paths, force, inputs=inputs_resolved)
+        plan_outputs(paths, force, inputs=inputs)
         for p in paths.all():
-            key = p.resolve()
+            key = file_key(p)
             if key in seen:
                 raise OutputError(p, f"written for both {seen[key]} and {src}; give -o a "
                                      "folder or rename an input")

@@ -1,0 +1,173 @@
+"""Nothing a user had is lost: every command computes all its output paths first and
+refuses two that coincide, one that is an input, and an existing one without --force
+(issue 13). The cases are generated: every pair of output options, every output option
+pointed at every input."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from tests import sequences
+from tests.cli import tt3d
+from tt3d.batch import poses as poses_mod
+
+
+def snapshot(folder):
+    """name -> bytes of every file below ``folder``."""
+    return {p.relative_to(folder).as_posix(): p.read_bytes()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    """A 3-frame sequence with poses, and a finished run's results file."""
+    d = tmp_path_factory.mktemp("run")
+    seq = sequences.write(d / "s.h5", 3, timestamps=False)
+    traj = d / "poses.txt"
+    poses = np.repeat(sequences.POSE[None], 3, axis=0)
+    traj.write_text(poses_mod.tum_text([0, 1, 2], poses))
+    done = tt3d("batch", seq, "-o", d / "done.h5", "--workers", "1", "-q")
+    assert done.returncode == 0, done.stderr
+    return d
+
+
+# the batch's output options, each with a file name its own suffix rule accepts
+BATCH_OUTPUTS = {"-o": "x.h5", "--csv": "x.csv", "--plot": "x.png", "--fuse-map": "x.png"}
+
+
+def _batch(d, extra):
+    return tt3d("batch", d / "s.h5", "--workers", "1", "-q", "--fuse", "--poses",
+                d / "poses.txt", "--pose-key", "index", *extra)
+
+
+@pytest.mark.parametrize("a,b", list(itertools.combinations(BATCH_OUTPUTS, 2)))
+def test_batch_refuses_two_outputs_on_one_file(run_dir, tmp_path, a, b):
+    target = tmp_path / BATCH_OUTPUTS[b]
+    args = {"-o": tmp_path / "r.h5", a: target, b: target}
+    if args["-o"] == target and target.suffix != ".h5":
+        pytest.skip("-o must be .h5: the suffix rule refuses this pair first")
+    extra = [str(v) for kv in args.items() for v in kv]
+    run = _batch(run_dir, extra)
+    assert run.returncode in (1, 2), run.stderr
+    assert "two outputs would write this file" in run.stderr or "must be" in run.stderr
+    assert list(tmp_path.iterdir()) == []  # nothing written at all
+
+
+@pytest.mark.parametrize("option", list(BATCH_OUTPUTS))
+@pytest.mark.parametrize("victim", ["s.h5", "poses.txt"])
+def test_batch_refuses_an_output_that_is_an_input(run_dir, tmp_path, option, victim):
+    before = snapshot(run_dir)
+    target = run_dir / victim
+    args = {"-o": tmp_path / "r.h5", option: target}
+    extra = [str(v) for kv in args.items() for v in kv]
+    run = _batch(run_dir, extra + ["--force"])
+    assert run.returncode in (1, 2), run.stderr
+    assert snapshot(run_dir) == before  # every input intact, even with --force
+    assert not (tmp_path / "r.h5").exists()
+
+
+def test_a_world_map_whose_grid_is_an_input_frame_is_refused(tmp_path):
+    """--fuse-map X.png writes X.npy and X.json too: X.npy may be a frame of the run."""
+    cloud = np.random.default_rng(0).uniform(-1, 1, (500, 3))
+    (tmp_path / "frames").mkdir()
+    for name in ("X", "Y"):
+        np.save(tmp_path / "frames" / f"{name}.npy", cloud)
+    traj = tmp_path / "p.txt"
+    traj.write_text(poses_mod.tum_text([0, 1], np.repeat(sequences.POSE[None], 2, axis=0)))
+    before = snapshot(tmp_path)
+    run = tt3d("batch", tmp_path / "frames" / "X.npy", tmp_path / "frames" / "Y.npy", "-o",
+               tmp_path / "r.h5", "--fuse", "--poses", traj, "--pose-key", "index",
+               "--fuse-map", tmp_path / "frames" / "X.png", "--force", "-q")
+    assert run.returncode == 1 and "X.npy: is an input" in run.stderr
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("option", ["--csv", "--plot"])
+def test_resume_without_a_results_file_still_refuses_existing_outputs(run_dir, tmp_path,
+                                                                      option):
+    """--resume of a run that never started is a new run: its outputs must not exist."""
+    target = tmp_path / ("c.csv" if option == "--csv" else "p.png")
+    target.write_bytes(b"precious")
+    run = tt3d("batch", run_dir / "s.h5", "-o", tmp_path / "r.h5", "--resume", option, target,
+               "--workers", "1", "-q")
+    assert run.returncode == 1 and "exists; use --force" in run.stderr
+    assert target.read_bytes() == b"precious" and not (tmp_path / "r.h5").exists()
+    per = tmp_path / "per"
+    per.mkdir()
+    (per / "s_000001.tt3d.ply").write_bytes(b"precious")
+    again = tt3d("batch", run_dir / "s.h5", "-o", tmp_path / "r2.h5", "--resume",
+                 "--per-frame", per, "--workers", "1", "-q")
+    assert again.returncode == 1 and "s_000001.tt3d.ply: exists" in again.stderr
+    assert (per / "s_000001.tt3d.ply").read_bytes() == b"precious"
+
+
+def test_resume_may_replace_the_runs_own_summary_files(run_dir, tmp_path):
+    out = tmp_path / "r.h5"
+    out.write_bytes((run_dir / "done.h5").read_bytes())
+    (tmp_path / "r.frames.csv").write_text("old")
+    run = tt3d("batch", run_dir / "s.h5", "-o", out, "--resume", "--workers", "1", "-q")
+    assert run.returncode == 0, run.stderr
+    assert (tmp_path / "r.frames.csv").read_text().startswith("frame,")
+
+
+REPORT_OUTPUTS = {"--csv": "x.csv", "--plot": "x.png", "--fuse-map": "x.png"}
+
+
+@pytest.mark.parametrize("a,b", list(itertools.combinations(REPORT_OUTPUTS, 2)))
+def test_report_refuses_two_outputs_on_one_file(run_dir, tmp_path, a, b):
+    target = tmp_path / REPORT_OUTPUTS[b]
+    run = tt3d("report", run_dir / "done.h5", a, target, b, target)
+    assert run.returncode in (1, 2), run.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("option", list(REPORT_OUTPUTS))
+def test_report_refuses_to_write_over_its_results_file(run_dir, option):
+    before = (run_dir / "done.h5").read_bytes()
+    run = tt3d("report", run_dir / "done.h5", option, run_dir / "done.h5", "--force")
+    assert run.returncode in (1, 2)
+    assert (run_dir / "done.h5").read_bytes() == before
+
+
+def test_report_maps_refuse_names_that_leave_the_folder(run_dir, tmp_path):
+    import h5py
+
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes((run_dir / "done.h5").read_bytes())
+    with h5py.File(bad, "a") as f:
+        f["results/000001"].attrs["name"] = "../escaped"
+    (tmp_path / "maps").mkdir()
+    run = tt3d("report", bad, "--maps", tmp_path / "maps")
+    assert run.returncode == 1 and "not a plain file name" in run.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.h5", "maps"]
+    assert list((tmp_path / "maps").iterdir()) == []
+    with h5py.File(bad, "a") as f:
+        f["results/000001"].attrs["name"] = f["results/000002"].attrs["name"]
+    dup = tt3d("report", bad, "--maps", tmp_path / "maps")
+    assert dup.returncode == 1 and "two outputs would write this file" in dup.stderr
+    assert list((tmp_path / "maps").iterdir()) == []
+
+
+@pytest.mark.parametrize("fmt", ["ply", "pcd", "npz", "npy", "las"])
+def test_score_refuses_a_map_whose_files_meet_the_cloud_or_the_input(tmp_path, fmt):
+    pts = np.random.default_rng(1).uniform(-1, 1, (400, 3))
+    src = tmp_path / "frame.npy"
+    np.save(src, pts)
+    before = snapshot(tmp_path)
+    cases = [(["-o", tmp_path / f"o.{fmt}", "--map", tmp_path / "frame.png"], "is an input")]
+    if fmt == "npy":
+        cases += [(["-o", src], "is an input"),  # the scored cloud over its own input
+                  (["-o", tmp_path / "X.npy", "--map", tmp_path / "X.png"],  # the map's grid
+                   "two outputs would write this file")]
+    for args, what in cases:
+        run = tt3d("score", src, *args, "--force")
+        assert run.returncode == 1 and what in run.stderr, (args, run.stderr)
+        assert snapshot(tmp_path) == before  # nothing written, the input intact
+
+
+def test_every_refusal_is_one_line_naming_the_file(run_dir, tmp_path):
+    run = _batch(run_dir, ["-o", tmp_path / "r.h5", "--csv", tmp_path / "r.h5"])
+    assert run.returncode == 1
+    line = run.stderr.strip()
+    assert "\n" not in line and line.startswith("tt3d: error: ") and "r.h5" in line
