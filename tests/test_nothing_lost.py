@@ -171,3 +171,60 @@ def test_every_refusal_is_one_line_naming_the_file(run_dir, tmp_path):
     assert run.returncode == 1
     line = run.stderr.strip()
     assert "\n" not in line and line.startswith("tt3d: error: ") and "r.h5" in line
+
+
+def _wait_for(path, seconds=60.0):
+    import time
+
+    t0 = time.time()
+    while time.time() - t0 < seconds:
+        if path.exists() and path.read_text().strip():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"{path} never appeared")
+
+
+def test_a_second_run_on_a_results_file_in_use_is_refused_and_the_first_goes_on(tmp_path):
+    """A cron job starting while last night's run goes on: refused, whether it resumes or
+    starts anew with --force; the first run ends with every frame, readable."""
+    import subprocess
+    import sys
+
+    from tests.test_batch import assert_same, frames_of
+
+    seq = sequences.write(tmp_path / "s.h5", 120)
+    out = tmp_path / "r.h5"
+    cmd = [sys.executable, "-m", "tt3d", "batch", str(seq), "-o", str(out), "--workers", "1",
+           "--threads", "1", "-q", "--no-map"]
+    first = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    lock = tmp_path / ".r.h5.lock"
+    _wait_for(lock)
+    for extra in (["--resume"], ["--force"]):
+        second = tt3d("batch", seq, "-o", out, "--workers", "1", "-q", "--no-map", *extra)
+        assert second.returncode == 1, second.stderr
+        assert f"in use by another tt3d batch (pid {first.pid} on " in second.stderr
+    _, err = first.communicate(timeout=300)
+    assert first.returncode == 0, err
+    assert not lock.exists()
+    ref = tmp_path / "ref.h5"
+    assert tt3d("batch", seq, "-o", ref, "--workers", "1", "-q", "--no-map").returncode == 0
+    assert_same(frames_of(out), frames_of(ref))
+
+
+def test_a_killed_run_leaves_no_lock_that_blocks_the_next(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    seq = sequences.write(tmp_path / "s.h5", 60)
+    out = tmp_path / "r.h5"
+    cmd = [sys.executable, "-m", "tt3d", "batch", str(seq), "-o", str(out), "--workers", "1",
+           "--threads", "1", "-q", "--no-map"]
+    p = subprocess.Popen(cmd, stderr=subprocess.DEVNULL, start_new_session=True)
+    _wait_for(tmp_path / ".r.h5.lock")
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait()
+    again = tt3d("batch", seq, "-o", out, "--resume", "--workers", "1", "-q", "--no-map")
+    assert again.returncode == 0, again.stderr
+    assert not (tmp_path / ".r.h5.lock").exists()

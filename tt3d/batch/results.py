@@ -146,6 +146,53 @@ def write_frame(f, r, total: int) -> None:
         _dataset(u, "score", r.fuse_score)
 
 
+class RunLock:
+    """An exclusive lock on a results file for one run: ``.NAME.lock`` beside it, held with
+    flock (released by the kernel when the process dies, so a killed run never blocks the
+    next) and naming its holder. A second run on the same file is refused."""
+
+    def __init__(self, results: Path):
+        self.results = Path(results)
+        self.path = self.results.with_name(f".{self.results.name}.lock")
+        self.fd: int | None = None
+
+    def acquire(self) -> RunLock:
+        import socket
+
+        for _ in range(100):  # the holder may unlink the file between our open and lock
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as e:
+                raise OutputError(self.path, f"cannot write: {e.strerror or e}") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                holder = os.pread(fd, 300, 0).decode(errors="replace").strip() or "unknown"
+                os.close(fd)
+                raise OutputError(self.results, f"in use by another tt3d batch ({holder}); "
+                                                "wait for it to end, or stop it") from None
+            try:
+                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since "
+                              f"{time.strftime('%Y-%m-%d %H:%M:%S')}\n".encode(), 0)
+                self.fd = fd
+                return self
+            os.close(fd)
+        raise OutputError(self.path, "cannot take the run's lock")
+
+    def release(self) -> None:
+        if self.fd is None:
+            return
+        with contextlib.suppress(FileNotFoundError):
+            self.path.unlink()
+        os.close(self.fd)
+        self.fd = None
+
+
 class ResultsWriter:
     """Creates (or resumes) a results file and commits finished frames to it atomically.
 
@@ -163,12 +210,17 @@ class ResultsWriter:
         self.done: set[int] = set()
         if self.path.suffix.lower() not in (".h5", ".hdf5"):
             raise OutputError(self.path, "the results file must end in .h5 or .hdf5")
-        if resume and self.path.exists():
-            self.done = self._resume(config, addresses)
-        else:
-            check_writable(self.path, force)
-            self._create(config, addresses, timestamps, force)
-        self._fresh_shadow()
+        self.lock = RunLock(self.path).acquire()
+        try:
+            if resume and self.path.exists():
+                self.done = self._resume(config, addresses)
+            else:
+                check_writable(self.path, force)
+                self._create(config, addresses, timestamps, force)
+            self._fresh_shadow()
+        except BaseException:
+            self.lock.release()
+            raise
 
     def _create(self, config, addresses, timestamps, force) -> None:
         import h5py
@@ -257,11 +309,18 @@ class ResultsWriter:
         self.lag = list(results)
         self.done.update(r.index for r in results if r.status == "ok")
 
-    def close(self) -> None:
-        """The run is over (finished or stopped): only the results file remains."""
+    def close(self, release: bool = True) -> None:
+        """The run is over (finished or stopped): only the results file remains; the lock
+        is released too unless ``release`` is False (then call ``release()``)."""
         for p in (self.prev, self.shadow):
             with contextlib.suppress(FileNotFoundError):
                 p.unlink()
+        if release:
+            self.release()
+
+    def release(self) -> None:
+        """Let other runs open the results file (after the run's summary files are out)."""
+        self.lock.release()
 
 
 def _fsync(path: Path) -> None:

@@ -280,64 +280,67 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
     except BaseException:
         pool.close()
         raise
-    skipped = len(writer.done)
-    if progress is not None:
-        progress.start(len(refs), skipped)
-    counts = {"ok": 0, "failed": 0}
-    t0 = time.perf_counter()
-    stop = _StopFlag()
     try:
-        with stop:
-            jobs = _jobs(refs, writer.done, base, poses, key, cfg.pose_tolerance)
-            exhausted = False
-            while True:
-                while not exhausted and not stop and pool.can_submit():
-                    job = next(jobs, None)
-                    if job is None:
-                        exhausted = True
-                    else:
-                        pool.submit(job)
-                if stop or (exhausted and not pool.busy()):
-                    break
-                got = pool.results(0.25)
-                if got:
-                    writer.commit(got)
-                    for r in got:
-                        counts[r.status] += 1
-                    if progress is not None:
-                        progress(len(got), sum(r.status == "failed" for r in got))
-    except BaseException:
-        pool.stop()
-        writer.close()
-        raise
-    if stop:
-        pool.stop()
-    else:
-        pool.close()
-    writer.close()
-    wall = time.perf_counter() - t0
-    if progress is not None:
-        progress.close()
-    record = {
-        "results": str(cfg.output), "frames": len(refs), "scored": counts["ok"],
-        "failed_now": counts["failed"], "skipped": skipped, "seconds": wall,
-        "frames_per_second": (counts["ok"] + counts["failed"]) / wall if wall > 0 else None,
-        "workers": 0 if cfg.scheduler else workers, "threads_per_worker": threads,
-        "scheduler": cfg.scheduler, "interrupted": bool(stop), "outputs": [str(cfg.output)],
-        "max_memory_bytes": cfg.max_memory, "frame_timeout_s": cfg.frame_timeout,
-    }
-    status = report.statuses(cfg.output)
-    record["failed"] = sum(s == "failed" for s in status.values())
-    record["missing"] = len(refs) - len(status)
-    if stop:
+        skipped = len(writer.done)
+        if progress is not None:
+            progress.start(len(refs), skipped)
+        counts = {"ok": 0, "failed": 0}
+        t0 = time.perf_counter()
+        stop = _StopFlag()
+        try:
+            with stop:
+                jobs = _jobs(refs, writer.done, base, poses, key, cfg.pose_tolerance)
+                exhausted = False
+                while True:
+                    while not exhausted and not stop and pool.can_submit():
+                        job = next(jobs, None)
+                        if job is None:
+                            exhausted = True
+                        else:
+                            pool.submit(job)
+                    if stop or (exhausted and not pool.busy()):
+                        break
+                    got = pool.results(0.25)
+                    if got:
+                        writer.commit(got)
+                        for r in got:
+                            counts[r.status] += 1
+                        if progress is not None:
+                            progress(len(got), sum(r.status == "failed" for r in got))
+        except BaseException:
+            pool.stop()
+            writer.close()
+            raise
+        if stop:
+            pool.stop()
+        else:
+            pool.close()
+        writer.close(release=False)
+        wall = time.perf_counter() - t0
+        if progress is not None:
+            progress.close()
+        record = {
+            "results": str(cfg.output), "frames": len(refs), "scored": counts["ok"],
+            "failed_now": counts["failed"], "skipped": skipped, "seconds": wall,
+            "frames_per_second": (counts["ok"] + counts["failed"]) / wall if wall > 0 else None,
+            "workers": 0 if cfg.scheduler else workers, "threads_per_worker": threads,
+            "scheduler": cfg.scheduler, "interrupted": bool(stop), "outputs": [str(cfg.output)],
+            "max_memory_bytes": cfg.max_memory, "frame_timeout_s": cfg.frame_timeout,
+        }
+        status = report.statuses(cfg.output)
+        record["failed"] = sum(s == "failed" for s in status.values())
+        record["missing"] = len(refs) - len(status)
+        if stop:
+            return record
+        record["outputs"].append(str(report.write_csv(cfg.output, outputs["csv"], True)))
+        record["outputs"].append(str(report.write_plot(cfg.output, outputs["plot"], True)))
+        if cfg.fuse:
+            fused = report.write_fused(cfg.output, outputs["fused"], True, cfg.fuse_rule)
+            record["fused"] = fused
+            if fused is not None:
+                ok = sum(s == "ok" for s in status.values())
+                fused["frames_without_pose"] = ok - fused["frames"]  # outside the trajectory
+                record["outputs"] += fused["outputs"]
         return record
-    record["outputs"].append(str(report.write_csv(cfg.output, outputs["csv"], True)))
-    record["outputs"].append(str(report.write_plot(cfg.output, outputs["plot"], True)))
-    if cfg.fuse:
-        fused = report.write_fused(cfg.output, outputs["fused"], True, cfg.fuse_rule)
-        record["fused"] = fused
-        if fused is not None:
-            ok = sum(s == "ok" for s in status.values())
-            fused["frames_without_pose"] = ok - fused["frames"]  # outside the trajectory
-            record["outputs"] += fused["outputs"]
-    return record
+    finally:
+        writer.release()
