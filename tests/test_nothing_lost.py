@@ -4,6 +4,7 @@ refuses two that coincide, one that is an input, and an existing one without --f
 pointed at every input."""
 
 import itertools
+import json
 
 import numpy as np
 import pytest
@@ -228,3 +229,102 @@ def test_a_killed_run_leaves_no_lock_that_blocks_the_next(tmp_path):
     again = tt3d("batch", seq, "-o", out, "--resume", "--workers", "1", "-q", "--no-map")
     assert again.returncode == 0, again.stderr
     assert not (tmp_path / ".r.h5.lock").exists()
+
+
+def _frames_folder(folder, n=4):
+    from tests.scenes import box_on_ground
+
+    folder.mkdir()
+    for k in range(n):
+        pts, _ = box_on_ground(600, 200, size=3.0, seed=k)
+        np.save(folder / f"f{k}.npy", pts)
+    return folder
+
+
+def _scores(path):
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return {int(k): f["results"][k]["score"][()] for k in f["results"]
+                if f["results"][k].attrs["status"] == "ok"}
+
+
+@pytest.mark.parametrize("change", ["content", "touched_only", "same_size_new_time"])
+def test_resume_scores_again_the_frames_whose_file_changed(tmp_path, change):
+    import os
+
+    from tests.scenes import box_on_ground
+
+    frames = _frames_folder(tmp_path / "frames")
+    out = tmp_path / "r.h5"
+    assert tt3d("batch", frames, "-o", out, "--workers", "1", "-q", "--no-map").returncode == 0
+    victim = frames / "f2.npy"
+    st = os.stat(victim)
+    if change == "content":  # another cloud: a different size too
+        np.save(victim, box_on_ground(900, 300, size=3.0, seed=9)[0])
+    elif change == "touched_only":
+        os.utime(victim, ns=(st.st_atime_ns, st.st_mtime_ns + 10 ** 9))
+    else:  # the same number of points, other values, a new time
+        np.save(victim, box_on_ground(600, 200, size=3.0, seed=7)[0])
+    run = tt3d("batch", frames, "-o", out, "--resume", "--workers", "1", "-q", "--no-map",
+               "--json")
+    assert run.returncode == 0, run.stderr
+    rec = json.loads(run.stdout)
+    assert rec["rescored_changed"] == (0 if change == "touched_only" else 1)
+    fresh = tmp_path / "fresh.h5"
+    assert tt3d("batch", frames, "-o", fresh, "--workers", "1", "-q",
+                "--no-map").returncode == 0
+    got, want = _scores(out), _scores(fresh)
+    assert sorted(got) == sorted(want) == [0, 1, 2, 3]
+    for k in want:
+        np.testing.assert_array_equal(got[k], want[k])
+
+
+def test_resume_of_a_sequence_scores_again_only_the_frames_whose_data_changed(tmp_path):
+    import h5py
+
+    seq = sequences.write(tmp_path / "s.h5", 4, timestamps=False)
+    out = tmp_path / "r.h5"
+    assert tt3d("batch", seq, "-o", out, "--workers", "1", "-q", "--no-map").returncode == 0
+    with h5py.File(seq, "a") as f:  # frame 1 of the sequence re-recorded
+        f["frames/distance"][1] = f["frames/distance"][1] * 0.9
+    run = tt3d("batch", seq, "-o", out, "--resume", "--workers", "1", "-q", "--no-map",
+               "--json")
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout)["rescored_changed"] == 1
+    fresh = tmp_path / "fresh.h5"
+    assert tt3d("batch", seq, "-o", fresh, "--workers", "1", "-q", "--no-map").returncode == 0
+    got, want = _scores(out), _scores(fresh)
+    for k in want:
+        np.testing.assert_array_equal(got[k], want[k])
+
+
+@pytest.mark.parametrize("dataset", ["score", "label", "map/score"])
+def test_a_damaged_block_counts_as_not_done(tmp_path, dataset):
+    """Bytes of one frame's stored data overwritten on disk: report says damaged, resume
+    scores that frame again, and the file ends equal to an undamaged run."""
+    import h5py
+
+    from tests.test_batch import assert_same, frames_of
+
+    seq = sequences.write(tmp_path / "s.h5", 3)
+    out, ref = tmp_path / "r.h5", tmp_path / "ref.h5"
+    for p in (out, ref):
+        assert tt3d("batch", seq, "-o", p, "--workers", "1", "-q").returncode == 0
+    with h5py.File(out, "r") as f:
+        ds = f[f"results/000001/{dataset}"]
+        info = ds.id.get_chunk_info(0) if ds.chunks else None
+        offset = info.byte_offset if info else ds.id.get_offset()
+        size = info.size if info else ds.id.get_storage_size()
+    with open(out, "r+b") as fh:
+        fh.seek(offset + size // 3)
+        fh.write(b"\xff" * max(8, size // 3))
+    rep = tt3d("report", out, "--json")
+    assert rep.returncode == 0, rep.stderr
+    summary = json.loads(rep.stdout)
+    assert summary["damaged"] == 1 and summary["ok"] == 2
+    assert summary["failures"][0]["frame"] == 1
+    run = tt3d("batch", seq, "-o", out, "--resume", "--workers", "1", "-q", "--json")
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout)["scored"] == 1
+    assert_same(frames_of(out), frames_of(ref))

@@ -17,16 +17,37 @@ CSV_COLUMNS = ("frame", "address", "status", "points", "valid_points", "obstacle
                "seconds", "error")
 
 
-def frame_rows(f):
-    """One dict per finished frame, in sequence order (CSV_COLUMNS)."""
+def frame_rows(f, verify: bool = True):
+    """One dict per finished frame, in sequence order (CSV_COLUMNS). A frame whose record
+    or (with ``verify``) data cannot be read is a row of status "damaged"."""
     g = f["results"]
+    states = finished(f, verify)
+    addresses = f["sequence/address"]
     for name in sorted(g, key=int):
+        if states[int(name)] == "damaged":
+            try:
+                address = addresses[int(name)]
+                address = address.decode() if isinstance(address, bytes) else str(address)
+            except Exception:
+                address = ""
+            yield {"frame": int(name), "address": address, "status": "damaged", "points": 0,
+                   "valid_points": 0, "obstacle_fraction": float("nan"), "seconds": 0.0,
+                   "error": "damaged in the results file: its data cannot be read back "
+                            "(tt3d batch --resume scores it again)"}
+            continue
         a = g[name].attrs
         yield {"frame": int(a["index"]), "address": str(a["address"]),
                "status": str(a["status"]), "points": int(a["points"]),
                "valid_points": int(a["valid_points"]),
                "obstacle_fraction": float(a["obstacle_fraction"]),
                "seconds": float(a["seconds_total"]), "error": str(a["error"])}
+
+
+def frame_key(f, row) -> str:
+    """The group name of a row's frame."""
+    from tt3d.batch.results import frame_name
+
+    return frame_name(row["frame"], int(f.attrs["frames"]))
 
 
 def summary(path) -> dict:
@@ -37,17 +58,18 @@ def summary(path) -> dict:
         ok = [r for r in rows if r["status"] == "ok"]
         fractions = np.array([r["obstacle_fraction"] for r in ok], float)
         seconds = np.array([r["seconds"] for r in ok], float)
-        fused = [int(k) for k in f["results"] if "fuse" in f["results"][k]]
+        fused = [r["frame"] for r in ok if "fuse" in f["results"][frame_key(f, r)]]
         return {
             "results": str(path), "tt3d_version": str(f.attrs["tt3d_version"]),
             "created": str(f.attrs["created"]), "frames": total, "ok": len(ok),
             "failed": sum(r["status"] == "failed" for r in rows),
+            "damaged": sum(r["status"] == "damaged" for r in rows),
             "missing": total - len(rows), "fused_frames": len(fused),
             "points": int(sum(r["points"] for r in rows)),
             "obstacle_fraction": _stats(fractions),
             "seconds_per_frame": _stats(seconds),
             "failures": [{"frame": r["frame"], "address": r["address"], "error": r["error"]}
-                         for r in rows if r["status"] == "failed"],
+                         for r in rows if r["status"] in ("failed", "damaged")],
             "config": config_of(f),
         }
 

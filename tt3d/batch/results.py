@@ -69,12 +69,45 @@ def config_of(f) -> dict:
     return json.loads(f.attrs["config"])
 
 
-def finished(f) -> dict[int, str]:
-    """index -> status of every frame in the file."""
+def finished(f, verify: bool = False) -> dict[int, str]:
+    """index -> status ("ok", "failed" or "damaged") of every frame in the file. A frame
+    whose attributes cannot be read is "damaged"; with ``verify``, so is an "ok" frame any
+    of whose datasets cannot be read back (a damaged block: resume scores it again)."""
     g = f.get("results")
     if g is None:
         return {}
-    return {int(k): g[k].attrs["status"] for k in g}
+    out = {}
+    for k in g:
+        try:
+            status = str(g[k].attrs["status"])
+            if verify and status == "ok" and not _readable(g[k]):
+                status = "damaged"
+        except Exception:  # h5py raises OSError, KeyError, RuntimeError for damaged data
+            status = "damaged"
+        out[int(k)] = status
+    return out
+
+
+def _readable(group) -> bool:
+    """Whether every dataset below ``group`` reads back whole."""
+    import h5py
+
+    bad = []
+
+    def visit(name, obj):
+        if isinstance(obj, h5py.Dataset):
+            try:
+                obj[()]
+            except Exception:
+                bad.append(name)
+                return True  # stop visiting
+        return None
+
+    try:
+        group.visititems(visit)
+    except Exception:
+        return False
+    return not bad
 
 
 @dataclass(frozen=True)
@@ -126,6 +159,8 @@ def write_frame(f, r, total: int) -> None:
     a["status"] = r.status
     a["error"] = r.error
     a["sha256"] = r.sha256
+    if getattr(r, "input_stat", ()):
+        a["input_size"], a["input_mtime_ns"] = (int(v) for v in r.input_stat)
     for key in ("points", "valid_points", "scored_points"):
         a[key] = int(rec.get(key, 0))
     for key in ("obstacle_fraction", "threshold"):
@@ -256,7 +291,7 @@ class ResultsWriter:
                 raise ParameterError(
                     f"{self.path}: the inputs are not the run's sequence ({len(before)} frames "
                     f"then, {len(addresses)} now; frame {k} was {was}, now {now})")
-            return {i for i, s in finished(f).items() if s == "ok"}
+            return {i for i, s in finished(f, verify=True).items() if s == "ok"}
 
     def _fresh_shadow(self) -> None:
         """The shadow := a copy of the results file (also after a kill left it stale)."""

@@ -132,6 +132,51 @@ def _plan(cfg: BatchConfig, refs, outputs: dict, per_frame, resuming: bool) -> N
                replaceable=[cfg.output, *own] if resuming else ())
 
 
+def _changed_inputs(refs, cfg: BatchConfig, done: set) -> set:
+    """Frames done before whose input changed since (resume scores them again): a file
+    whose size or time differs is hashed and compared with the stored sha256; a sequence or
+    bag that changed has each of its done frames compared by the sha256 of its data (bag
+    frames: all scored again)."""
+    from tt3d.batch.results import frame_name, open_results
+    from tt3d.batch.work import file_digest, input_stat
+
+    if not done:
+        return set()
+    stats, digests, changed = {}, {}, set()
+    with open_results(cfg.output) as f:
+        g = f["results"]
+        for i in sorted(done):
+            a = g[frame_name(i, len(refs))].attrs
+            ref = refs[i]
+            if ref.path not in stats:
+                stats[ref.path] = input_stat(ref.path)
+            stored = (int(a["input_size"]), int(a["input_mtime_ns"])) \
+                if "input_size" in a else None
+            if stored is not None and stored == stats[ref.path]:
+                continue
+            if ref.kind == "rosbag":
+                changed.add(i)
+                continue
+            try:
+                if ref.kind == "file":
+                    if ref.path not in digests:
+                        digests[ref.path] = file_digest(ref.path)
+                    now = digests[ref.path]
+                else:  # a frame of an HDF5 sequence: the digest of the slices it reads
+                    from dataclasses import replace
+
+                    from tt3d import io
+
+                    now = io.load(ref.path, "hdf5",
+                                  replace(cfg.read, index=ref.item)).meta["sha256"]
+            except Exception:  # gone or unreadable now: score it again (and fail there)
+                changed.add(i)
+                continue
+            if now != str(a["sha256"]):
+                changed.add(i)
+    return changed
+
+
 def _check_read_options(refs, cfg: BatchConfig) -> None:
     """Refuse, before any frame is scored, a read option that some input's format cannot
     use (the same rule as ``io.load``'s, once for the run instead of once a frame)."""
@@ -281,6 +326,8 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
         pool.close()
         raise
     try:
+        changed = _changed_inputs(refs, cfg, writer.done)
+        writer.done -= changed
         skipped = len(writer.done)
         if progress is not None:
             progress.start(len(refs), skipped)
@@ -326,6 +373,7 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
             "workers": 0 if cfg.scheduler else workers, "threads_per_worker": threads,
             "scheduler": cfg.scheduler, "interrupted": bool(stop), "outputs": [str(cfg.output)],
             "max_memory_bytes": cfg.max_memory, "frame_timeout_s": cfg.frame_timeout,
+            "rescored_changed": len(changed),
         }
         status = report.statuses(cfg.output)
         record["failed"] = sum(s == "failed" for s in status.values())

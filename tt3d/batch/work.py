@@ -89,6 +89,7 @@ class FrameResult:
     fuse_score: np.ndarray | None = None
     outputs: list = field(default_factory=list)
     version: str = __version__
+    input_stat: tuple = ()  # (size, mtime_ns) of the frame's file when it was read
 
 
 def file_digest(path) -> str:
@@ -101,6 +102,23 @@ def file_digest(path) -> str:
             for block in iter(lambda: f.read(1 << 20), b""):
                 h.update(block)
     return h.hexdigest()
+
+
+def input_stat(path) -> tuple:
+    """(size, mtime_ns) of a frame's file (a folder: of its newest file), () if unknown:
+    what ``--resume`` compares before it trusts a stored result."""
+    import os
+
+    try:
+        p = Path(path)
+        if p.is_dir():
+            files = [q.stat() for q in p.rglob("*") if q.is_file()]
+            return (sum(st.st_size for st in files), max((st.st_mtime_ns for st in files),
+                                                        default=0))
+        st = os.stat(p)
+        return (st.st_size, st.st_mtime_ns)
+    except OSError:
+        return ()
 
 
 def load_frame(job: Job) -> tuple[Cloud, str]:
@@ -159,6 +177,7 @@ def _score(job: Job) -> FrameResult:
 
     ref = job.ref
     t0 = time.perf_counter()
+    stat = input_stat(ref.path)
     cloud, digest = load_frame(job)
     seconds = {"load": time.perf_counter() - t0}
     with _ENGINE:  # numba's workqueue layer takes one parallel caller per process
@@ -167,6 +186,7 @@ def _score(job: Job) -> FrameResult:
     seconds.update(products.seconds)
     result, topdown = products.result, products.topdown
     res = FrameResult(ref.index, ref.address, "ok", "", ref.name, ref.timestamp, digest)
+    res.input_stat = stat
     res.arrays = {"score": result.score.astype(np.float32), "label": result.label}
     if job.tau:
         res.arrays["tau"] = result.tau.astype(np.float32)

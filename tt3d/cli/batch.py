@@ -95,6 +95,9 @@ def batch(
                    f"{rec['seconds']:.1f} s"
                    + (f" ({rate:.2f} frames/s)" if rate else "") + f"; {rec['results']}",
                    err=True)
+        if rec.get("rescored_changed"):
+            typer.echo(f"  {rec['rescored_changed']} frames whose input changed since they "
+                       "were scored were scored again", err=True)
         if rec["failed"]:
             typer.echo(f"  {rec['failed']} failed frames in the file (tt3d report "
                        f"{rec['results']} lists them)", err=True)
@@ -156,7 +159,8 @@ def report(
     o = rec["obstacle_fraction"]
     typer.echo(f"{rec['results']} (tt3d {rec['tt3d_version']}, {rec['created']}): "
                f"{rec['frames']} frames, {rec['ok']} scored, {rec['failed']} failed, "
-               f"{rec['missing']} not done")
+               + (f"{rec['damaged']} damaged, " if rec["damaged"] else "")
+               + f"{rec['missing']} not done")
     if s:
         typer.echo(f"  compute per frame: median {1e3 * s['median']:.1f} ms, mean "
                    f"{1e3 * s['mean']:.1f} ms, max {1e3 * s['max']:.1f} ms")
