@@ -328,3 +328,45 @@ def test_a_damaged_block_counts_as_not_done(tmp_path, dataset):
     assert run.returncode == 0, run.stderr
     assert json.loads(run.stdout)["scored"] == 1
     assert_same(frames_of(out), frames_of(ref))
+
+
+def _slow(job):
+    """A worker function taking 1.5 s a frame (a big frame)."""
+    import time
+
+    from tt3d.batch.work import score_frame
+
+    time.sleep(1.5)
+    return score_frame(job)
+
+
+def test_the_frame_timeout_counts_from_when_a_worker_starts_the_frame(tmp_path):
+    """One worker, a window of two frames, 1.5 s a frame, a 2.5 s timeout: the second frame
+    waits 1.5 s for the worker and then takes 1.5 s. It never hung; it must not fail."""
+    import time
+
+    from tt3d.batch.frames import expand
+    from tt3d.batch.pools import LocalPool
+    from tt3d.batch.runner import _jobs
+    from tt3d.batch.work import Job
+    from tt3d.io.options import ReadOptions
+    from tt3d.params import ScoreParams
+
+    seq = sequences.write(tmp_path / "s.h5", 3)
+    refs = expand([str(seq)])
+    base = Job(refs[0], ScoreParams(threads=1).validate(), ReadOptions())
+    pool = LocalPool(1, _slow, frame_timeout=2.5)
+    jobs = _jobs(refs, set(), base, None, None, 0.0)
+    results, t0 = {}, time.time()
+    try:
+        while time.time() - t0 < 120:
+            while pool.can_submit() and (job := next(jobs, None)) is not None:
+                pool.submit(job)
+            for r in pool.results(0.2):
+                results[r.index] = r
+            if len(results) == 3:
+                break
+    finally:
+        pool.close()
+    assert {k: r.status for k, r in results.items()} == {0: "ok", 1: "ok", 2: "ok"}, \
+        [r.error for r in results.values()]

@@ -29,8 +29,8 @@ class LocalPool:
     def __init__(self, workers: int, fn=score_frame, frame_timeout: float = 0.0):
         self.workers = workers
         self.fn = fn
-        self.frame_timeout = frame_timeout  # seconds from submission; 0 = none
-        self.started: dict = {}
+        self.frame_timeout = frame_timeout  # seconds from the start of work; 0 = none
+        self.started: dict = {}  # future -> when its worker started it (monotonic)
         self.window = 2 * workers
         self.running: dict = {}
         self.suspects: collections.deque = collections.deque()
@@ -38,7 +38,12 @@ class LocalPool:
         self._new()
 
     def _new(self) -> None:
-        self.ex = ProcessPoolExecutor(self.workers, _WorkerContext(), initializer=init_worker)
+        # (frame index, time) as workers start frames; a new queue with each new pool, so a
+        # worker killed while writing to it cannot block the next pool's
+        self.starts = _SPAWN.SimpleQueue()
+        self.by_index = {}
+        self.ex = ProcessPoolExecutor(self.workers, _WorkerContext(), initializer=_init,
+                                      initargs=(self.starts,))
 
     def can_submit(self) -> bool:
         return not self.suspects and not self.solo and len(self.running) < self.window
@@ -47,9 +52,17 @@ class LocalPool:
         return len(self.running) + len(self.suspects)
 
     def submit(self, job) -> None:
-        fut = self.ex.submit(self.fn, job)
+        fut = self.ex.submit(_started, self.fn, job)
         self.running[fut] = job
-        self.started[fut] = time.monotonic()
+        self.by_index[job.ref.index] = fut
+
+    def _note_starts(self) -> None:
+        """The frames workers have begun since the last look: their clocks start now."""
+        while not self.starts.empty():
+            index, t = self.starts.get()
+            fut = self.by_index.get(index)
+            if fut is not None and fut in self.running:
+                self.started[fut] = t
 
     def results(self, timeout: float) -> list:
         if self.suspects and not self.running:  # rerun a frame that was beside a death
@@ -57,15 +70,18 @@ class LocalPool:
             self.submit(self.suspects.popleft())
         done, _ = wait(list(self.running), timeout, FIRST_COMPLETED)
         out, broken = [], False
+        self._note_starts()
         late = self._late()
         if late is not None and late not in done:  # a frame that hangs: stop its worker
             job = self.running.pop(late)
+            self.started.pop(late, None)
             out.append(failed(job, f"{job.ref.address}: not done after {self.frame_timeout:g}"
                                    " s (--frame-timeout); its worker was stopped"))
             broken = True
         for fut in done:
             self.started.pop(fut, None)
             job = self.running.pop(fut)
+            self.by_index.pop(job.ref.index, None)
             try:
                 out.append(fut.result())
             except BrokenProcessPool:
@@ -130,6 +146,23 @@ class _WorkerProcess(_SPAWN.Process):
 
 class _WorkerContext(type(_SPAWN)):
     Process = _WorkerProcess
+
+
+_STARTS = None  # in a worker: the queue its frame starts go to
+
+
+def _init(starts) -> None:
+    global _STARTS
+    _STARTS = starts
+    init_worker()
+
+
+def _started(fn, job):
+    """Tell the client this worker starts ``job`` (the frame timeout counts from here, not
+    from the submission: a frame waiting for a free worker is not late), then run it."""
+    if _STARTS is not None:
+        _STARTS.put((job.ref.index, time.monotonic()))
+    return fn(job)
 
 
 class DaskPool:
