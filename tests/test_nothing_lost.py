@@ -370,3 +370,48 @@ def test_the_frame_timeout_counts_from_when_a_worker_starts_the_frame(tmp_path):
         pool.close()
     assert {k: r.status for k, r in results.items()} == {0: "ok", 1: "ok", 2: "ok"}, \
         [r.error for r in results.values()]
+
+
+def _bag(tmp_path, clouds):
+    from tests.rosbags_util import cloud_msg, write_bag
+
+    return write_bag(tmp_path / "run.bag", 1, [
+        ("/points", cloud_msg(np.asarray(c, np.float32).reshape(1, -1, 4))) for c in clouds])
+
+
+def _plane(n=300, seed=0):
+    rng = np.random.default_rng(seed)
+    return np.c_[rng.uniform(-2, 2, (n, 2)), np.zeros(n), np.ones(n)]  # x y z intensity
+
+
+@pytest.mark.parametrize("second", ["{bag}", "{bag}:/points", "{folder}"])
+def test_the_same_frames_named_twice_are_refused(tmp_path, second):
+    bag = _bag(tmp_path, [_plane(seed=k) for k in range(3)])
+    frames = _frames_folder(tmp_path / "frames", 2)
+    first = str(bag) if "bag" in second else str(frames / "f1.npy")
+    other = second.format(bag=bag, folder=frames)
+    run = tt3d("batch", first, other, "-o", tmp_path / "r.h5", "--workers", "1", "-q")
+    assert run.returncode == 2 and "is named twice in the inputs" in run.stderr
+    assert not (tmp_path / "r.h5").exists()
+
+
+def test_bag_frames_get_the_checks_of_every_file(tmp_path):
+    """A bag message is a frame like a file: a coordinate no sensor gives, an empty cloud
+    fail that frame with the loader's own message; --shape organizes it."""
+    import h5py
+
+    huge = _plane(seed=1)
+    huge[5, 0] = 1e37
+    bag = _bag(tmp_path, [_plane(seed=0), huge, np.zeros((0, 4)), _plane(seed=2)])
+    out = tmp_path / "r.h5"
+    run = tt3d("batch", f"{bag}:/points", "-o", out, "--workers", "1", "-q", "--no-map")
+    assert run.returncode == 1 and "2 failed" in run.stderr
+    with h5py.File(out, "r") as f:
+        errors = {int(k): str(f["results"][k].attrs["error"]) for k in f["results"]}
+    assert "beyond 1e+09 m" in errors[1] and "holds no points" in errors[2]
+    assert errors[0] == errors[3] == ""
+    shaped = tt3d("batch", f"{bag}:/points", "-o", tmp_path / "s.h5", "--workers", "1", "-q",
+                  "--no-map", "--shape", "15x20")
+    with h5py.File(tmp_path / "s.h5", "r") as f:
+        assert f["results/000000/score"].shape == (15, 20)
+    assert shaped.returncode == 1  # the two bad frames still fail

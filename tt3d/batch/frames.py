@@ -151,7 +151,20 @@ def expand(inputs, fmt: str | None = None, read: ReadOptions | None = None,
                                      stamp_from_name(_stem(p))))
     if not refs:
         raise ParameterError("no frames: give files, folders, globs, HDF5 sequences or bags")
+    _check_each_frame_once(refs)
     return refs
+
+
+def _check_each_frame_once(refs: list[FrameRef]) -> None:
+    """The same frame named twice (a bag and the same bag's topic, a file and its folder)
+    would be scored twice into one record and never finish: refused."""
+    seen: dict = {}
+    for r in refs:
+        key = (str(Path(r.path).resolve()), r.item, r.topic)
+        if key in seen:
+            raise ParameterError(f"{r.address} is named twice in the inputs (as frame "
+                                 f"{seen[key]} and {r.index}); give each frame once")
+        seen[key] = r.index
 
 
 def check_unique_names(refs: list[FrameRef]) -> None:

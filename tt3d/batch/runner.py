@@ -215,7 +215,9 @@ def _pose_key(cfg: BatchConfig, refs) -> str:
 
 def _jobs(refs, done, base: Job, poses, key: str, tolerance: float):
     """Jobs for the frames not done, in order; bag messages are read here, once each."""
+    from tt3d import io
     from tt3d.batch.work import one_line
+    from tt3d.errors import InputError
     from tt3d.io import rosbag
 
     i = 0
@@ -237,6 +239,11 @@ def _jobs(refs, done, base: Job, poses, key: str, tolerance: float):
                 continue
             r = replace(run[item], timestamp=stamp)
             job = replace(base, ref=r, digest=digest)
+            if not isinstance(cloud, Exception):
+                try:  # the checks io.load makes of every file's cloud
+                    cloud = io.finish(r.address, cloud, opts)
+                except InputError as e:
+                    cloud = e
             if isinstance(cloud, Exception):
                 job = replace(job, read_error=one_line(cloud))
             else:

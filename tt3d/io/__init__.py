@@ -129,6 +129,13 @@ def load(path, fmt: str | None = None, opts: ReadOptions | None = None) -> Cloud
     except _MALFORMED as e:  # what parsers of damaged data raise (the fuzzers found each)
         text = str(e).splitlines()[0] if str(e).strip() else type(e).__name__
         raise InputError(path, f"cannot read as {fmt}: {text}") from None
+    return finish(path, cloud, opts)
+
+
+def finish(path, cloud: Cloud, opts: ReadOptions) -> Cloud:
+    """The checks and the shaping every cloud read goes through, from a file or from a
+    message of a bag in ``tt3d batch``: points to score, coordinates a sensor can give,
+    ``shape`` applied."""
     if cloud.size == 0:
         raise InputError(path, "the file holds no points")
     _check_magnitude(path, cloud)
