@@ -176,7 +176,7 @@ PARAMETERS = [
     (["--threshold", "high"], "--threshold must be 'default', 'auto' or a number"),
     (["--threshold", "nan"], "threshold must be finite"),
     (["--normal-k", "1"], "--normal-k must be in 3..1000"),
-    (["--min-points", "1"], "--min-points must be at least 2"),
+    (["--min-points", "1"], "--min-points must be in 2..100000"),
     (["--cell", "0"], "--cell must be positive"),
     (["--up", "sideways"], "--up must be x, y, z"),
     (["--shape", "3by4"], "--shape must be HxW"),

@@ -415,3 +415,68 @@ def test_bag_frames_get_the_checks_of_every_file(tmp_path):
     with h5py.File(tmp_path / "s.h5", "r") as f:
         assert f["results/000000/score"].shape == (15, 20)
     assert shaped.returncode == 1  # the two bad frames still fail
+
+
+CAMERA = {"width": 8, "height": 6, "fx": 10.0, "fy": 10.0, "cx": 3.5, "cy": 2.5,
+          "depth": "z", "depth_scale": 0.001}
+
+
+@pytest.mark.parametrize("key,value,what", [
+    ("cx", ".nan", "cx must be a finite number"), ("fy", ".inf", "fy must be a finite"),
+    ("depth_scale", "0", "depth_scale must be positive"),
+    ("depth_scale", "-0.001", "depth_scale must be positive"),
+    ("max_range", "-1", "max_range must be positive"),
+    ("max_range", ".nan", "max_range must be positive"),
+])
+def test_camera_files_with_values_no_camera_has_are_refused_naming_the_file(
+        tmp_path, data_dir, key, value, what):
+    cam = tmp_path / "cam.yaml"
+    cam.write_text("".join(f"{k}: {value if k == key else v}\n"
+                           for k, v in (CAMERA | {key: None}).items()))
+    run = tt3d("score", data_dir / "tiny_depth.png", "--camera", cam, "-o", tmp_path / "x.ply")
+    assert run.returncode == 1 and f"{cam}: camera file: " in run.stderr and what in run.stderr
+    assert not (tmp_path / "x.ply").exists()
+
+
+@pytest.mark.parametrize("header", ["x,x,y,z", "x y y z", "X,Y,Z,z"])
+def test_a_text_header_naming_a_column_twice_is_refused(tmp_path, header):
+    src = tmp_path / "t.csv"
+    sep = "," if "," in header else " "
+    src.write_text(header + "\n" + "\n".join(sep.join(["1", "2", "3", "4"]) for _ in range(5)))
+    run = tt3d("info", src)
+    assert run.returncode == 1 and "comes twice" in run.stderr
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+@pytest.mark.parametrize("value", [0.0, -0.01, float("nan")])
+def test_a_las_header_scale_that_is_not_positive_is_refused(tmp_path, axis, value):
+    import struct
+
+    from tt3d import io
+    from tt3d.cloud import Cloud
+
+    src = tmp_path / "t.las"
+    io.save_cloud(src, Cloud.from_xyz(np.random.default_rng(0).uniform(0, 5, (50, 3))))
+    data = bytearray(src.read_bytes())
+    struct.pack_into("<d", data, 131 + 8 * axis, value)  # x, y, z scale factors
+    src.write_bytes(bytes(data))
+    run = tt3d("info", src)
+    assert run.returncode == 1 and "each must be a positive number" in run.stderr
+
+
+def test_a_pose_whose_rotation_is_not_a_rotation_is_refused(tmp_path):
+    seq = sequences.write(tmp_path / "s.h5", 2, timestamps=False)
+    rows = ["0 1 0 0 0 0 1 0 0 0 0 1 0", "1 0 0 0 0 0 0 0 0 0 0 0 0"]  # key + 3x4 rows
+    (tmp_path / "p.txt").write_text("\n".join(rows) + "\n")
+    run = tt3d("batch", seq, "-o", tmp_path / "r.h5", "--fuse", "--poses", tmp_path / "p.txt",
+               "--pose-key", "index", "-q")
+    assert run.returncode == 1 and "the pose of key 1 is not a rotation" in run.stderr
+    assert not (tmp_path / "r.h5").exists()
+
+
+@pytest.mark.parametrize("n", ["0", "1", "100001", "1000000000000"])
+def test_min_points_beyond_any_ball_is_refused(tmp_path, n):
+    src = tmp_path / "f.npy"
+    np.save(src, np.random.default_rng(0).uniform(-1, 1, (300, 3)))
+    run = tt3d("score", src, "--method", "slope", "--min-points", n, "-o", tmp_path / "x.ply")
+    assert run.returncode == 2 and "--min-points must be in 2..100000" in run.stderr

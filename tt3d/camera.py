@@ -27,6 +27,7 @@ Kinect factory calibration JSON (``CalibrationInformation``, depth camera).
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -66,6 +67,21 @@ class CameraModel:
         if len(self.distortion) not in (0, 4, 5, 8):
             raise ParameterError(f"camera {self.name}: distortion takes 4, 5 or 8 numbers "
                                  f"(k1 k2 p1 p2 [k3 [k4 k5 k6]]), got {len(self.distortion)}")
+        numbers = {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy,
+                   "depth_scale": self.depth_scale}
+        for key, v in numbers.items():
+            if not math.isfinite(v):
+                raise ParameterError(f"camera {self.name}: {key} must be a finite number, "
+                                     f"got {v}")
+        if not self.depth_scale > 0:
+            raise ParameterError(f"camera {self.name}: depth_scale must be positive metres "
+                                 f"per unit, got {self.depth_scale}")
+        if self.max_range is not None and not (math.isfinite(self.max_range)
+                                               and self.max_range > 0):
+            raise ParameterError(f"camera {self.name}: max_range must be positive metres, "
+                                 f"got {self.max_range}")
+        if not all(math.isfinite(k) for k in self.distortion):
+            raise ParameterError(f"camera {self.name}: distortion must be finite numbers")
         return self
 
     def rays(self) -> np.ndarray:
@@ -173,7 +189,10 @@ def parse_camera(text: str, source, json_text: bool = False) -> CameraModel:
             cam = _own(data)
     except (KeyError, TypeError, IndexError, ValueError) as e:
         raise InputError(path, f"camera file lacks or mangles a key ({e})") from None
-    return replace(cam, source=str(path)).validate()
+    try:
+        return replace(cam, source=str(path)).validate()
+    except ParameterError as e:  # a value of the file: name the file
+        raise InputError(path, f"camera file: {e}") from None
 
 
 def _yaml(text: str):

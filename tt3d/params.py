@@ -111,8 +111,8 @@ class ScoreParams:
                 math.isfinite(self.normal_radius) and self.normal_radius > 0):
             raise ParameterError("normal_radius",
                                  f"must be positive metres, got {self.normal_radius}")
-        if self.min_points < 2:
-            raise ParameterError("min_points", f"must be at least 2, got {self.min_points}")
+        if not 2 <= self.min_points <= 100_000:
+            raise ParameterError("min_points", f"must be in 2..100000, got {self.min_points}")
         if isinstance(self.threshold, str):
             if self.threshold not in THRESHOLD_RULES:
                 raise ParameterError("threshold",

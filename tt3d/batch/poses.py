@@ -88,6 +88,11 @@ def read_poses(path) -> Poses:
     else:
         m = a[:, 1:].reshape(-1, 3, 4)
         t = m[:, :, 3]
+        for key, r in zip(a[:, 0], m[:, :, :3]):
+            sv = np.linalg.svd(r, compute_uv=False)
+            if not np.all(np.abs(sv - 1.0) < 0.05):  # files round to a few digits, no more
+                raise InputError(path, f"the pose of key {key:g} is not a rotation (its "
+                                       f"singular values are {np.round(sv, 3).tolist()})")
         q = np.array([_quat(_orthonormal(r)) for r in m[:, :, :3]])
     return Poses(a[:, 0], q, t, str(path))
 

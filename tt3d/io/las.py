@@ -132,6 +132,10 @@ def _check_count(path, laspy) -> None:
         n = int(h.point_count)
         record = int(h.point_format.size)
         compressed = h.are_points_compressed
+        scales = [float(v) for v in h.scales]
+    if not all(np.isfinite(v) and v > 0 for v in scales):
+        raise InputError(path, f"header scales {scales}: each must be a positive number "
+                               "(coordinates are integers times their scale)")
     room = size * 50 if compressed else max(0, size - int(h.offset_to_point_data))
     if n * record > room:
         raise InputError(path, f"header declares {n} points ({n * record} bytes of records), "

@@ -41,6 +41,10 @@ def read(path, opts) -> Cloud:
     table = values.reshape(-1, width)
     if names is None:
         names = ["x", "y", "z"] + [f"c{k}" for k in range(3, width)]
+    if len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        raise InputError(path, f"the column name {dup!r} comes twice in "
+                               f"{','.join(names)}; give columns", params=("columns",))
     if not {"x", "y", "z"} <= set(names):
         raise InputError(path, f"the header's names {','.join(names)} lack x, y, z; give columns",
                          params=("columns",))
