@@ -480,3 +480,63 @@ def test_min_points_beyond_any_ball_is_refused(tmp_path, n):
     np.save(src, np.random.default_rng(0).uniform(-1, 1, (300, 3)))
     run = tt3d("score", src, "--method", "slope", "--min-points", n, "-o", tmp_path / "x.ply")
     assert run.returncode == 2 and "--min-points must be in 2..100000" in run.stderr
+
+
+class _Deadline:
+    """Fail (not hang) a test whose call takes longer than ``seconds``."""
+
+    def __init__(self, seconds: int):
+        self.seconds = seconds
+
+    def __enter__(self):
+        import signal
+
+        def late(signum, frame):
+            raise AssertionError(f"still running after {self.seconds} s (a hang)")
+
+        self.old = signal.signal(signal.SIGALRM, late)
+        signal.alarm(self.seconds)
+
+    def __exit__(self, *exc):
+        import signal
+
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, self.old)
+
+
+@pytest.mark.parametrize("count_type,item_type,count_bytes", [
+    ("char", "char", b"\xff"), ("char", "int", b"\xff"), ("short", "int", b"\xff\xff"),
+    ("int", "uchar", b"\xff\xff\xff\xff"), ("uchar", "int", b"\x00"),
+])
+@pytest.mark.parametrize("faces", [2_000_000_000, 40])
+def test_a_tiny_ply_with_a_lying_element_before_the_vertices_is_refused_at_once(
+        tmp_path, count_type, item_type, count_bytes, faces):
+    import struct
+
+    from tt3d import io
+    from tt3d.errors import InputError
+
+    header = ("ply\nformat binary_little_endian 1.0\n"
+              f"element face {faces}\nproperty list {count_type} {item_type} vertex_indices\n"
+              "element vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+              "end_header\n").encode()
+    src = tmp_path / "t.ply"
+    src.write_bytes(header + count_bytes * 8 + struct.pack("<9f", *range(9)))
+    with _Deadline(20), pytest.raises(InputError) as e:
+        io.load(src)
+    assert "t.ply" in str(e.value)
+
+
+def test_a_recursive_glob_never_follows_folder_links(tmp_path):
+    """Two link loops under a recording: '**' finds each real file once, in no time."""
+    rec = tmp_path / "rec"
+    (rec / "a").mkdir(parents=True)
+    for k in range(2):
+        np.save(rec / "a" / f"f{k}.npy", np.random.default_rng(k).uniform(-1, 1, (300, 3)))
+    (rec / "a" / "loop").symlink_to(rec)  # rec/a/loop -> rec
+    (rec / "up").symlink_to(tmp_path)  # rec/up -> the folder above
+    with _Deadline(30):
+        run = tt3d("batch", str(rec / "**" / "*.npy"), "-o", tmp_path / "r.h5", "--workers",
+                   "1", "-q", "--json", "--no-map")
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout)["frames"] == 2

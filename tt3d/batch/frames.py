@@ -98,6 +98,69 @@ def _is_results(p: Path) -> bool:
         return False
 
 
+def glob_files(pattern: str) -> list[Path]:
+    """The files a glob names; ``**`` crosses folders but never follows a link to a folder
+    (a link loop would repeat files without end), and each file counts once."""
+    if "**" not in pattern:
+        hits = [Path(q) for q in glob.glob(pattern)]
+    else:
+        import os
+
+        head = pattern.split("**")[0]
+        root = Path(head.rsplit("/", 1)[0] if "/" in head else ".") if head else Path(".")
+        if glob.has_magic(str(root)):
+            raise ParameterError(f"{pattern!r}: put wildcards before '**' in a folder name, "
+                                 "not in the folders above it")
+        rx = _glob_regex(os.path.normpath(pattern))
+        hits = []
+        for folder, _dirs, files in os.walk(root, followlinks=False):
+            for name in files:
+                q = os.path.join(folder, name)
+                if rx.fullmatch(os.path.normpath(q)):
+                    hits.append(Path(q))
+    seen, out = set(), []
+    for q in hits:
+        key = q.resolve()
+        if q.is_file() and key not in seen:
+            seen.add(key)
+            out.append(q)
+    return out
+
+
+def _glob_regex(pattern: str):
+    """A regex for a glob with ``**`` (any folders, or none), ``*`` and ``?`` (within a
+    name) and ``[...]``."""
+    import re
+
+    out, i = [], 0
+    while i < len(pattern):
+        c = pattern[i]
+        if pattern.startswith("**/", i):
+            out.append("(?:.*/)?")
+            i += 3
+        elif pattern.startswith("**", i):
+            out.append(".*")
+            i += 2
+        elif c == "*":
+            out.append("[^/]*")
+            i += 1
+        elif c == "?":
+            out.append("[^/]")
+            i += 1
+        elif c == "[":
+            j = pattern.find("]", i + 1)
+            if j < 0:
+                out.append(re.escape(c))
+                i += 1
+            else:
+                out.append("[" + pattern[i + 1:j].replace("\\", "\\\\") + "]")
+                i = j + 1
+        else:
+            out.append(re.escape(c))
+            i += 1
+    return re.compile("".join(out))
+
+
 def _paths(text: str, exclude: frozenset) -> list[Path]:
     """One input argument -> the paths it names, in order."""
     p = Path(text)
@@ -111,8 +174,8 @@ def _paths(text: str, exclude: frozenset) -> list[Path]:
             raise InputError(p, "folder holds no file tt3d reads (tt3d formats)")
         return found
     if not p.exists() and glob.has_magic(text):
-        found = sorted((Path(q) for q in glob.glob(text, recursive=True)
-                        if _is_frame_file(Path(q), exclude)), key=lambda q: natural_key(str(q)))
+        found = sorted((q for q in glob_files(text) if _is_frame_file(q, exclude)),
+                       key=lambda q: natural_key(str(q)))
         if not found:
             raise InputError(text, "the pattern matches no file tt3d reads")
         return found

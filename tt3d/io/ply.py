@@ -130,9 +130,14 @@ def _skip(path, fmt, order, body, pos, count, props):
     """Position after ``count`` items of an element that is not the vertex element."""
     if fmt == "ascii":
         return pos + count  # one line per item
+    least = sum(np.dtype(t).itemsize for _, t, _ in props)  # an item's bytes at least
+    if count * least > len(body) - pos:
+        raise InputError(path, f"header says {count} items of an element before the "
+                               f"vertices ({count * least} bytes at least), the data holds "
+                               f"{len(body) - pos} bytes")
     if all(p[2] is None for p in props):
-        return pos + count * sum(np.dtype(t).itemsize for _, t, _ in props)
-    for _ in range(count):  # list properties: walk item by item
+        return pos + count * least
+    for _ in range(count):  # list properties: walk item by item (count is bounded above)
         for _, t, item in props:
             if item is None:
                 pos += np.dtype(t).itemsize
@@ -140,6 +145,8 @@ def _skip(path, fmt, order, body, pos, count, props):
             if pos + np.dtype(t).itemsize > len(body):
                 raise InputError(path, "PLY data ends inside an element before the vertices")
             n = int(np.frombuffer(body, dtype=order + t, count=1, offset=pos)[0])
+            if n < 0:
+                raise InputError(path, f"PLY list of {n} entries (a negative length)")
             pos += np.dtype(t).itemsize + n * np.dtype(item).itemsize
     return pos
 
