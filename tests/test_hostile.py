@@ -212,7 +212,7 @@ def test_the_memory_estimate_bounds_the_real_peak(tmp_path):
     import subprocess
     import sys
 
-    from tt3d.engine.memory import estimate_bytes
+    from tt3d.memory import estimate_bytes
 
     n = 400_000
     rng = np.random.default_rng(1)

@@ -540,3 +540,72 @@ def test_a_recursive_glob_never_follows_folder_links(tmp_path):
                    "1", "-q", "--json", "--no-map")
     assert run.returncode == 0, run.stderr
     assert json.loads(run.stdout)["frames"] == 2
+
+
+def test_a_tiny_las_declaring_a_huge_organized_frame_is_refused_before_allocating(tmp_path):
+    import laspy
+
+    from tt3d import io
+    from tt3d.cloud import Cloud
+    from tt3d.errors import InputError
+
+    src = tmp_path / "t.las"
+    xyz = np.random.default_rng(0).uniform(0, 5, (2, 3, 3))
+    io.save_cloud(src, Cloud.from_xyz(xyz))
+    for shape, what in (([100_000, 100_000], "GB available"), ([2, -3], "is not H x W"),
+                        ([1, 2], "outside the 1 x 2 frame")):
+        las = laspy.read(src)
+        vlr = next(v for v in las.vlrs if v.user_id == "tt3d")
+        vlr.record_data = json.dumps({"shape": shape}).encode()
+        las.write(tmp_path / "bad.las")
+        assert (tmp_path / "bad.las").stat().st_size < 2000
+        with _Deadline(20), pytest.raises(InputError, match=what):
+            io.load(tmp_path / "bad.las")
+
+
+def test_an_npz_whose_members_declare_more_than_they_hold_is_refused_unread(tmp_path):
+    import io as pyio
+    import zipfile
+
+    from numpy.lib import format as npformat
+
+    from tt3d import io
+    from tt3d.errors import InputError
+
+    def member(shape, data: bytes) -> bytes:
+        buf = pyio.BytesIO()
+        npformat.write_array_header_1_0(buf, {"descr": "<f8", "fortran_order": False,
+                                              "shape": shape})
+        return buf.getvalue() + data
+
+    for shape, what in (((600_000_000, 3), "declares"), ((4, 3), None)):
+        src = tmp_path / "b.npz"
+        with zipfile.ZipFile(src, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("xyz.npy", member(shape, np.zeros(12).tobytes()))
+        if what is None:
+            assert io.load(src).shape == (4,)
+            continue
+        with _Deadline(20), pytest.raises(InputError, match=what):
+            io.load(src)
+
+
+def test_a_small_png_declaring_a_hundred_million_pixels_is_refused_undecoded(tmp_path):
+    import struct
+    import zlib
+
+    from tt3d import io
+    from tt3d.errors import InputError
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+
+    ihdr = struct.pack(">IIBBBBB", 10_000, 10_000, 16, 0, 0, 0, 0)  # 16-bit grey
+    png = (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr)
+           + chunk(b"IDAT", zlib.compress(b"\0" * 1000)) + chunk(b"IEND", b""))
+    src = tmp_path / "d.png"
+    src.write_bytes(png)
+    (tmp_path / "d.camera.yaml").write_text("width: 10000\nheight: 10000\nfx: 5000\n"
+                                            "fy: 5000\ncx: 5000\ncy: 5000\ndepth: z\n")
+    with _Deadline(20), pytest.raises(InputError, match="GB available|too large"):
+        io.load(src)

@@ -70,7 +70,7 @@ def process_frame(cloud: Cloud, score: ScoreParams = ScoreParams(),
     max_memory : bytes the score may need (estimated from the point count); None = what
         the machine has free. name : how errors name the frame (default ``cloud.source``).
     """
-    from tt3d.engine import memory
+    from tt3d import memory
     from tt3d.engine.score import score_cloud
 
     score = score.validate()

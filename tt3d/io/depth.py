@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tt3d import memory
 from tt3d.camera import CameraModel, for_image, load_camera
 from tt3d.cloud import Cloud
 from tt3d.errors import InputError
@@ -72,12 +73,18 @@ def frame_to_cloud(path, distance, camera: CameraModel, opts, amplitude=None, fl
 
 def read_image(path, opts) -> Cloud:
     """A 16-bit PNG or TIFF depth image."""
+    import warnings
+
     from PIL import Image, UnidentifiedImageError
 
     try:
-        with Image.open(path) as im:
+        with warnings.catch_warnings():  # tt3d checks the size itself, below
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            im = Image.open(path)
+        with im:
             if im.width * im.height > MAX_PIXELS:
                 raise InputError(path, f"image of {im.width} x {im.height} pixels is too large")
+            memory.check_declared(path, im.width * im.height)
             if im.mode not in ("I;16", "I;16B", "I;16L", "I", "F", "L"):
                 raise InputError(path, f"not a depth image: mode {im.mode} (expected a "
                                        "single-channel 16-bit image)")

@@ -73,8 +73,40 @@ def _check_header(path, f) -> None:
     f.seek(0)
 
 
+def _check_members(path) -> None:
+    """Refuse, from the archive's directory and each member's .npy header, before any
+    array is read: a member whose header declares more data than the member holds, and
+    arrays that together could not be held and scored (a zip bomb)."""
+    from numpy.lib import format as npformat
+
+    from tt3d import memory
+
+    total = points = 0
+    with zipfile.ZipFile(path) as zf:
+        for info in zf.infolist():
+            if not info.filename.endswith(".npy"):
+                continue
+            with zf.open(info) as m:
+                try:
+                    version = npformat.read_magic(m)
+                    read = npformat.read_array_header_1_0 if version == (1, 0) else \
+                        npformat.read_array_header_2_0
+                    shape, _, dtype = read(m)
+                except (ValueError, OSError, EOFError):
+                    continue  # np.load says what is wrong with it
+            nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
+            if nbytes > info.file_size:
+                raise InputError(path, f"NPZ member {info.filename!r} declares {shape} of "
+                                       f"{dtype} ({nbytes} bytes) but holds {info.file_size}")
+            total += nbytes
+            points = max(points, int(np.prod(shape[:-1] if shape[-1:] == (3,) else shape,
+                                             dtype=object)))
+    memory.check_declared(path, points, total)
+
+
 def read_npz(path, opts) -> Cloud:
     try:
+        _check_members(path)
         with open(path, "rb") as f, _quiet(), np.load(f, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
         bad = [k for k, a in arrays.items() if not isinstance(a, np.ndarray)]

@@ -56,3 +56,17 @@ def check(source, points: int, method: str, limit_bytes: int | None = None) -> i
                                  "machine with more memory",
                          params=("max_memory",) if limit_bytes is not None else ())
     return need
+
+
+def check_declared(source, points: int, nbytes: int = 0) -> None:
+    """Raise InputError, before a reader allocates anything, for a file whose header
+    declares ``points`` points (or ``nbytes`` bytes of arrays) that this machine could not
+    hold and score: the sizes a damaged or hostile file declares are not trusted."""
+    need = max(estimate_bytes(int(points)), int(nbytes))
+    room = available_bytes()
+    if room is not None and need > room:
+        raise InputError(source, f"declares {int(points)} points"
+                         + (f" ({int(nbytes) / 2 ** 30:.1f} GB of arrays)" if nbytes else "")
+                         + f": about {need / 2 ** 30:.1f} GB to read and score, "
+                           f"{room / 2 ** 30:.1f} GB available (a damaged header, or a cloud "
+                           "to split)")
