@@ -552,7 +552,7 @@ def test_a_tiny_las_declaring_a_huge_organized_frame_is_refused_before_allocatin
     src = tmp_path / "t.las"
     xyz = np.random.default_rng(0).uniform(0, 5, (2, 3, 3))
     io.save_cloud(src, Cloud.from_xyz(xyz))
-    for shape, what in (([100_000, 100_000], "GB available"), ([2, -3], "is not H x W"),
+    for shape, what in (([100_000, 100_000], "GB available"), ([2, -3], "is not N or H x W"),
                         ([1, 2], "outside the 1 x 2 frame")):
         las = laspy.read(src)
         vlr = next(v for v in las.vlrs if v.user_id == "tt3d")

@@ -62,13 +62,13 @@ def read(path, opts=None) -> Cloud:
         return Cloud.from_xyz(xyz, fields, None, str(path))
     info = json.loads(bytes(layout.record_data).decode())
     shape = tuple(info["shape"])
-    if len(shape) != 2 or not all(isinstance(v, int) and v > 0 for v in shape):
-        raise InputError(path, f"tt3d layout record: shape {list(shape)} is not H x W")
+    if len(shape) not in (1, 2) or not all(isinstance(v, int) and v > 0 for v in shape):
+        raise InputError(path, f"tt3d layout record: shape {list(shape)} is not N or H x W")
     index = fields.pop("tt3d_index").astype(np.int64)
     n = int(np.prod(shape))
     if len(index) and not (0 <= index.min() and index.max() < n):
         raise InputError(path, f"tt3d layout record: a point index lies outside the "
-                               f"{shape[0]} x {shape[1]} frame")
+                               f"{' x '.join(map(str, shape))} frame")
     memory.check_declared(path, n)
     full = np.full((n, 3), np.nan)
     full[index] = xyz
