@@ -609,3 +609,67 @@ def test_a_small_png_declaring_a_hundred_million_pixels_is_refused_undecoded(tmp
                                             "fy: 5000\ncx: 5000\ncy: 5000\ndepth: z\n")
     with _Deadline(20), pytest.raises(InputError, match="GB available|too large"):
         io.load(src)
+
+
+def test_workers_beyond_what_the_machine_can_run_are_refused(run_dir, tmp_path):
+    import os
+
+    many = tt3d("batch", run_dir / "s.h5", "-o", tmp_path / "r.h5", "--workers", "1000", "-q")
+    assert many.returncode == 2 and "--workers must be at most" in many.stderr
+    assert not (tmp_path / "r.h5").exists()
+    cap = 4 * (os.cpu_count() or 1)
+    run = tt3d("batch", run_dir / "s.h5", "-o", tmp_path / "r.h5", "--workers", cap, "-q",
+               "--json", "--no-map")
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout)["workers"] == 3  # a process for each of the 3 frames, no more
+
+
+def _children(pid):
+    import psutil
+
+    return [c.pid for c in psutil.Process(pid).children(recursive=True)]
+
+
+@pytest.mark.parametrize("how", ["SIGKILL", "SIGHUP"])
+def test_workers_end_with_their_client_however_it_ends(tmp_path, how):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import psutil
+
+    seq = sequences.write(tmp_path / "s.h5", 80)
+    cmd = [sys.executable, "-m", "tt3d", "batch", str(seq), "-o", str(tmp_path / "r.h5"),
+           "--workers", "2", "--threads", "1", "-q", "--no-map"]
+    client = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    _wait_for(tmp_path / ".r.h5.lock")
+    t0 = time.time()
+    while len(_children(client.pid)) < 2 and time.time() - t0 < 30:
+        time.sleep(0.1)
+    workers = _children(client.pid)
+    assert len(workers) >= 2
+    os.kill(client.pid, getattr(signal, how))
+    _, err = client.communicate(timeout=60)
+    if how == "SIGHUP":  # the terminal closed: stopped like Ctrl-C, frames kept
+        assert client.returncode == 130 and "continue with --resume" in err
+    t0 = time.time()
+    while any(psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE
+              for p in workers) and time.time() - t0 < 10:
+        time.sleep(0.1)
+    alive = [p for p in workers if psutil.pid_exists(p)
+             and psutil.Process(p).status() != psutil.STATUS_ZOMBIE]
+    assert alive == [], f"workers left running after the client's {how}"
+
+
+def test_one_damaged_sequence_in_a_folder_fails_alone(tmp_path):
+    folder = tmp_path / "rec"
+    folder.mkdir()
+    sequences.write(folder / "a.h5", 2)
+    (folder / "b.h5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\x00" * 200)  # a damaged file
+    run = tt3d("batch", folder, "-o", tmp_path / "r.h5", "--workers", "1", "-q", "--json",
+               "--no-map")
+    assert run.returncode == 1, run.stderr
+    rec = json.loads(run.stdout)
+    assert rec["frames"] == 3 and rec["scored"] == 2 and rec["failed"] == 1

@@ -196,8 +196,14 @@ def expand(inputs, fmt: str | None = None, read: ReadOptions | None = None,
         for p in _paths(str(text), exclude):
             kind = io.input_format(p, fmt)
             if kind == "hdf5":
-                stamps = h5seq.timestamps(p)
-                for t in range(h5seq.frame_count(p)):
+                try:
+                    stamps = h5seq.timestamps(p)
+                    count = h5seq.frame_count(p)
+                except InputError:  # a damaged sequence: one frame that fails, not the run
+                    refs.append(FrameRef(len(refs), str(p), str(p), None, "file", _stem(p),
+                                         math.nan))
+                    continue
+                for t in range(count):
                     refs.append(FrameRef(len(refs), f"{p}[{t}]", str(p), t, "hdf5",
                                          f"{_stem(p)}_{t:06d}",
                                          math.nan if stamps is None else float(stamps[t])))

@@ -43,7 +43,7 @@ class LocalPool:
         self.starts = _SPAWN.SimpleQueue()
         self.by_index = {}
         self.ex = ProcessPoolExecutor(self.workers, _WorkerContext(), initializer=_init,
-                                      initargs=(self.starts,))
+                                      initargs=(self.starts, os.getpid()))
 
     def can_submit(self) -> bool:
         return not self.suspects and not self.solo and len(self.running) < self.window
@@ -151,10 +151,29 @@ class _WorkerContext(type(_SPAWN)):
 _STARTS = None  # in a worker: the queue its frame starts go to
 
 
-def _init(starts) -> None:
+def _init(starts, client: int) -> None:
     global _STARTS
     _STARTS = starts
     init_worker()
+    _exit_with_parent(client)
+
+
+def _exit_with_parent(parent: int) -> None:
+    """A worker ends when its client (pid ``parent``) does, however the client ended
+    (SIGKILL included, even before this worker was up): a thread watches the parent
+    process and exits the worker when it is gone."""
+    import threading
+
+    if os.getppid() != parent:
+        os._exit(1)
+
+    def watch():
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="tt3d-parent-watch", daemon=True).start()
 
 
 def _started(fn, job):

@@ -18,6 +18,10 @@ from tt3d.io.options import ReadOptions
 from tt3d.params import MapOptions, ScoreParams
 
 POSE_KEYS = ("auto", "time", "index")
+#: worker processes a core at most (``--workers``)
+MAX_WORKERS_PER_CORE = 4
+#: bytes a worker process holds before it reads a frame (interpreter, numpy, numba, engine)
+WORKER_BYTES = 300 * 2 ** 20
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -74,6 +78,20 @@ def _validate(cfg: BatchConfig) -> tuple[BatchConfig, ScoreParams]:
     if cfg.tau and params.method != "paper":
         raise ParameterError("tau", "stores eq. 3's tau, which only method paper computes",
                              params=("method",))
+    cores = os.cpu_count() or 1
+    if cfg.workers > MAX_WORKERS_PER_CORE * cores:
+        raise ParameterError("workers", f"must be at most {MAX_WORKERS_PER_CORE * cores} "
+                                        f"({MAX_WORKERS_PER_CORE} a core here: more only "
+                                        f"compete for the cores), got {cfg.workers}")
+    if cfg.workers and not cfg.scheduler:
+        from tt3d import memory
+
+        room = memory.available_bytes()
+        if room is not None and cfg.workers * WORKER_BYTES > room:
+            raise ParameterError("workers", f"{cfg.workers} worker processes need about "
+                                            f"{cfg.workers * WORKER_BYTES / 2 ** 30:.1f} GB "
+                                            f"(each loads the engine), {room / 2 ** 30:.1f} GB "
+                                            "are free")
     if cfg.workers < 0 or cfg.threads < 0:
         raise ParameterError("workers and threads must be >= 0 (0 = automatic)",
                              params=("workers", "threads"))
@@ -177,6 +195,18 @@ def _changed_inputs(refs, cfg: BatchConfig, done: set) -> set:
     return changed
 
 
+def _done_before(cfg: BatchConfig, resuming: bool) -> dict:
+    """index -> status of the frames a resumed run finds done (none for a new run)."""
+    if not resuming:
+        return {}
+    from tt3d.batch import report
+
+    try:
+        return {i: s for i, s in report.statuses(cfg.output).items() if s == "ok"}
+    except Exception:  # the writer reports a damaged file with its own message
+        return {}
+
+
 def _check_read_options(refs, cfg: BatchConfig) -> None:
     """Refuse, before any frame is scored, a read option that some input's format cannot
     use (the same rule as ``io.load``'s, once for the run instead of once a frame)."""
@@ -259,14 +289,15 @@ def _with_pose(job: Job, poses, key: str, tolerance: float) -> Job:
 
 
 class _StopFlag:
-    """Ctrl-C or SIGTERM: finish the commit under way, then stop."""
+    """Ctrl-C, SIGTERM or SIGHUP (the terminal closed): finish the commit under way, then
+    stop (the workers are stopped with the run)."""
 
     def __init__(self):
         self.signal = None
         self._old = {}
 
     def __enter__(self):
-        for s in (signal.SIGINT, signal.SIGTERM):
+        for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             try:
                 self._old[s] = signal.signal(s, self._set)
             except ValueError:  # not the main thread: no handlers
@@ -316,7 +347,8 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
         digest = file_digest(cfg.poses)
         key = _pose_key(cfg, refs)
     cores = os.cpu_count() or 1
-    workers = cfg.workers or cores
+    todo = max(1, len(refs) - len(_done_before(cfg, resuming)))
+    workers = min(cfg.workers or cores, todo)  # no process without a frame to score
     threads = cfg.threads or (1 if cfg.scheduler else max(1, cores // workers))
     base = Job(ref=refs[0], params=replace(params, threads=threads), read=cfg.read,
                fmt=cfg.fmt, map_options=cfg.map_options, tau=cfg.tau, per_frame=per_frame,
