@@ -673,3 +673,107 @@ def test_one_damaged_sequence_in_a_folder_fails_alone(tmp_path):
     assert run.returncode == 1, run.stderr
     rec = json.loads(run.stdout)
     assert rec["frames"] == 3 and rec["scored"] == 2 and rec["failed"] == 1
+
+
+def assert_one_line(run, code):
+    assert run.returncode == code, (run.returncode, run.stderr)
+    assert "Traceback" not in run.stderr and run.stderr.count("\n") == 1, run.stderr
+    assert run.stderr.startswith("tt3d: error: "), run.stderr
+
+
+@pytest.fixture(scope="module")
+def odd_files(tmp_path_factory):
+    """Files that made tt3d print a traceback: each a way a real file can be wrong."""
+    import shutil
+
+    import h5py
+
+    from tt3d import io
+    from tt3d.cloud import Cloud
+
+    d = tmp_path_factory.mktemp("odd")
+    np.save(d / "one.npy", np.array([[0.0, 0.0, 1.0]]))
+    np.save(d / "two.npy", np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]]))
+    io.save_cloud(d / "c.laz", Cloud.from_xyz(np.random.default_rng(0).uniform(0, 9, (4000, 3))))
+    data = bytearray((d / "c.laz").read_bytes())
+    data[len(data) // 2:len(data) // 2 + 200] = b"\0" * 200
+    (d / "corrupt.laz").write_bytes(bytes(data))
+    (d / "truncated.laz").write_bytes((d / "c.laz").read_bytes()[: len(data) * 2 // 3])
+    seq = sequences.write(d / "ok.h5", 2)
+    for name in ("strings", "loop", "dangling"):
+        shutil.copy(seq, d / f"{name}.h5")
+    with h5py.File(d / "strings.h5", "a") as f:
+        del f["frames/timestamp"]
+        f["frames/timestamp"] = np.array([b"noon", b"later"])
+    with h5py.File(d / "loop.h5", "a") as f:
+        del f["frames/distance"]
+        f["frames/distance"] = h5py.SoftLink("/frames/distance")
+    with h5py.File(d / "dangling.h5", "a") as f:
+        del f["frames/distance"]
+        f["frames/distance"] = h5py.ExternalLink("nowhere.h5", "/x")
+    assert tt3d("batch", seq, "-o", d / "r.h5", "--workers", "1", "-q").returncode == 0
+    edits = {"config": lambda f: f.attrs.__setitem__("config", "{not json"),
+             "attr": lambda f: f["results/000000"].attrs.__delitem__("points"),
+             "group": lambda f: f.__delitem__("results"),
+             "addresses": lambda f: f.__delitem__("sequence")}
+    for name, edit in edits.items():
+        shutil.copy(d / "r.h5", d / f"edited_{name}.h5")
+        with h5py.File(d / f"edited_{name}.h5", "a") as f:
+            edit(f)
+    return d
+
+
+@pytest.mark.parametrize("args,code", [
+    (["score", "{d}/ok.h5", "-o", "{t}/x.ply", "--max-memory", "inf"], 2),
+    (["score", "{d}/ok.h5", "-o", "{t}/x.ply", "--max-memory", "nan"], 2),
+    (["score", "{d}/ok.h5", "-o", "{t}/x.ply", "--cell", "5e-324"], 2),
+    (["score", "{d}/ok.h5", "-o", "{t}/x.ply", "--cell", "1e-300"], 2),
+    (["view", "{d}/one.npy", "-o", "{t}/v.png"], 1),
+    (["view", "{d}/two.npy", "-o", "{t}/v.png"], 1),
+    (["sweep", "{d}/two.npy", "-o", "{t}/s.png"], 1),
+    (["info", "{d}/corrupt.laz"], 1),
+    (["info", "{d}/truncated.laz"], 1),
+    (["score", "{d}/loop.h5", "-o", "{t}/x.ply"], 1),
+    (["score", "{d}/dangling.h5", "-o", "{t}/x.ply"], 1),
+    (["report", "{d}/edited_config.h5"], 1),
+    (["report", "{d}/edited_group.h5"], 1),
+    (["report", "{d}/edited_addresses.h5"], 1),
+    (["batch", "{d}/ok.h5", "-o", "{d}/edited_config.h5", "--resume", "-q"], 1),
+])
+def test_what_printed_a_traceback_is_one_line_now(odd_files, tmp_path, args, code):
+    run = tt3d(*[a.format(d=odd_files, t=tmp_path) for a in args])
+    assert_one_line(run, code)
+    assert list(tmp_path.iterdir()) == []  # and nothing was written
+
+
+@pytest.mark.parametrize("name", ["strings", "loop", "dangling"])
+def test_a_sequence_that_cannot_be_read_fails_as_a_frame_with_one_line(odd_files, tmp_path,
+                                                                      name):
+    run = tt3d("batch", odd_files / f"{name}.h5", "-o", tmp_path / "r.h5", "--workers", "1",
+               "-q", "--json")
+    assert run.returncode == 1 and "Traceback" not in run.stderr
+    assert json.loads(run.stdout)["failed"] >= 1
+
+
+def test_a_hand_edited_frame_record_is_damaged_and_scored_again(odd_files, tmp_path):
+    import shutil
+
+    edited = tmp_path / "r.h5"
+    shutil.copy(odd_files / "edited_attr.h5", edited)
+    rep = tt3d("report", edited, "--json")
+    assert rep.returncode == 0 and json.loads(rep.stdout)["damaged"] == 1
+    run = tt3d("batch", odd_files / "ok.h5", "-o", edited, "--resume", "--workers", "1",
+               "-q", "--json")
+    assert run.returncode == 0 and json.loads(run.stdout)["scored"] == 1
+
+
+def test_a_cloud_wider_than_a_fine_scale_allows_is_written_to_las(tmp_path):
+    from tt3d import io
+
+    src = tmp_path / "wide.npy"
+    pts = np.array([[0.0, 0.0, 0.0], [1e8, 0.0, 1.0], [5.0, 5.0, 5.0], [3.0, 1.0, 0.0]])
+    np.save(src, pts)
+    run = tt3d("convert", src, tmp_path / "w.las")
+    assert run.returncode == 0, run.stderr
+    back = io.load(tmp_path / "w.las")
+    np.testing.assert_allclose(back.xyz, pts, rtol=0, atol=0.1)  # a 0.1 m scale for 100,000 km

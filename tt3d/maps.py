@@ -127,6 +127,8 @@ def fit_ground_up(points: np.ndarray, origin: np.ndarray, tol: float | None = No
     tol : inlier distance in metres; default 1 % of the cloud's bounding-box diagonal.
     Deterministic for a given ``seed``.
     """
+    if len(points) < 3:
+        raise GeometryError(f"no plane: {len(points)} points")
     rng = np.random.default_rng(seed)
     sample = points if len(points) <= 20000 else points[rng.choice(len(points), 20000, False)]
     if tol is None:
@@ -227,8 +229,14 @@ def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
     if cell is None:
         cell = auto_cell(a, b)
     a0, b1 = a.min(), b.max()
-    cols = int(np.floor((a.max() - a0) / cell)) + 1
-    rows = int(np.floor((b1 - b.min()) / cell)) + 1
+    with np.errstate(over="ignore", invalid="ignore"):
+        cols_f = np.floor((a.max() - a0) / cell) + 1
+        rows_f = np.floor((b1 - b.min()) / cell) + 1
+        fits = cols_f * rows_f <= MAX_CELLS  # False also for inf and NaN (a 5e-324 m cell)
+    if not fits:
+        raise ParameterError("cell", f"{cell:g} m gives a {rows_f:.3g} x {cols_f:.3g} map "
+                                     f"(over {MAX_CELLS} cells); use a larger cell")
+    cols, rows = int(cols_f), int(rows_f)
     if rows * cols > MAX_CELLS:
         raise ParameterError("cell", f"{cell:g} m gives a {rows} x {cols} map (over "
                                      f"{MAX_CELLS} cells); use a larger cell")

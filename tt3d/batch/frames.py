@@ -40,6 +40,7 @@ class FrameRef:
     name: str
     timestamp: float = math.nan
     topic: str | None = None
+    error: str = ""  # why this input cannot be read at all (it fails as one frame)
 
 
 def natural_key(text: str):
@@ -199,9 +200,9 @@ def expand(inputs, fmt: str | None = None, read: ReadOptions | None = None,
                 try:
                     stamps = h5seq.timestamps(p)
                     count = h5seq.frame_count(p)
-                except InputError:  # a damaged sequence: one frame that fails, not the run
+                except InputError as e:  # a damaged sequence: one failed frame, not the run
                     refs.append(FrameRef(len(refs), str(p), str(p), None, "file", _stem(p),
-                                         math.nan))
+                                         math.nan, error=str(e)))
                     continue
                 for t in range(count):
                     refs.append(FrameRef(len(refs), f"{p}[{t}]", str(p), t, "hdf5",

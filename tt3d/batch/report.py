@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tt3d.batch.results import config_of, finished, open_results
+from tt3d.batch.results import config_of, damaged_file, finished, open_results
 from tt3d.io.atomic import atomic_path
 
 CSV_COLUMNS = ("frame", "address", "status", "points", "valid_points", "obstacle_fraction",
@@ -24,23 +24,29 @@ def frame_rows(f, verify: bool = True):
     states = finished(f, verify)
     addresses = f["sequence/address"]
     for name in sorted(g, key=int):
-        if states[int(name)] == "damaged":
+        row = None
+        if states[int(name)] != "damaged":
+            try:
+                a = g[name].attrs
+                row = {"frame": int(a["index"]), "address": str(a["address"]),
+                       "status": str(a["status"]), "points": int(a["points"]),
+                       "valid_points": int(a["valid_points"]),
+                       "obstacle_fraction": float(a["obstacle_fraction"]),
+                       "seconds": float(a["seconds_total"]), "error": str(a["error"])}
+            except Exception:  # a record with a key missing or mangled (hand-edited)
+                row = None
+        if row is None:
             try:
                 address = addresses[int(name)]
                 address = address.decode() if isinstance(address, bytes) else str(address)
             except Exception:
                 address = ""
-            yield {"frame": int(name), "address": address, "status": "damaged", "points": 0,
-                   "valid_points": 0, "obstacle_fraction": float("nan"), "seconds": 0.0,
-                   "error": "damaged in the results file: its data cannot be read back "
-                            "(tt3d batch --resume scores it again)"}
-            continue
-        a = g[name].attrs
-        yield {"frame": int(a["index"]), "address": str(a["address"]),
-               "status": str(a["status"]), "points": int(a["points"]),
-               "valid_points": int(a["valid_points"]),
-               "obstacle_fraction": float(a["obstacle_fraction"]),
-               "seconds": float(a["seconds_total"]), "error": str(a["error"])}
+            row = {"frame": int(name), "address": address, "status": "damaged",
+                   "points": 0, "valid_points": 0, "obstacle_fraction": float("nan"),
+                   "seconds": 0.0, "error": "damaged in the results file: its record or "
+                                            "data cannot be read back (tt3d batch --resume "
+                                            "scores it again)"}
+        yield row
 
 
 def frame_key(f, row) -> str:
@@ -52,7 +58,7 @@ def frame_key(f, row) -> str:
 
 def summary(path) -> dict:
     """Counts, failures, per-frame time and obstacle fraction of a results file."""
-    with open_results(path) as f:
+    with open_results(path) as f, damaged_file(path):
         total = int(f.attrs["frames"])
         rows = list(frame_rows(f))
         ok = [r for r in rows if r["status"] == "ok"]
@@ -111,7 +117,7 @@ def map_names(results, frames=None) -> list[str]:
     from tt3d.errors import InputError
 
     names = []
-    with open_results(results) as f:
+    with open_results(results) as f, damaged_file(results):
         for key in sorted(f["results"], key=int):
             g = f["results"][key]
             if "map" not in g or (frames is not None and int(g.attrs["index"]) not in frames):
@@ -130,7 +136,7 @@ def write_csv(path, out: Path, force: bool = False) -> Path:
     buf = _io.StringIO()
     w = csv.DictWriter(buf, CSV_COLUMNS, lineterminator="\n")
     w.writeheader()
-    with open_results(path) as f:
+    with open_results(path) as f, damaged_file(path):
         for row in frame_rows(f):
             row["obstacle_fraction"] = "" if not np.isfinite(row["obstacle_fraction"]) else \
                 f"{row['obstacle_fraction']:.6f}"
@@ -149,7 +155,7 @@ def write_plot(path, out: Path, force: bool = False) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    with open_results(path) as f:
+    with open_results(path) as f, damaged_file(path):
         rows = list(frame_rows(f))
         total = int(f.attrs["frames"])
     idx = np.array([r["frame"] for r in rows], int)
@@ -191,7 +197,7 @@ def write_maps(path, folder: Path, force: bool = False, frames=None) -> list[Pat
         dup = next(n for n in names if names.count(n) > 1)
         raise OutputError(folder / f"{dup}.tt3d.map.png", "two frames have this name")
     written = []
-    with open_results(path) as f:
+    with open_results(path) as f, damaged_file(path):
         g = f["results"]
         for name in sorted(g, key=int):
             frame = g[name]
@@ -211,7 +217,7 @@ def write_fused(path, png: Path, force: bool = False, rule: str = "majority") ->
     from tt3d.batch.fuse import fuse_record, fuse_results
     from tt3d.io.mapfiles import write_map
 
-    with open_results(path) as f:
+    with open_results(path) as f, damaged_file(path):
         fused = fuse_results(f, rule)
     if fused is None:
         return None
@@ -220,5 +226,5 @@ def write_fused(path, png: Path, force: bool = False, rule: str = "majority") ->
 
 
 def statuses(path) -> dict[int, str]:
-    with open_results(path) as f:
+    with open_results(path) as f, damaged_file(path):
         return finished(f)

@@ -66,7 +66,34 @@ def open_results(path):
 
 
 def config_of(f) -> dict:
-    return json.loads(f.attrs["config"])
+    """The run's options (the ``config`` attribute); InputError if it is missing or not
+    JSON (a hand-edited or damaged file)."""
+    try:
+        cfg = json.loads(f.attrs["config"])
+    except (KeyError, ValueError, TypeError) as e:
+        raise InputError(f.filename, f"damaged results file: its config attribute cannot be "
+                                     f"read ({type(e).__name__})") from None
+    if not isinstance(cfg, dict):
+        raise InputError(f.filename, "damaged results file: its config is not a mapping")
+    return cfg
+
+
+#: attributes every finished frame's group holds
+RECORD_ATTRS = ("index", "address", "status", "error", "sha256", "points", "valid_points",
+                "scored_points", "obstacle_fraction", "threshold", "seconds_total", "record")
+
+
+@contextlib.contextmanager
+def damaged_file(path):
+    """Whatever a hand-edited or damaged results file makes h5py or json raise (a group or
+    attribute missing, a value of the wrong type) becomes one InputError naming it."""
+    try:
+        yield
+    except (InputError, OutputError, ParameterError):
+        raise
+    except (KeyError, ValueError, TypeError, IndexError, OSError, RuntimeError) as e:
+        text = str(e).splitlines()[0] if str(e).strip() else type(e).__name__
+        raise InputError(path, f"damaged results file ({type(e).__name__}: {text})") from None
 
 
 def finished(f, verify: bool = False) -> dict[int, str]:
@@ -79,8 +106,10 @@ def finished(f, verify: bool = False) -> dict[int, str]:
     out = {}
     for k in g:
         try:
-            status = str(g[k].attrs["status"])
-            if verify and status == "ok" and not _readable(g[k]):
+            attrs = g[k].attrs
+            status = str(attrs["status"])
+            if verify and status == "ok" and not (all(a in attrs for a in RECORD_ATTRS)
+                                                  and _readable(g[k])):
                 status = "damaged"
         except Exception:  # h5py raises OSError, KeyError, RuntimeError for damaged data
             status = "damaged"
@@ -274,7 +303,7 @@ class ResultsWriter:
             f.create_group("results")
 
     def _resume(self, config, addresses) -> set[int]:
-        with open_results(self.path) as f:
+        with open_results(self.path) as f, damaged_file(self.path):
             old = config_of(f)
             if old != json.loads(json.dumps(config, sort_keys=True)):
                 diff = sorted(k for k in set(old) | set(config) if old.get(k) != config.get(k))
@@ -339,8 +368,9 @@ class ResultsWriter:
             os.replace(self.shadow, self.path)
             os.replace(self.prev, self.shadow)
             _fsync(self.path.parent)
-        except OSError as e:
-            raise OutputError(self.path, f"cannot write: {e.strerror or e}") from None
+        except (OSError, RuntimeError) as e:  # h5py raises RuntimeError on a full disk too
+            raise OutputError(self.path, f"cannot write: {getattr(e, 'strerror', None) or e}"
+                              ) from None
         self.lag = list(results)
         self.done.update(r.index for r in results if r.status == "ok")
 

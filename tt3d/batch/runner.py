@@ -256,7 +256,8 @@ def _jobs(refs, done, base: Job, poses, key: str, tolerance: float):
         if ref.kind != "rosbag":
             i += 1
             if ref.index not in done:
-                yield _with_pose(replace(base, ref=ref), poses, key, tolerance)
+                job = replace(base, ref=ref, read_error=ref.error or None)
+                yield _with_pose(job, poses, key, tolerance)
             continue
         run = [r for r in refs[i:] if r.kind == "rosbag" and r.path == ref.path
                and r.topic == ref.topic]

@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import os
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -63,17 +64,34 @@ def _frames(path, f):
 def frame_count(path) -> int:
     """How many frames the sequence holds."""
     probe(path, 0)
-    with _open(path) as f:
+    with _open(path) as f, _malformed(path):
         return int(_frames(path, f)[2].shape[0])
+
+
+@contextmanager
+def _malformed(path):
+    """What h5py raises for links that lead nowhere (soft-link loops, dangling external
+    links), mangled datasets and the like: one InputError."""
+    try:
+        yield
+    except InputError:
+        raise
+    except (KeyError, ValueError, TypeError, OSError, RuntimeError) as e:
+        text = str(e).splitlines()[0] if str(e).strip() else type(e).__name__
+        raise InputError(path, f"cannot read as hdf5: {text}") from None
 
 
 def timestamps(path) -> np.ndarray | None:
     """(T,) float64 seconds, or None when the file has no /frames/timestamp."""
-    with _open(path) as f:
+    with _open(path) as f, _malformed(path):
         group, _, data = _frames(path, f)
         if "timestamp" not in group:
             return None
-        t = np.asarray(group["timestamp"][()], np.float64).reshape(-1)
+        raw = group["timestamp"][()]
+        if np.asarray(raw).dtype.kind not in "fiu":
+            raise InputError(path, f"/frames/timestamp is {np.asarray(raw).dtype}, not "
+                                   "seconds")
+        t = np.asarray(raw, np.float64).reshape(-1)
         if len(t) != data.shape[0]:
             raise InputError(path, f"/frames/timestamp has {len(t)} values for "
                                    f"{data.shape[0]} frames")

@@ -41,7 +41,7 @@ def read(path, opts=None) -> Cloud:
     try:
         _check_count(path, laspy)
         las = laspy.read(path)
-    except (laspy.errors.LaspyException, ArithmeticError, ValueError) as e:
+    except (laspy.errors.LaspyException, ArithmeticError, ValueError, *_lazrs_errors()) as e:
         raise InputError(path, f"not a readable LAS/LAZ file: {str(e).splitlines()[0]}") \
             from None
     finally:
@@ -92,7 +92,9 @@ def write(path, columns: dict, shape: tuple, origin) -> None:
     lo = np.floor(pts.min(axis=0)) if len(pts) else np.zeros(3)
     span = float(np.ptp(pts, axis=0).max()) if len(pts) else 0.0
     header.offsets = lo
-    header.scales = np.full(3, 1e-6 if span < 2000 else 1e-4)
+    # the finest of 1 um, 0.1 mm, 1 mm ... 1 m whose int32 coordinates span the cloud
+    scale = next(sc for sc in (1e-6, 1e-4, 1e-3, 1e-2, 1e-1, 1.0) if span / sc < 2e9)
+    header.scales = np.full(3, scale)
     # a field named like a standard dimension (intensity, classification, ...) becomes the
     # extra dimension tt3d_std_<name>, which tt3d's reader names <name> again
     standard = set(header.point_format.standard_dimension_names)
@@ -114,6 +116,16 @@ def write(path, columns: dict, shape: tuple, origin) -> None:
         for c in _COLOURS:
             setattr(las, c, np.asarray(columns[c])[valid].astype(np.uint16) * 257)
     las.write(str(path))
+
+
+def _lazrs_errors() -> tuple:
+    """The error type of the LAZ decoder (lazrs), if it is installed."""
+    try:
+        import lazrs
+
+        return (lazrs.LazrsError,)
+    except (ImportError, AttributeError):
+        return ()
 
 
 def _check_count(path, laspy) -> None:
