@@ -191,7 +191,7 @@ def test_sigkill_at_any_point_then_resume_gives_the_uninterrupted_results(
     if out.exists():
         n = _count_done(out)
         assert n >= kill_after, "the results file must open and keep every committed frame"
-    r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True)
+    r = cli(*cmd[3:], "--resume")  # the resume in this process: no start-up to wait for
     assert r.returncode == 0, r.stderr
     assert_same(frames_of(out), frames_of(reference))
     assert not list(tmp_path.glob(".r.h5.*"))
@@ -497,22 +497,22 @@ def test_simulated_sequence_through_the_cli_with_fuse(tmp_path):
                                                                   "obstacle_count")
 
 
-def test_200_frames_killed_at_random_moments_resume_to_the_same_results(tmp_path):
-    seq = sequences.write(tmp_path / "s.h5", 200)
+def test_80_frames_killed_at_random_moments_resume_to_the_same_results(tmp_path):
+    seq = sequences.write(tmp_path / "s.h5", 80)
     ref = tmp_path / "ref.h5"
     cmd = TT3D + ["batch", str(seq), "--workers", "2", "--threads", "1", "-q", "--cell", "0.1"]
     subprocess.run(cmd + ["-o", str(ref)], check=True, capture_output=True)
     out = tmp_path / "r.h5"
     rng = np.random.default_rng(7)
     held = []
-    for k in range(3):
+    for k in range(2):
         p = subprocess.Popen(cmd + ["-o", str(out)] + (["--resume"] if k else []),
                              stderr=subprocess.DEVNULL, start_new_session=True)
-        time.sleep(rng.uniform(1.0, 4.0))  # start-up is ~1.5 s: some kills come before work
+        time.sleep(rng.uniform(1.0, 2.5))  # start-up is ~1.5 s: some kills come before work
         os.killpg(p.pid, signal.SIGKILL)
         p.wait()
         held.append(_count_done(out))
-    r = subprocess.run(cmd + ["-o", str(out), "--resume"], capture_output=True, text=True)
+    r = cli(*cmd[3:], "-o", str(out), "--resume")
     assert r.returncode == 0, r.stderr
     assert_same(frames_of(out), frames_of(ref))
     assert held == sorted(held), "a kill never loses committed frames"

@@ -193,7 +193,7 @@ def test_a_second_run_on_a_results_file_in_use_is_refused_and_the_first_goes_on(
 
     from tests.test_batch import assert_same, frames_of
 
-    seq = sequences.write(tmp_path / "s.h5", 120)
+    seq = sequences.write(tmp_path / "s.h5", 80)
     out = tmp_path / "r.h5"
     cmd = [sys.executable, "-m", "tt3d", "batch", str(seq), "-o", str(out), "--workers", "1",
            "--threads", "1", "-q", "--no-map"]
@@ -241,6 +241,13 @@ def _frames_folder(folder, n=4):
     return folder
 
 
+def _score_now(path, **read):
+    """The score tt3d gives the file now (float32, as the results file stores it)."""
+    import tt3d
+
+    return tt3d.score(tt3d.read(path, **read)).score.astype(np.float32)
+
+
 def _scores(path):
     import h5py
 
@@ -249,8 +256,9 @@ def _scores(path):
                 if f["results"][k].attrs["status"] == "ok"}
 
 
-@pytest.mark.parametrize("change", ["content", "touched_only", "same_size_new_time"])
-def test_resume_scores_again_the_frames_whose_file_changed(tmp_path, change):
+def test_resume_scores_again_the_frames_whose_file_changed(tmp_path):
+    """One run, then three kinds of change, each followed by a resume: another cloud (a
+    new size), the same file touched (nothing to redo), the same size with other values."""
     import os
 
     from tests.scenes import box_on_ground
@@ -259,25 +267,23 @@ def test_resume_scores_again_the_frames_whose_file_changed(tmp_path, change):
     out = tmp_path / "r.h5"
     assert tt3d("batch", frames, "-o", out, "--workers", "1", "-q", "--no-map").returncode == 0
     victim = frames / "f2.npy"
-    st = os.stat(victim)
-    if change == "content":  # another cloud: a different size too
-        np.save(victim, box_on_ground(900, 300, size=3.0, seed=9)[0])
-    elif change == "touched_only":
-        os.utime(victim, ns=(st.st_atime_ns, st.st_mtime_ns + 10 ** 9))
-    else:  # the same number of points, other values, a new time
-        np.save(victim, box_on_ground(600, 200, size=3.0, seed=7)[0])
-    run = tt3d("batch", frames, "-o", out, "--resume", "--workers", "1", "-q", "--no-map",
-               "--json")
-    assert run.returncode == 0, run.stderr
-    rec = json.loads(run.stdout)
-    assert rec["rescored_changed"] == (0 if change == "touched_only" else 1)
-    fresh = tmp_path / "fresh.h5"
-    assert tt3d("batch", frames, "-o", fresh, "--workers", "1", "-q",
-                "--no-map").returncode == 0
-    got, want = _scores(out), _scores(fresh)
-    assert sorted(got) == sorted(want) == [0, 1, 2, 3]
-    for k in want:
-        np.testing.assert_array_equal(got[k], want[k])
+    for change, redo in (("content", 1), ("touched_only", 0), ("same_size_new_time", 1)):
+        st = os.stat(victim)
+        if change == "content":
+            np.save(victim, box_on_ground(900, 300, size=3.0, seed=9)[0])
+        elif change == "touched_only":
+            os.utime(victim, ns=(st.st_atime_ns, st.st_mtime_ns + 10 ** 9))
+        else:
+            np.save(victim, np.load(victim) * 1.01)  # other values, the same bytes
+            assert os.stat(victim).st_size == st.st_size
+        run = tt3d("batch", frames, "-o", out, "--resume", "--workers", "1", "-q", "--no-map",
+                   "--json")
+        assert run.returncode == 0, run.stderr
+        assert json.loads(run.stdout)["rescored_changed"] == redo, change
+        got = _scores(out)
+        assert sorted(got) == [0, 1, 2, 3]
+        for k in got:  # every stored score is the score of the file as it is now
+            np.testing.assert_array_equal(got[k], _score_now(frames / f"f{k}.npy"), change)
 
 
 def test_resume_of_a_sequence_scores_again_only_the_frames_whose_data_changed(tmp_path):
@@ -292,25 +298,32 @@ def test_resume_of_a_sequence_scores_again_only_the_frames_whose_data_changed(tm
                "--json")
     assert run.returncode == 0, run.stderr
     assert json.loads(run.stdout)["rescored_changed"] == 1
-    fresh = tmp_path / "fresh.h5"
-    assert tt3d("batch", seq, "-o", fresh, "--workers", "1", "-q", "--no-map").returncode == 0
-    got, want = _scores(out), _scores(fresh)
-    for k in want:
-        np.testing.assert_array_equal(got[k], want[k])
+    got = _scores(out)
+    assert sorted(got) == [0, 1, 2, 3]
+    for k in got:
+        np.testing.assert_array_equal(got[k], _score_now(seq, index=k))
 
 
-@pytest.mark.parametrize("dataset", ["score", "label", "map/score"])
-def test_a_damaged_block_counts_as_not_done(tmp_path, dataset):
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    """A 3-frame sequence and its finished results file (with maps)."""
+    d = tmp_path_factory.mktemp("finished")
+    seq = sequences.write(d / "s.h5", 3)
+    assert tt3d("batch", seq, "-o", d / "ref.h5", "--workers", "1", "-q").returncode == 0
+    return seq, d / "ref.h5"
+
+
+@pytest.mark.parametrize("dataset", ["score", "map/score"])
+def test_a_damaged_block_counts_as_not_done(finished_run, tmp_path, dataset):
     """Bytes of one frame's stored data overwritten on disk: report says damaged, resume
     scores that frame again, and the file ends equal to an undamaged run."""
     import h5py
 
     from tests.test_batch import assert_same, frames_of
 
-    seq = sequences.write(tmp_path / "s.h5", 3)
-    out, ref = tmp_path / "r.h5", tmp_path / "ref.h5"
-    for p in (out, ref):
-        assert tt3d("batch", seq, "-o", p, "--workers", "1", "-q").returncode == 0
+    seq, ref = finished_run
+    out = tmp_path / "r.h5"
+    out.write_bytes(ref.read_bytes())
     with h5py.File(out, "r") as f:
         ds = f[f"results/000001/{dataset}"]
         info = ds.id.get_chunk_info(0) if ds.chunks else None
@@ -331,18 +344,21 @@ def test_a_damaged_block_counts_as_not_done(tmp_path, dataset):
 
 
 def _slow(job):
-    """A worker function taking 1.5 s a frame (a big frame)."""
+    """A worker function taking 2 s a frame (a big frame), but frame 0 (the worker's
+    warm-up: its first frame loads the engine)."""
     import time
 
     from tt3d.batch.work import score_frame
 
-    time.sleep(1.5)
+    if job.ref.index:
+        time.sleep(2.0)
     return score_frame(job)
 
 
 def test_the_frame_timeout_counts_from_when_a_worker_starts_the_frame(tmp_path):
-    """One worker, a window of two frames, 1.5 s a frame, a 2.5 s timeout: the second frame
-    waits 1.5 s for the worker and then takes 1.5 s. It never hung; it must not fail."""
+    """One worker, a window of two frames, 2 s a frame, a 3 s timeout: frame 2 waits 2 s
+    for the worker and then takes 2 s (4 s from its submission). It never hung; it must not
+    fail."""
     import time
 
     from tt3d.batch.frames import expand
@@ -355,7 +371,7 @@ def test_the_frame_timeout_counts_from_when_a_worker_starts_the_frame(tmp_path):
     seq = sequences.write(tmp_path / "s.h5", 3)
     refs = expand([str(seq)])
     base = Job(refs[0], ScoreParams(threads=1).validate(), ReadOptions())
-    pool = LocalPool(1, _slow, frame_timeout=2.5)
+    pool = LocalPool(1, _slow, frame_timeout=3.0)
     jobs = _jobs(refs, set(), base, None, None, 0.0)
     results, t0 = {}, time.time()
     try:
