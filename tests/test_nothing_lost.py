@@ -793,3 +793,47 @@ def test_a_cloud_wider_than_a_fine_scale_allows_is_written_to_las(tmp_path):
     assert run.returncode == 0, run.stderr
     back = io.load(tmp_path / "w.las")
     np.testing.assert_allclose(back.xyz, pts, rtol=0, atol=0.1)  # a 0.1 m scale for 100,000 km
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP"])
+def test_score_stopped_by_a_signal_leaves_no_partial_file(tmp_path, sig):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    n = 600_000
+    rng = np.random.default_rng(3)
+    np.save(tmp_path / "big.npy", np.c_[rng.uniform(0, 30, (n, 2)), 0.05 * rng.normal(size=n)])
+    out = tmp_path / "out"
+    out.mkdir()
+    p = subprocess.Popen([sys.executable, "-m", "tt3d", "score", str(tmp_path / "big.npy"),
+                          "-o", str(out / "s.ply"), "--map", str(out / "m.png")],
+                         stderr=subprocess.PIPE, text=True)
+    t0 = time.time()  # wait for the write to begin (its temporary file), then signal
+    while not any(q.name.endswith(".part.ply") for q in out.iterdir()):
+        assert p.poll() is None and time.time() - t0 < 120, "the write never began"
+        time.sleep(0.002)
+    p.send_signal(getattr(signal, sig))
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130 and "interrupted" in err and "Traceback" not in err, err
+    assert list(out.iterdir()) == []  # no partial file, no output: the run said it stopped
+
+
+def test_a_killed_writers_temporary_file_is_removed_by_the_next_write(tmp_path):
+    import os
+
+    np.save(tmp_path / "f.npy", np.random.default_rng(0).uniform(-1, 1, (300, 3)))
+    dead = tmp_path / ".s.999999999.abc123.part.ply"  # no such process
+    dead.write_bytes(b"half a file")
+    alive = tmp_path / f".s.{os.getpid()}.def456.part.ply"  # a writer still at work
+    alive.write_bytes(b"being written")
+    run = tt3d("score", tmp_path / "f.npy", "-o", tmp_path / "s.ply", "--no-map")
+    assert run.returncode == 0, run.stderr
+    assert not dead.exists() and alive.exists()
+
+
+def test_stdin_errors_name_stdin_not_a_temporary_copy(tmp_path):
+    run = tt3d("score", "-", "--format", "npy", "-o", tmp_path / "x.ply", input=b"\x93NUMPY junk")
+    assert_one_line(run, 1)
+    assert run.stderr.startswith("tt3d: error: -: ") and "stdin" not in run.stderr

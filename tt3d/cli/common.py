@@ -44,10 +44,33 @@ def fail(err: BaseException, code: int, traceback: bool):
     raise typer.Exit(code)
 
 
+@contextmanager
+def terminations_interrupt():
+    """SIGTERM and SIGHUP (a terminal closed, a job killed politely) end a command like
+    Ctrl-C: the write under way removes its temporary file, nothing half-written stays."""
+    import signal
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    old = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        try:
+            old[sig] = signal.signal(sig, interrupt)
+        except ValueError:  # not the main thread
+            pass
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
 def run(fn, traceback: bool = False):
     """``fn()``'s value; a tt3d error becomes one line on stderr and its exit code."""
     try:
-        return fn()
+        with terminations_interrupt():
+            return fn()
     except TT3DError as e:
         fail(e, e.exit_code, traceback)
     except MemoryError:
@@ -63,10 +86,12 @@ def streams(src: Path, out: Path | None, fmt: str | None, out_fmt: str | None):
     first, and OUT is written to a temporary file that is copied to stdout on success.
     Yields (input path, output path or None, whether stdout carries data)."""
     with tempfile.TemporaryDirectory(prefix="tt3d-") as tmp:
+        stand_ins = {}
         if str(src) == "-":
             if fmt is None:
                 raise ParameterError("reading stdin ('-') needs --format (e.g. --format npy)")
             src = Path(tmp) / f"stdin.{fmt}"
+            stand_ins[str(src)] = "-"
             with open(src, "wb") as f:
                 shutil.copyfileobj(sys.stdin.buffer, f)
         to_stdout = out is not None and str(out) == "-"
@@ -75,7 +100,13 @@ def streams(src: Path, out: Path | None, fmt: str | None, out_fmt: str | None):
             if kind is None:
                 raise ParameterError("writing stdout ('-o -') needs --to (e.g. --to npy)")
             out = Path(tmp) / f"stdout.{kind}"
-        yield src, out, to_stdout
+            stand_ins[str(out)] = "-"
+        try:
+            yield src, out, to_stdout
+        except (InputError, OutputError) as e:  # name "-", not the temporary copy
+            if e.path in stand_ins:
+                raise type(e)(stand_ins[e.path], e.problem, e.params) from None
+            raise
         if to_stdout and out.exists():
             with open(out, "rb") as f:
                 shutil.copyfileobj(f, sys.stdout.buffer)

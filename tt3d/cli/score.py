@@ -6,7 +6,7 @@ from pathlib import Path
 import typer
 
 from tt3d.cli.app import app
-from tt3d.cli.common import fail, memory_limit, pct, run, streams
+from tt3d.cli.common import fail, memory_limit, pct, run, streams, terminations_interrupt
 from tt3d.cli.options import FORMAT, MAP, MAX_MEMORY, READ, SCORE, TRACEBACK, uses
 from tt3d.errors import OutputError, ParameterError, TT3DError
 
@@ -53,6 +53,21 @@ def score(
         echo(rec)
         return
     plans = run(lambda: _plan(inputs, output, map_png, no_map, force, fmt), traceback)
+    try:
+        with terminations_interrupt():
+            failed = _score_all(plans, score_params, map_options, fmt, force, read, limit,
+                                traceback, echo)
+    except KeyboardInterrupt:
+        typer.echo("tt3d: interrupted", err=True)
+        raise typer.Exit(130) from None
+    if failed:
+        typer.echo(f"tt3d: {failed} of {len(plans)} inputs failed", err=True)
+        raise typer.Exit(1)
+
+
+def _score_all(plans, score_params, map_options, fmt, force, read, limit, traceback,
+               echo) -> int:
+    """Score every planned input in turn; return how many failed."""
     failed = 0
     for src, paths in plans:
         try:
@@ -71,9 +86,7 @@ def score(
             typer.echo(f"tt3d: error: {text}", err=True)
             continue
         echo(rec)
-    if failed:
-        typer.echo(f"tt3d: {failed} of {len(plans)} inputs failed", err=True)
-        raise typer.Exit(1)
+    return failed
 
 
 def _score(src, paths, params, map_options, fmt, force, read, limit) -> dict:

@@ -29,10 +29,12 @@ def atomic_path(path: Path, force: bool = False):
     """
     path = Path(path)
     check_writable(path, force)
+    _remove_orphans(path)
     try:
-        # the temporary name ends in the target's suffix: some writers (LAZ) go by it
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".part{path.suffix}",
-                                   dir=path.parent)
+        # the temporary name ends in the target's suffix: some writers (LAZ) go by it, and
+        # holds the writer's pid: a killed writer's leftover is known as one
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.{os.getpid()}.",
+                                   suffix=f".part{path.suffix}", dir=path.parent)
     except OSError as e:
         raise OutputError(path, f"cannot write: {e.strerror}") from e
     os.close(fd)
@@ -46,6 +48,32 @@ def atomic_path(path: Path, force: bool = False):
     except BaseException:
         _unlink(tmp)
         raise
+
+
+def _remove_orphans(path: Path) -> None:
+    """Remove the temporary files earlier writes of ``path`` left when their process was
+    killed (SIGKILL leaves no chance to clean up): those whose writer's pid is gone."""
+    prefix = f".{path.stem}."
+    try:
+        names = os.listdir(path.parent)
+    except OSError:
+        return
+    for name in names:
+        if not (name.startswith(prefix) and name.endswith(f".part{path.suffix}")):
+            continue
+        pid = name[len(prefix):].split(".", 1)[0]
+        if pid.isdigit() and not _alive(int(pid)):
+            _unlink(path.parent / name)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _unlink(p) -> None:
