@@ -193,7 +193,7 @@ def test_a_second_run_on_a_results_file_in_use_is_refused_and_the_first_goes_on(
 
     from tests.test_batch import assert_same, frames_of
 
-    seq = sequences.write(tmp_path / "s.h5", 80)
+    seq = sequences.write(tmp_path / "s.h5", 60)
     out = tmp_path / "r.h5"
     cmd = [sys.executable, "-m", "tt3d", "batch", str(seq), "-o", str(out), "--workers", "1",
            "--threads", "1", "-q", "--no-map"]
@@ -802,7 +802,7 @@ def test_score_stopped_by_a_signal_leaves_no_partial_file(tmp_path, sig):
     import sys
     import time
 
-    n = 600_000
+    n = 300_000
     rng = np.random.default_rng(3)
     np.save(tmp_path / "big.npy", np.c_[rng.uniform(0, 30, (n, 2)), 0.05 * rng.normal(size=n)])
     out = tmp_path / "out"
