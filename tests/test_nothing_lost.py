@@ -837,3 +837,29 @@ def test_stdin_errors_name_stdin_not_a_temporary_copy(tmp_path):
     run = tt3d("score", "-", "--format", "npy", "-o", tmp_path / "x.ply", input=b"\x93NUMPY junk")
     assert_one_line(run, 1)
     assert run.stderr.startswith("tt3d: error: -: ") and "stdin" not in run.stderr
+
+
+def test_a_full_disk_inside_hdf5_is_one_line_and_the_file_keeps_its_frames(tmp_path,
+                                                                          monkeypatch):
+    """h5py reports a full disk as RuntimeError (not OSError) from inside a write: the
+    commit fails with one OutputError and the results file still holds what it held."""
+    import h5py
+
+    from tests.test_batch import _fake
+    from tt3d.batch import results
+    from tt3d.errors import OutputError
+
+    path = tmp_path / "r.h5"
+    w = results.ResultsWriter(path, {"x": 1}, [f"f{k}" for k in range(4)], [np.nan] * 4)
+    w.commit([_fake(0)])
+
+    def full(f, r, total):
+        raise RuntimeError("Can't write data (file write failed: errno = 28, error message "
+                           "= 'No space left on device')")
+
+    monkeypatch.setattr(results, "write_frame", full)
+    with pytest.raises(OutputError, match="cannot write: Can't write data"):
+        w.commit([_fake(1)])
+    w.close()
+    with h5py.File(path, "r") as f:
+        assert sorted(f["results"]) == ["000000"]
