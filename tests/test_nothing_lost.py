@@ -46,8 +46,6 @@ def _batch(d, extra):
 def test_batch_refuses_two_outputs_on_one_file(run_dir, tmp_path, a, b):
     target = tmp_path / BATCH_OUTPUTS[b]
     args = {"-o": tmp_path / "r.h5", a: target, b: target}
-    if args["-o"] == target and target.suffix != ".h5":
-        pytest.skip("-o must be .h5: the suffix rule refuses this pair first")
     extra = [str(v) for kv in args.items() for v in kv]
     run = _batch(run_dir, extra)
     assert run.returncode in (1, 2), run.stderr
