@@ -37,7 +37,7 @@ def as_cloud(points, origin=None) -> Cloud:
                                            "set it")
         return points
     try:
-        return Cloud.from_xyz(points, origin=origin)
+        return Cloud.of(points, origin)
     except (ValueError, TypeError) as e:
         raise ParameterError("points", f"must be (N, 3) or (H, W, 3) numbers: {e}") from None
 
@@ -145,19 +145,14 @@ def top_down_map(points, result, *, cell: float | None = None, up=None):
     GeometryError
         The points hold no ground to draw (fewer than 3 valid, all on one line).
     """
-    from tt3d.maps import map_up
-    from tt3d.maps import top_down_map as draw
+    from tt3d.frame import draw_map
 
     cloud = as_cloud(points)
     if np.shape(result.score) != cloud.shape:
         raise ParameterError("result", f"is of a cloud of shape {np.shape(result.score)}, "
                                        f"the points are {cloud.shape}")
     options = MapOptions(cell=cell, up=None if up is None else tuple(map(float, up)))
-    options.validate()
-    given = None if options.up is None else np.asarray(options.up, np.float64)
-    u, u_from = map_up(given, result)
-    return draw(cloud.xyz, result.score, result.valid, cloud.origin, result.threshold,
-                options.cell, u, u_from)
+    return draw_map(cloud, result, options.validate())
 
 
 def write(path, cloud, result=None, *, fmt: str | None = None, force: bool = False) -> Path:
@@ -186,13 +181,10 @@ def write(path, cloud, result=None, *, fmt: str | None = None, force: bool = Fal
         unknown.
     """
     from tt3d import io
-    from tt3d.io.atomic import check_writable
 
     cloud = as_cloud(cloud)
     path = Path(path)
-    io.format_of(path, io.WRITERS if result is not None else io.CLOUD_WRITERS, fmt)
-    check_writable(path, force)
-    if result is None:
+    if result is None:  # io.save and io.save_cloud check the format and the path first
         io.save_cloud(path, cloud, fmt, force)
     else:
         if np.shape(result.score) != cloud.shape:

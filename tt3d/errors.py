@@ -5,6 +5,12 @@ shows the matching flag (``--cell``) instead: ``tt3d.cli.common.message``.
 """
 
 
+from contextlib import contextmanager
+
+#: what h5py, json and friends raise for a damaged or hand-edited file
+MALFORMED = (KeyError, ValueError, TypeError, IndexError, OSError, RuntimeError)
+
+
 class TT3DError(Exception):
     """Root of every error tt3d raises on purpose. ``str(err)`` is one line for the user.
 
@@ -63,3 +69,16 @@ class GeometryError(TT3DError, ValueError):
     """The points hold no geometry for what was asked (fewer than 3 valid points, all on
     one line): no ground plane, so no map. Exit code 1. A ValueError too, for callers
     that catch that."""
+
+
+@contextmanager
+def reading(path, what: str):
+    """Turn what a library raises for a damaged file (``MALFORMED``) into one InputError
+    naming ``path``: "``what``: the library's first line". tt3d's own errors pass."""
+    try:
+        yield
+    except TT3DError:
+        raise
+    except MALFORMED as e:
+        text = str(e).splitlines()[0] if str(e).strip() else type(e).__name__
+        raise InputError(path, f"{what}: {text}") from None

@@ -82,25 +82,24 @@ def process_frame(cloud: Cloud, score: ScoreParams = ScoreParams(),
     topdown = skipped = None
     if map is not None:
         t0 = time.perf_counter()
-        topdown, skipped = _draw_map(cloud, result, map)
+        try:
+            topdown = draw_map(cloud, result, map)
+        except GeometryError as e:  # no ground in the points (too few, collinear)
+            skipped = str(e)
         seconds["map"] = time.perf_counter() - t0
     return FrameProducts(cloud=cloud, result=result, topdown=topdown, map_skipped=skipped,
                          seconds=seconds)
 
 
-def _draw_map(cloud: Cloud, result, options: MapOptions):
-    """(map, None), or (None, why not) when the points hold no ground to draw."""
+def draw_map(cloud: Cloud, result, options: MapOptions):
+    """The top-down map (``tt3d.maps.TopDownMap``) of a scored cloud, in the score's up
+    unless ``options.up`` says otherwise. GeometryError when the points hold no ground."""
     from tt3d.maps import map_up, top_down_map
 
-    if int(result.valid.sum()) < 3:
-        return None, "too few valid points for a map"
     given = None if options.up is None else np.asarray(options.up, np.float64)
     up, up_from = map_up(given, result)
-    try:
-        return top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
-                            result.threshold, options.cell, up, up_from), None
-    except GeometryError as e:  # no ground plane in the points (collinear, identical)
-        return None, str(e)
+    return top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
+                        result.threshold, options.cell, up, up_from)
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ CSV_COLUMNS = ("frame", "address", "status", "points", "valid_points", "obstacle
                "seconds", "error")
 
 
-def frame_rows(f, verify: bool = True):
+def frame_rows(f, verify: bool = False):
     """One dict per finished frame, in sequence order (CSV_COLUMNS). A frame whose record
     or (with ``verify``) data cannot be read is a row of status "damaged"."""
     g = f["results"]
@@ -60,7 +60,7 @@ def summary(path) -> dict:
     """Counts, failures, per-frame time and obstacle fraction of a results file."""
     with open_results(path) as f, damaged_file(path):
         total = int(f.attrs["frames"])
-        rows = list(frame_rows(f))
+        rows = list(frame_rows(f, verify=True))
         ok = [r for r in rows if r["status"] == "ok"]
         fractions = np.array([r["obstacle_fraction"] for r in ok], float)
         seconds = np.array([r["seconds"] for r in ok], float)

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from tt3d import __version__
-from tt3d.errors import InputError, OutputError, ParameterError
+from tt3d.errors import InputError, OutputError, ParameterError, reading
 from tt3d.io.atomic import atomic_path, check_writable
 
 FORMAT = "tt3d-results"
@@ -83,17 +83,10 @@ RECORD_ATTRS = ("index", "address", "status", "error", "sha256", "points", "vali
                 "scored_points", "obstacle_fraction", "threshold", "seconds_total", "record")
 
 
-@contextlib.contextmanager
 def damaged_file(path):
     """Whatever a hand-edited or damaged results file makes h5py or json raise (a group or
     attribute missing, a value of the wrong type) becomes one InputError naming it."""
-    try:
-        yield
-    except (InputError, OutputError, ParameterError):
-        raise
-    except (KeyError, ValueError, TypeError, IndexError, OSError, RuntimeError) as e:
-        text = str(e).splitlines()[0] if str(e).strip() else type(e).__name__
-        raise InputError(path, f"damaged results file ({type(e).__name__}: {text})") from None
+    return reading(path, "damaged results file")
 
 
 def finished(f, verify: bool = False) -> dict[int, str]:

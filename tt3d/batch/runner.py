@@ -131,17 +131,23 @@ def _validate(cfg: BatchConfig) -> tuple[BatchConfig, ScoreParams]:
     return cfg, params
 
 
-def _plan(cfg: BatchConfig, refs, outputs: dict, per_frame, resuming: bool) -> None:
-    """Every path the run writes, checked before any work: the results file, the CSV, the
-    plot, the world map (+ grid, sidecar), the per-frame files. No two may be one file,
-    none may be an input (a frame's file, the poses), none may exist without ``force``;
-    a resumed run may replace its own (the results file is resumed, not replaced)."""
+def _summary_paths(outputs: dict) -> list[Path]:
+    """The run's summary files: the CSV, the plot and the world map with its grid and
+    sidecar (folder inputs leave them out; the plan checks them)."""
     from tt3d.io.mapfiles import map_paths
+
+    paths = [Path(outputs["csv"]), Path(outputs["plot"])]
+    return paths + (list(map_paths(outputs["fused"])) if "fused" in outputs else [])
+
+
+def _plan(cfg: BatchConfig, refs, summary: list, per_frame, resuming: bool) -> None:
+    """Every path the run writes, checked before any work: the results file, the summary
+    files, the per-frame files. No two may be one file, none may be an input (a frame's
+    file, the poses), none may exist without ``force``; a resumed run may replace its own
+    (the results file is resumed, not replaced)."""
     from tt3d.io.plan import check_plan
 
-    own = [outputs["csv"], outputs["plot"]]
-    if "fused" in outputs:
-        own += list(map_paths(outputs["fused"]))
+    own = list(summary)
     if per_frame is not None:
         for r in refs:
             own += per_frame.paths(r.name, cfg.map_options is not None).all()
@@ -326,10 +332,8 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
 
     cfg, params = _validate(cfg)
     outputs = cfg.outputs()
-    own = [cfg.output, *outputs.values()]
-    own += [Path(o).with_suffix(e) for o in outputs.values() if str(o).endswith(".png")
-            for e in (".npy", ".json")]
-    refs = frames_mod.expand(cfg.inputs, cfg.fmt, cfg.read, own)
+    summary = _summary_paths(outputs)
+    refs = frames_mod.expand(cfg.inputs, cfg.fmt, cfg.read, [cfg.output, *summary])
     _check_read_options(refs, cfg)
     resuming = cfg.resume and Path(cfg.output).exists()
     per_frame = None
@@ -337,7 +341,7 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
         frames_mod.check_unique_names(refs)
         per_frame = PerFrame(Path(cfg.per_frame), cfg.per_frame_format,
                              force=cfg.force or resuming)
-    _plan(cfg, refs, outputs, per_frame, resuming)
+    _plan(cfg, refs, summary, per_frame, resuming)
     poses = digest = None
     key = None
     if cfg.fuse:

@@ -68,10 +68,12 @@ def score(
 def _score_all(plans, score_params, map_options, fmt, force, read, limit, traceback,
                echo) -> int:
     """Score every planned input in turn; return how many failed."""
+    from tt3d.tools.score import score_file
+
     failed = 0
     for src, paths in plans:
         try:
-            rec = _score(src, paths, score_params, map_options, fmt, force, read, limit)
+            rec = score_file(src, paths, score_params, map_options, fmt, force, read, limit)
         except ParameterError as e:  # the same for every input: stop
             fail(e, e.exit_code, traceback)
         except (TT3DError, MemoryError) as e:
@@ -89,27 +91,20 @@ def _score_all(plans, score_params, map_options, fmt, force, read, limit, traceb
     return failed
 
 
-def _score(src, paths, params, map_options, fmt, force, read, limit) -> dict:
-    from tt3d.tools.score import score_file
-
-    return score_file(src, paths, params, map_options, fmt, force, read, limit)
-
-
 def _expand(inputs: list[str]) -> list[Path]:
-    """Inputs as given; a pattern that names no file is expanded as a glob (natural order)."""
-    import glob
-
-    from tt3d.batch.frames import natural_key
+    """Inputs as given; a pattern that names no file is expanded as a glob (natural order;
+    ``**`` as tt3d batch reads it, never following folder links)."""
+    from tt3d.batch.frames import glob_files, natural_key
 
     out = []
     for text in inputs:
         if text == "-":
             raise ParameterError("'-' (stdin) cannot be mixed with other inputs")
         if not Path(text).exists() and any(c in text for c in "*?["):
-            hits = sorted(glob.glob(text), key=natural_key)
+            hits = sorted(glob_files(text), key=lambda q: natural_key(str(q)))
             if not hits:
                 raise ParameterError(f"{text!r} matches no file")
-            out += [Path(h) for h in hits]
+            out += hits
         else:
             out.append(Path(text))
     return out

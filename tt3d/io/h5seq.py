@@ -19,13 +19,12 @@ from __future__ import annotations
 import hashlib
 import os
 import warnings
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from tt3d.cloud import Cloud
-from tt3d.errors import InputError
+from tt3d.errors import InputError, reading
 
 MAX_POINTS = 200_000_000
 
@@ -64,26 +63,13 @@ def _frames(path, f):
 def frame_count(path) -> int:
     """How many frames the sequence holds."""
     probe(path, 0)
-    with _open(path) as f, _malformed(path):
+    with _open(path) as f, reading(path, "cannot read as hdf5"):  # link loops and the like
         return int(_frames(path, f)[2].shape[0])
-
-
-@contextmanager
-def _malformed(path):
-    """What h5py raises for links that lead nowhere (soft-link loops, dangling external
-    links), mangled datasets and the like: one InputError."""
-    try:
-        yield
-    except InputError:
-        raise
-    except (KeyError, ValueError, TypeError, OSError, RuntimeError) as e:
-        text = str(e).splitlines()[0] if str(e).strip() else type(e).__name__
-        raise InputError(path, f"cannot read as hdf5: {text}") from None
 
 
 def timestamps(path) -> np.ndarray | None:
     """(T,) float64 seconds, or None when the file has no /frames/timestamp."""
-    with _open(path) as f, _malformed(path):
+    with _open(path) as f, reading(path, "cannot read as hdf5"):
         group, _, data = _frames(path, f)
         if "timestamp" not in group:
             return None
