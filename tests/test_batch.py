@@ -444,11 +444,14 @@ def _fake(index: int):
     return r
 
 
+@pytest.mark.skipif(os.environ.get("HDF5_USE_FILE_LOCKING", "").upper() in ("FALSE", "0"),
+                    reason="HDF5 file locking is off in this process (read when HDF5 starts)")
 def test_a_reader_holding_the_file_open_never_sees_it_change(tmp_path):
     from tt3d.batch.results import ResultsWriter
 
     path = tmp_path / "r.h5"
-    w = ResultsWriter(path, {"x": 1}, [f"f{k}" for k in range(8)], [np.nan] * 8)
+    w = ResultsWriter(path, {"x": 1}, [f"f{k}" for k in range(8)], [np.nan] * 8,
+                      copy_each_commit=False)
     w.commit([_fake(0), _fake(1)])
     reader = h5py.File(path, "r")  # holds this version open (HDF5 takes a shared lock)
     for k in range(2, 8, 2):
@@ -461,6 +464,93 @@ def test_a_reader_holding_the_file_open_never_sees_it_change(tmp_path):
         assert sorted(f["results"]) == [f"{k:06d}" for k in range(8)]
         assert all(f[f"results/{k:06d}/score"][3, 3] == k for k in range(8))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.h5"]
+
+
+_UNLOCKED_READER = """
+import hashlib, sys, h5py
+f = h5py.File(sys.argv[1], "r", locking=False)
+fd = "/proc/self/fd/%d" % f.id.get_vfd_handle()
+for _ in sys.stdin:
+    with open(fd, "rb") as g:
+        data = g.read()
+    print(sorted(f["results"]), float(f["results/000001/score"][0, 0]),
+          hashlib.sha256(data).hexdigest(), flush=True)
+"""
+
+
+def test_a_reader_without_file_locks_never_sees_its_file_change(tmp_path, monkeypatch):
+    """NFS and Lustre sites set HDF5_USE_FILE_LOCKING=FALSE: their readers (here another
+    process) hold the file with no lock the writer could see, so no former results file may
+    ever be written again."""
+    from tt3d.batch import results
+
+    monkeypatch.setenv("HDF5_USE_FILE_LOCKING", "FALSE")
+    monkeypatch.setattr(results, "COPY_SHARE", 1.0)  # commit at once, as the locked case
+    path = tmp_path / "r.h5"
+    w = results.ResultsWriter(path, {"x": 1}, [f"f{k}" for k in range(8)], [np.nan] * 8)
+    assert w.copy_each_commit
+    w.commit([_fake(0), _fake(1)])
+    reader = subprocess.Popen([sys.executable, "-c", _UNLOCKED_READER, str(path)],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        seen = []
+        for k in range(2, 8, 2):
+            reader.stdin.write("\n")
+            reader.stdin.flush()
+            seen.append(reader.stdout.readline())
+            w.commit([_fake(k), _fake(k + 1)])
+        reader.stdin.write("\n")
+        reader.stdin.flush()
+        seen.append(reader.stdout.readline())
+    finally:
+        reader.stdin.close()
+        reader.wait(10)
+        reader.stdout.close()
+    w.close()
+    assert seen[0].startswith("['000000', '000001'] 1.0 ")
+    assert len(set(seen)) == 1, seen  # the same frames and the same bytes after 3 commits
+    with h5py.File(path, "r") as f:
+        assert sorted(f["results"]) == [f"{k:06d}" for k in range(8)]
+        assert all(f[f"results/{k:06d}/score"][3, 3] == k for k in range(8))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.h5"]
+
+
+def test_copying_commits_are_gathered_to_a_tenth_of_the_time_and_flushed_at_the_end(tmp_path):
+    from tt3d.batch import results
+
+    path = tmp_path / "r.h5"
+    w = results.ResultsWriter(path, {"x": 1}, [f"f{k}" for k in range(6)], [np.nan] * 6,
+                              copy_each_commit=True)
+    w.copy_seconds = 3600.0  # as if a copy took an hour: nothing is due for ten hours
+    for k in range(5):
+        w.commit([_fake(k)])
+    with h5py.File(path, "r") as f:
+        assert len(f["results"]) == 0
+    w.flush()
+    w.commit([_fake(5)])  # gathered, then dropped by close (a kill loses it the same way)
+    w.close()
+    with h5py.File(path, "r") as f:
+        assert sorted(f["results"]) == [f"{k:06d}" for k in range(5)]
+    w = results.ResultsWriter(path, {"x": 1}, [f"f{k}" for k in range(6)], [np.nan] * 6,
+                              resume=True, copy_each_commit=True)
+    assert w.done == set(range(5))
+    w.close()
+
+
+@pytest.mark.parametrize(("folder", "kind"), [
+    ("/data/run", "ext4"), ("/mnt/nfs/seq", "nfs4"), ("/mnt/nfs", "nfs4"),
+    ("/mnt/nfsx", "ext4"), ("/mnt/lus tre/a", "lustre"), ("/", "ext4")])
+def test_the_filesystem_of_a_folder_is_its_deepest_mount(folder, kind):
+    from tt3d.io.mounts import filesystem_type, readers_may_not_lock
+
+    mountinfo = (
+        "22 1 8:1 / / rw,relatime shared:1 - ext4 /dev/sda1 rw\n"
+        "40 22 0:50 / /mnt/nfs rw,relatime shared:9 - nfs4 srv:/export rw,vers=4.2\n"
+        "41 22 0:51 / /mnt/lus\\040tre rw - lustre 10.0.0.1@tcp:/fs rw\n"
+        "42 22 0:52 / /mnt/x rw master:3 - tmpfs tmpfs rw\n")
+    assert filesystem_type(Path(folder), mountinfo) == kind
+    assert readers_may_not_lock(Path(folder), {}, mountinfo) == (kind != "ext4")
+    assert readers_may_not_lock(Path(folder), {"HDF5_USE_FILE_LOCKING": "FALSE"}, mountinfo)
 
 
 def test_outputs_inside_the_input_folder_are_not_taken_for_frames(tmp_path):

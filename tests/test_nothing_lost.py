@@ -837,8 +837,10 @@ def test_stdin_errors_name_stdin_not_a_temporary_copy(tmp_path):
     assert run.stderr.startswith("tt3d: error: -: ") and "stdin" not in run.stderr
 
 
+@pytest.mark.parametrize("copy_each_commit", [False, True])
 def test_a_full_disk_inside_hdf5_is_one_line_and_the_file_keeps_its_frames(tmp_path,
-                                                                          monkeypatch):
+                                                                          monkeypatch,
+                                                                          copy_each_commit):
     """h5py reports a full disk as RuntimeError (not OSError) from inside a write: the
     commit fails with one OutputError and the results file still holds what it held."""
     import h5py
@@ -848,7 +850,9 @@ def test_a_full_disk_inside_hdf5_is_one_line_and_the_file_keeps_its_frames(tmp_p
     from tt3d.errors import OutputError
 
     path = tmp_path / "r.h5"
-    w = results.ResultsWriter(path, {"x": 1}, [f"f{k}" for k in range(4)], [np.nan] * 4)
+    monkeypatch.setattr(results, "COPY_SHARE", 1.0)  # every commit at once
+    w = results.ResultsWriter(path, {"x": 1}, [f"f{k}" for k in range(4)], [np.nan] * 4,
+                              copy_each_commit=copy_each_commit)
     w.commit([_fake(0)])
 
     def full(f, r, total):

@@ -19,6 +19,12 @@ for writing. New frames go into a shadow copy (``.NAME.shadow`` beside it), whic
 renamed over the results file; the file it replaces (kept through a hard link) becomes the
 next shadow and catches up on the next commit. A SIGKILL at any moment leaves a results file
 that opens and holds every frame committed before the kill; ``--resume`` rebuilds the shadow.
+
+A file that was the results file is written again only when no reader holds it (HDF5 readers
+take a shared lock). Where readers may hold it without a lock (``HDF5_USE_FILE_LOCKING=FALSE``,
+NFS, Lustre: ``tt3d.io.mounts``) every commit copies the results file to a new shadow instead,
+and commits are gathered so the copies take at most ``COPY_SHARE`` of the run's time; a kill
+then loses the frames gathered since the last commit (``--resume`` scores them again).
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ from tt3d.io.atomic import atomic_path, check_writable
 
 FORMAT = "tt3d-results"
 LAYOUT = 1
+COPY_SHARE = 0.1  # the most of a run's time that copying the results file may take
 _COMPRESS = {"compression": "gzip", "compression_opts": 4, "shuffle": True,
              "track_times": False}
 
@@ -258,8 +265,15 @@ class ResultsWriter:
     """
 
     def __init__(self, path: Path, config: dict, addresses: list[str],
-                 timestamps: list[float], resume: bool = False, force: bool = False):
+                 timestamps: list[float], resume: bool = False, force: bool = False,
+                 copy_each_commit: bool | None = None):
+        from tt3d.io.mounts import readers_may_not_lock
+
         self.path = Path(path)
+        self.copy_each_commit = (readers_may_not_lock(self.path.parent)
+                                 if copy_each_commit is None else copy_each_commit)
+        self.pending: list = []
+        self.copy_seconds = 0.0
         self.shadow = self.path.with_name(f".{self.path.name}.shadow")
         self.prev = self.path.with_name(f".{self.path.name}.prev")
         self.total = len(addresses)
@@ -320,11 +334,14 @@ class ResultsWriter:
         for p in (self.prev, self.shadow):
             with contextlib.suppress(FileNotFoundError):
                 p.unlink()
+        t0 = time.monotonic()
         try:
             shutil.copyfile(self.path, self.shadow)
         except OSError as e:
             raise OutputError(self.shadow, f"cannot write: {e.strerror or e}") from None
         self.lag = []
+        self.last_commit = time.monotonic()
+        self.copy_seconds = self.last_commit - t0
 
     def _shadow_in_use(self) -> bool:
         """Does some reader still hold the shadow (a former results file) open? HDF5 readers
@@ -340,36 +357,53 @@ class ResultsWriter:
             os.close(fd)
 
     def commit(self, results: list) -> None:
-        """Make ``results`` part of the results file, all or none of them."""
+        """Make ``results`` part of the results file, all or none of them (where every commit
+        copies the file, possibly later: see ``flush``)."""
+        self.pending += list(results)
+        if self.copy_each_commit:
+            since = time.monotonic() - self.last_commit
+            if since * COPY_SHARE < self.copy_seconds * (1 - COPY_SHARE):
+                return  # gather more: the copy would take more than COPY_SHARE of the time
+        self.flush()
+
+    def flush(self) -> None:
+        """Commit every result gathered so far."""
         import h5py
 
+        results, self.pending = self.pending, []
         if not results:
             return
         try:
-            if self._shadow_in_use():
+            if self.copy_each_commit or self._shadow_in_use():
                 self._fresh_shadow()
             with h5py.File(self.shadow, "a", locking=False) as f:
-                for r in self.lag + list(results):
+                for r in self.lag + results:
                     write_frame(f, r, self.total)
             _fsync(self.shadow)
-            with contextlib.suppress(FileNotFoundError):
-                self.prev.unlink()
-            try:
-                os.link(self.path, self.prev)
-            except OSError:  # a filesystem without hard links: copy instead (slower)
-                shutil.copyfile(self.path, self.prev)
-            os.replace(self.shadow, self.path)
-            os.replace(self.prev, self.shadow)
+            if self.copy_each_commit:  # the former file is left to its readers, never reused
+                os.replace(self.shadow, self.path)
+            else:
+                with contextlib.suppress(FileNotFoundError):
+                    self.prev.unlink()
+                try:
+                    os.link(self.path, self.prev)
+                except OSError:  # a filesystem without hard links: copy instead (slower)
+                    shutil.copyfile(self.path, self.prev)
+                os.replace(self.shadow, self.path)
+                os.replace(self.prev, self.shadow)
             _fsync(self.path.parent)
         except (OSError, RuntimeError) as e:  # h5py raises RuntimeError on a full disk too
             raise OutputError(self.path, f"cannot write: {getattr(e, 'strerror', None) or e}"
                               ) from None
-        self.lag = list(results)
+        self.lag = [] if self.copy_each_commit else results
+        self.last_commit = time.monotonic()
         self.done.update(r.index for r in results if r.status == "ok")
 
     def close(self, release: bool = True) -> None:
-        """The run is over (finished or stopped): only the results file remains; the lock
-        is released too unless ``release`` is False (then call ``release()``)."""
+        """The run is over (finished or stopped): only the results file remains (results not
+        yet flushed are dropped); the lock is released too unless ``release`` is False (then
+        call ``release()``)."""
+        self.pending = []
         for p in (self.prev, self.shadow):
             with contextlib.suppress(FileNotFoundError):
                 p.unlink()

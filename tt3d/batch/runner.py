@@ -406,6 +406,7 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
             pool.stop()
         else:
             pool.close()
+        writer.flush()
         writer.close(release=False)
         wall = time.perf_counter() - t0
         if progress is not None:
