@@ -157,7 +157,7 @@ def _cases():
         ("pcd", "more_points_than_data", _mutate(
             "short", lambda d, f: _replace_header(b"POINTS 12", b"POINTS 12")(d, f)[:-40])),
         ("pcd", "bad_type", _mutate("badtype", _replace_header(b"TYPE F F F", b"TYPE Q F F"))),
-        ("pcd", "bad_size", _mutate("badsize", _replace_header(b"SIZE 8 8 8", b"SIZE 3 8 8"))),
+        ("pcd", "bad_size", _mutate("badsize", _replace_header(b"SIZE 4 4 4", b"SIZE 3 4 4"))),
         ("pcd", "bad_count", _mutate("badcount",
                                      _replace_header(b"COUNT 1 1 1", b"COUNT 0 1 1"))),
         ("pcd", "fields_count_mismatch", _mutate(
@@ -168,7 +168,7 @@ def _cases():
                 _replace_header(b"HEIGHT 3", b"HEIGHT 1")(d, f), f), f))),
         ("ply", "lying_count", _mutate("lying", _replace_header(b"vertex 12", b"vertex 13"))),
         ("ply", "bad_property_type", _mutate(
-            "badprop", _replace_header(b"property double x", b"property float128 x"))),
+            "badprop", _replace_header(b"property float x", b"property float128 x"))),
         ("ply", "no_format", _mutate("noformat", _replace_header(
             b"format binary_little_endian 1.0", b"format binary_middle_endian 1.0"))),
         ("ply", "huge", _mutate("huge", _replace_header(b"vertex 12", b"vertex 1000000000000"))),

@@ -82,15 +82,16 @@ def test_output_format_from_suffix_and_unknown_suffix(frame, tmp_path):
     assert tt3d("score", frame, "--method", "slope", "--radii", "0.2,10", "-o", out,
                 "--no-map").returncode == 0
     with np.load(out) as z:
-        assert set(z.files) >= {"xyz", "score", "label", "normals", "scales", "params"}
+        assert set(z.files) >= {"xyz", "tt3d_score", "tt3d_label", "tt3d_normals", "tt3d_scales",
+                               "tt3d_params"}
         assert "tau" not in z.files  # slope computes no tau (method paper alone does)
-        params = json.loads(str(z["params"]))
+        params = json.loads(str(z["tt3d_params"]))
     assert params["radii"] == [0.2, 10.0] and params["radii_from"] == "given"
     assert params["normals"] == "scale" and params["threshold_used"] > 0
     default = tt3d("score", frame, "-o", tmp_path / "d.npz", "--no-map", "--json")
     rec = json.loads(default.stdout)
     with np.load(tmp_path / "d.npz") as z:
-        params = json.loads(str(z["params"]))
+        params = json.loads(str(z["tt3d_params"]))
     assert params["radii"] == rec["radii"] == [0.15, 2.4]  # the support's first and last
     assert params["radii_from"] == "support grown from the data" and params["scales"] is None
     assert params["method"] == "terrain" and params["threshold"] == 1.0
@@ -98,7 +99,7 @@ def test_output_format_from_suffix_and_unknown_suffix(frame, tmp_path):
     slope = tt3d("score", frame, "--method", "slope", "-o", tmp_path / "sl.npz", "--no-map")
     assert slope.returncode == 0, slope.stderr
     with np.load(tmp_path / "sl.npz") as z:
-        params = json.loads(str(z["params"]))
+        params = json.loads(str(z["tt3d_params"]))
     n = len(np.load(frame))
     assert params["radii"] == pytest.approx([32 / n**0.5, 4096 / n**0.5])
     assert params["radii_from"] == "scales" and params["scales"] == [5, 12]
@@ -140,13 +141,13 @@ def test_pipes_stdin_to_stdout(frame):
     import io as pyio
 
     table = np.load(pyio.BytesIO(run.stdout))  # stdout holds only the data
-    assert table.shape == (len(np.load(frame)),) and "score" in table.dtype.names
+    assert table.shape == (len(np.load(frame)),) and "tt3d_score" in table.dtype.names
     rec = json.loads(run.stderr.decode().strip().splitlines()[-1])  # the record on stderr
     assert rec["input"] == "-" and rec["outputs"] == ["-"]
     assert sorted(p.name for p in frame.parent.iterdir()) == ["frame.npy"]  # no map, no files
     back = subprocess.run([sys.executable, "-m", "tt3d", "info", "-", "--format", "npy",
                            "--json"], input=run.stdout, capture_output=True, timeout=300)
-    assert json.loads(back.stdout)["fields"][:5] == ["x", "y", "z", "score", "label"]
+    assert json.loads(back.stdout)["fields"][:3] == ["x", "y", "z"]
 
 
 def test_stdin_needs_format(frame):

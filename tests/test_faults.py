@@ -56,10 +56,10 @@ def check_one_line(r, *words):
 
 
 def test_real_full_disk_keeps_the_existing_output(frame):
-    with tmpfs("96k") as disk:
+    with tmpfs("32k") as disk:
         out = disk / "scored.ply"
         out.write_bytes(b"an earlier result the user keeps")
-        r = run("score", frame, "-o", out, "--no-map", "--force")  # the PLY needs ~250 kB
+        r = run("score", frame, "-o", out, "--no-map", "--force")  # the PLY needs ~70 kB
         check_one_line(r, "scored.ply", "No space left on device")
         assert out.read_bytes() == b"an earlier result the user keeps"
         assert sorted(p.name for p in disk.iterdir()) == ["scored.ply"]

@@ -142,9 +142,14 @@ def test_convert_round_trips_organized(tmp_path, data_dir, fmt):
     ok = a.valid if fmt == "las" else np.ones(a.shape, bool)  # LAS keeps valid points only
     np.testing.assert_allclose(a.xyz[ok], b.xyz[ok], rtol=0, atol=5e-7 if fmt == "las" else 0)
     assert np.array_equal(a.valid, b.valid)
+    packed = a.fields["rgb"][ok]
+    if fmt == "ply":  # PLY's own colour: red green blue
+        for k, c in enumerate(("red", "green", "blue")):
+            np.testing.assert_array_equal((packed >> (16 - 8 * k)) & 0xFF, b.fields[c][ok])
+        return
     rgb = b.fields["rgb"]
-    np.testing.assert_array_equal(a.fields["rgb"][ok], (rgb if rgb.dtype == np.uint32 else
-                                                        rgb.view(np.uint32))[ok])
+    np.testing.assert_array_equal(packed, (rgb if rgb.dtype == np.uint32 else
+                                           rgb.view(np.uint32))[ok])
 
 
 # every real file of ../shared/data: (path, options, points, shape, invalid)

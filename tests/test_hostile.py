@@ -131,7 +131,7 @@ def test_degenerate_geometry_gives_a_result_or_one_line(tmp_path, case):
     assert "Traceback" not in r.stderr and "Warning" not in r.stderr, r.stderr
     rec = json.loads(r.stdout)
     with np.load(out) as z:
-        score = z["score"]
+        score = z["tt3d_score"]
     finite = np.isfinite(pts).all(axis=1)
     assert rec["valid_points"] == int(finite.sum())
     assert np.isnan(score[~finite]).all()
@@ -156,7 +156,7 @@ def test_a_survey_offset_changes_no_score(tmp_path):
         r = run("score", tmp_path / f"{name}.pcd", "-o", tmp_path / f"{name}.npz", "--no-map")
         assert r.exit_code == 0, r.stderr
         with np.load(tmp_path / f"{name}.npz") as z:
-            scores[name] = z["score"]
+            scores[name] = z["tt3d_score"]
     assert np.isfinite(scores["near"]).mean() > 0.9
     np.testing.assert_allclose(scores["far"], scores["near"], rtol=0, atol=1e-6)
 

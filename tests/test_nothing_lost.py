@@ -785,7 +785,7 @@ def test_a_cloud_wider_than_a_fine_scale_allows_is_written_to_las(tmp_path):
     from tt3d import io
 
     src = tmp_path / "wide.npy"
-    pts = np.array([[0.0, 0.0, 0.0], [1e8, 0.0, 1.0], [5.0, 5.0, 5.0], [3.0, 1.0, 0.0]])
+    pts = np.array([[0.0, 0.0, 2.0], [1e8, 0.0, 1.0], [5.0, 5.0, 5.0], [3.0, 1.0, 0.0]])
     np.save(src, pts)
     run = tt3d("convert", src, tmp_path / "w.las")
     assert run.returncode == 0, run.stderr

@@ -66,7 +66,7 @@ def test_info_lists_topics_and_score_works(bag, tmp_path):
     assert run.returncode == 0, run.stderr
     assert json.loads(run.stdout)["topic"] == "/lidar/points"
     with np.load(out) as z:
-        assert z["score"].shape == (4, 5)
+        assert z["tt3d_score"].shape == (4, 5)
 
 
 def test_score_bag_topic_default_output_name(tmp_path):

@@ -20,6 +20,10 @@ class Cloud:
     origin : (3,) float64, the sensor position in the cloud's frame (PCD VIEWPOINT, else 0).
     source : where the cloud came from (a path or a description).
     meta : what the loader wants reported (camera used, ToF cleaning counts), JSON-ready.
+    crs : the coordinate system of ``xyz`` as WKT (or ``"EPSG:n"``), None where the file
+        names none (a sensor frame). Maps of a cloud with a crs are drawn in it (GeoTIFF).
+    header : what the reader knew of the file beyond points and fields, JSON-ready, for a
+        writer of the same format to keep (LAS: point format, scales, offsets, VLRs); None.
 
     >>> c = Cloud.from_xyz(np.zeros((2, 3, 3)))
     >>> c.shape, c.organized, int(c.valid.sum())
@@ -31,9 +35,12 @@ class Cloud:
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
     source: str = "<memory>"
     meta: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
+    crs: str | None = None
+    header: MappingProxyType | None = None
 
     @classmethod
-    def from_xyz(cls, xyz, fields=None, origin=None, source="<memory>", meta=None) -> Cloud:
+    def from_xyz(cls, xyz, fields=None, origin=None, source="<memory>", meta=None, *,
+                 crs=None, header=None) -> Cloud:
         """Build a Cloud, converting ``xyz`` to float64 and checking shapes."""
         xyz = np.asarray(xyz, dtype=np.float64)
         if xyz.ndim not in (2, 3) or xyz.shape[-1] != 3:
@@ -47,7 +54,8 @@ class Cloud:
         if origin.shape != (3,):
             raise ValueError(f"origin must be (3,), got {origin.shape}")
         return cls(xyz, MappingProxyType(fields), origin, str(source),
-                   MappingProxyType(dict(meta or {})))
+                   MappingProxyType(dict(meta or {})), crs,
+                   None if header is None else MappingProxyType(dict(header)))
 
     @classmethod
     def of(cls, points, origin=None) -> Cloud:
@@ -58,8 +66,14 @@ class Cloud:
         return cls.from_xyz(points, origin=origin)
 
     def __reduce__(self):  # MappingProxyType does not pickle: send plain dicts
-        return (Cloud.from_xyz, (self.xyz, dict(self.fields), self.origin, self.source,
-                                 dict(self.meta)))
+        return (_rebuild, (self.xyz, dict(self.fields), self.origin, self.source,
+                           dict(self.meta), self.crs,
+                           None if self.header is None else dict(self.header)))
+
+    def with_points(self, xyz, fields) -> Cloud:
+        """This cloud (origin, source, meta, crs, header) with other points and fields."""
+        return Cloud.from_xyz(xyz, fields, self.origin, self.source, self.meta, crs=self.crs,
+                              header=self.header)
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -84,6 +98,10 @@ class Cloud:
         return finite & ~at_origin
 
 
+def _rebuild(xyz, fields, origin, source, meta, crs, header) -> Cloud:
+    return Cloud.from_xyz(xyz, fields, origin, source, meta, crs=crs, header=header)
+
+
 class FieldSpec(NamedTuple):
     name: str
     dtype: str
@@ -91,24 +109,28 @@ class FieldSpec(NamedTuple):
     meaning: str
 
 
-#: Every per-point field tt3d writes. The PLY, PCD and NPZ writers and docs/formats.md use it.
+#: Every per-point field tt3d writes (``tt3d.io.columns`` has the order, and where the input's
+#: own fields go). The writers and docs/formats.md use it.
 OUTPUT_FIELDS = (
-    FieldSpec("x", "float64", "m", "point position, as read"),
-    FieldSpec("y", "float64", "m", "point position, as read"),
-    FieldSpec("z", "float64", "m", "point position, as read"),
-    FieldSpec("score", "float32", "1", "traversability score (eq. 5); NaN where invalid"),
-    FieldSpec("label", "int8", "-", "1 obstacle, 0 traversable, -1 invalid or unscored"),
-    FieldSpec("nx", "float32", "1", "unit normal used at the first scale, toward the sensor"),
+    FieldSpec("x", "float32 or float64", "m", "point position, as read; NaN where invalid"),
+    FieldSpec("y", "float32 or float64", "m", "point position, as read; NaN where invalid"),
+    FieldSpec("z", "float32 or float64", "m", "point position, as read; NaN where invalid"),
+    FieldSpec("nx", "float32", "1", "unit normal used at the first scale, toward the sensor "
+              "(named tt3d_nx ... where the input has normals)"),
     FieldSpec("ny", "float32", "1", "unit normal, y component"),
     FieldSpec("nz", "float32", "1", "unit normal, z component"),
-    FieldSpec("tau{c}_{axis}", "float32", "1",
+    FieldSpec("red, green, blue", "uint8", "-",
+              "colour: blue traversable to red obstacle by score; grey invalid (only where "
+              "the input has no colour)"),
+    FieldSpec("(the input's fields)", "as read", "as read", "carried through by name"),
+    FieldSpec("tt3d_score", "float32", "1", "traversability score; NaN where invalid"),
+    FieldSpec("tt3d_label", "int8", "-", "1 obstacle, 0 traversable, -1 invalid or unscored"),
+    FieldSpec("tt3d_tau{c}_{axis}", "float32", "1",
               "per-component std of the neighbours' normals at scale c (eq. 3); "
               "method paper only (the other methods compute no tau)"),
-    FieldSpec("slope_deg", "float32", "degree",
+    FieldSpec("tt3d_slope_deg", "float32", "degree",
               "method terrain: the surface's slope against up, 0..90; NaN without support"),
-    FieldSpec("step_m", "float32", "m", "method terrain: height above the local ground"),
-    FieldSpec("support_m", "float32", "m",
+    FieldSpec("tt3d_step_m", "float32", "m", "method terrain: height above the local ground"),
+    FieldSpec("tt3d_support_m", "float32", "m",
               "method terrain: radius of the point's grown ball; NaN where none qualified"),
-    FieldSpec("red, green, blue", "uint8", "-",
-              "colour: blue traversable to red obstacle by score; grey invalid"),
 )

@@ -106,11 +106,12 @@ def draw_map(cloud: Cloud, result, options: MapOptions):
 class FramePaths:
     """Where a frame's files go: the scored cloud (format from the suffix, or ``fmt``)
     and the map picture (``x.png``; its grid ``x.npy`` and sidecar ``x.json`` beside it).
-    Either may be None (not written)."""
+    Either may be None (not written). ``compress``: a PCD cloud as binary_compressed."""
 
     cloud: Path | None = None
     map: Path | None = None
     fmt: str | None = None
+    compress: bool = False
 
     def all(self) -> list[Path]:
         """Every file these paths stand for, map grid and sidecar included."""
@@ -128,7 +129,8 @@ def plan_outputs(paths: FramePaths, force: bool, inputs=()) -> None:
     from tt3d.io.plan import check_plan
 
     if paths.cloud is not None:
-        io.format_of(paths.cloud, io.WRITERS, paths.fmt)
+        io.check_compress(paths.cloud, io.format_of(paths.cloud, io.WRITERS, paths.fmt),
+                          paths.compress)
     if paths.map is not None and Path(paths.map).suffix.lower() != ".png":
         raise OutputError(paths.map, "the map must be a .png path")
     check_plan(paths.all(), inputs, force)
@@ -143,7 +145,8 @@ def write_products(products: FrameProducts, paths: FramePaths, force: bool = Fal
 
     written = []
     if paths.cloud is not None:
-        io.save(paths.cloud, products.cloud, products.result, paths.fmt, force)
+        io.save(paths.cloud, products.cloud, products.result, paths.fmt, force,
+                paths.compress)
         written.append(str(paths.cloud))
     if paths.map is not None and products.topdown is not None:
         written += [str(p) for p in mapfiles.write_map(paths.map, products.topdown, force)]

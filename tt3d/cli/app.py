@@ -35,3 +35,6 @@ def _root(version: bool = typer.Option(False, "--version", callback=_version_cal
                                        is_eager=True, help="Versions of tt3d and its "
                                        "dependencies.")):
     """tt3d scores every point of a 3D cloud: high score = obstacle."""
+    from tt3d.cli.common import show_notes
+
+    show_notes()  # commands with -q silence them

@@ -6,7 +6,7 @@ from pathlib import Path
 import typer
 
 from tt3d.cli.app import app
-from tt3d.cli.common import Progress, frame_list, memory_limit, pct, run
+from tt3d.cli.common import Progress, frame_list, memory_limit, pct, run, show_notes
 from tt3d.cli.options import FORMAT, FUSE_RULE, MAP, MAX_MEMORY, READ, SCORE, TRACEBACK, uses
 from tt3d.errors import ParameterError
 
@@ -68,6 +68,7 @@ def batch(
     from tt3d.batch.runner import BatchConfig, run_batch
 
     progress = Progress(quiet)
+    show_notes(quiet)
 
     def tool():
         cfg = BatchConfig(

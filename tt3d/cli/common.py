@@ -1,6 +1,7 @@
 """What every command shares: error handling (exit codes, parameter names shown as flags),
 ``-`` for stdin/stdout, small parsers and the progress bar. Imports no numerics."""
 
+import logging
 import re
 import shutil
 import sys
@@ -64,6 +65,23 @@ def terminations_interrupt():
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
+
+
+class _Notes(logging.Handler):
+    """The library's notes (logger ``tt3d``: a choice a user should know of, such as float64
+    coordinates in a PCD) as ``tt3d: note: ...`` lines on stderr."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        typer.echo(f"tt3d: note: {record.getMessage()}", err=True)
+
+
+def show_notes(quiet: bool = False) -> None:
+    """Print the library's notes on stderr (none with ``quiet``)."""
+    log = logging.getLogger("tt3d")
+    for h in [h for h in log.handlers if isinstance(h, (_Notes, logging.NullHandler))]:
+        log.removeHandler(h)
+    log.addHandler(logging.NullHandler() if quiet else _Notes(logging.WARNING))
+    log.propagate = False  # printed here only
 
 
 def run(fn, traceback: bool = False):

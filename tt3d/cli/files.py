@@ -7,7 +7,7 @@ import typer
 
 from tt3d.cli.app import app
 from tt3d.cli.common import run, streams
-from tt3d.cli.options import AS_JSON, FORMAT, READ, TRACEBACK, uses
+from tt3d.cli.options import AS_JSON, COMPRESS, FORMAT, READ, TRACEBACK, uses
 
 
 @app.command()
@@ -62,6 +62,7 @@ def convert(
     out_fmt: str | None = typer.Option(None, "--to", help="Output format, if OUT's suffix "
                                           "does not say it."),
     force: bool = typer.Option(False, "--force", help="Overwrite OUT."),
+    compress: bool = COMPRESS,
     as_json: bool = AS_JSON,
     traceback: bool = TRACEBACK,
     *, read,
@@ -73,7 +74,7 @@ def convert(
     def tool():
         with streams(src, dst, fmt, out_fmt) as (path, out, to_stdout):
             rec = convert_file(path, out, fmt, out_fmt or (fmt if to_stdout else None), force,
-                               read)
+                               read, compress)
             return rec | {"input": str(src), "output": str(dst), "stdout_data": to_stdout}
 
     rec = run(tool, traceback)

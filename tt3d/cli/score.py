@@ -6,8 +6,16 @@ from pathlib import Path
 import typer
 
 from tt3d.cli.app import app
-from tt3d.cli.common import fail, memory_limit, pct, run, streams, terminations_interrupt
-from tt3d.cli.options import FORMAT, MAP, MAX_MEMORY, READ, SCORE, TRACEBACK, uses
+from tt3d.cli.common import (
+    fail,
+    memory_limit,
+    pct,
+    run,
+    show_notes,
+    streams,
+    terminations_interrupt,
+)
+from tt3d.cli.options import COMPRESS, FORMAT, MAP, MAX_MEMORY, READ, SCORE, TRACEBACK, uses
 from tt3d.errors import OutputError, ParameterError, TT3DError
 
 
@@ -30,6 +38,7 @@ def score(
     out_fmt: str | None = typer.Option(None, "--to", help="Output format when OUT is '-' "
                                           "(stdout): npy or pcd; default --format."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
+    compress: bool = COMPRESS,
     as_json: bool = typer.Option(False, "--json", help="Print one JSON record per input (to "
                                  "stderr when stdout carries data)."),
     quiet: bool = typer.Option(False, "-q", "--quiet", help="Print nothing but errors."),
@@ -44,15 +53,18 @@ def score(
     from dataclasses import replace
 
     map_options = replace(map_options, up=score_params.up)
+    show_notes(quiet)
     limit = run(lambda: memory_limit(max_memory), traceback)
     echo = _Echo(as_json, quiet)
     if inputs == ["-"] or (len(inputs) == 1 and output is not None and str(output) == "-"):
         rec = run(lambda: _one_stream(inputs[0], output, map_png, no_map, score_params,
-                                      map_options, fmt, out_fmt, force, read, limit),
+                                      map_options, fmt, out_fmt, force, read, limit,
+                                      compress),
                   traceback)
         echo(rec)
         return
-    plans = run(lambda: _plan(inputs, output, map_png, no_map, force, fmt), traceback)
+    plans = run(lambda: _plan(inputs, output, map_png, no_map, force, fmt, compress),
+                traceback)
     try:
         with terminations_interrupt():
             failed = _score_all(plans, score_params, map_options, fmt, force, read, limit,
@@ -110,7 +122,7 @@ def _expand(inputs: list[str]) -> list[Path]:
     return out
 
 
-def _plan(inputs, output, map_png, no_map, force, fmt):
+def _plan(inputs, output, map_png, no_map, force, fmt, compress=False):
     """(input, FramePaths) for every input; every output path checked against the others,
     the inputs and existing files before any work."""
     from tt3d.frame import plan_outputs
@@ -132,7 +144,7 @@ def _plan(inputs, output, map_png, no_map, force, fmt):
         if many and output is not None:
             stem = src.name[: -len(src.suffix)] if src.suffix else src.name
             out = Path(output) / f"{stem}.tt3d.ply"
-        plans.append((src, default_paths(src, out, map_png, not no_map)))
+        plans.append((src, default_paths(src, out, map_png, not no_map, compress)))
     seen = {}
     inputs = [split_address(str(s))[0] for s in srcs]
     for src, paths in plans:
@@ -147,7 +159,7 @@ def _plan(inputs, output, map_png, no_map, force, fmt):
 
 
 def _one_stream(src, output, map_png, no_map, params, map_options, fmt, out_fmt, force,
-                read, limit) -> dict:
+                read, limit, compress=False) -> dict:
     """One input, stdin and/or stdout."""
     from tt3d.tools.score import default_paths, score_file
 
@@ -155,7 +167,7 @@ def _one_stream(src, output, map_png, no_map, params, map_options, fmt, out_fmt,
     out_arg = Path("-") if piped_in and output is None else output
     with streams(Path(src), out_arg, fmt, out_fmt) as (path, out, to_stdout):
         want_map = not no_map and (map_png is not None or not (piped_in or to_stdout))
-        paths = default_paths(path, out, map_png, want_map)
+        paths = default_paths(path, out, map_png, want_map, compress)
         rec = score_file(path, paths, params, map_options, fmt, force, read, limit)
         rec["input"] = str(src)
         if to_stdout:

@@ -314,9 +314,17 @@ def ball_std(tree, normals: np.ndarray, radius: float, min_points: int) -> np.nd
 def engine_threads(n: int):
     """Run the numba kernels on ``n`` threads (at most numba's pool), then restore the
     caller's count: scoring leaves no global state behind."""
+    import warnings
+
     import numba
 
-    before = numba.get_num_threads()
+    with warnings.catch_warnings():
+        # numba starts its thread pool here. Where a library loaded an older TBB first
+        # (Open3D does), numba warns that it cannot use it and takes OpenMP or its own
+        # workqueue: nothing for a user to act on
+        warnings.filterwarnings("ignore", "The TBB threading layer requires",
+                                numba.NumbaWarning)
+        before = numba.get_num_threads()
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
     try:
         yield

@@ -35,15 +35,25 @@ class Format(NamedTuple):
     write_cloud: Callable | None = None
 
 
+def _options(module, cloud: Cloud, compress: bool) -> dict:
+    """What a format's writer takes beyond the columns: the layout LAS keeps from its own
+    reader, PCD's compression."""
+    if module is las:
+        return {"header": cloud.header}
+    return {"compressed": True} if compress else {}
+
+
 def _table_writer(module):
-    def write(path, cloud, result):
-        module.write(path, scored_columns(cloud, result), cloud.shape, cloud.origin)
+    def write(path, cloud, result, compress=False):
+        return module.write(path, scored_columns(cloud, result), cloud.shape, cloud.origin,
+                     **_options(module, cloud, compress))
     return write
 
 
 def _cloud_writer(module):
-    def write(path, cloud):
-        module.write(path, cloud_columns(cloud), cloud.shape, cloud.origin)
+    def write(path, cloud, compress=False):
+        return module.write(path, cloud_columns(cloud), cloud.shape, cloud.origin,
+                     **_options(module, cloud, compress))
     return write
 
 
@@ -164,22 +174,49 @@ def organize(path, cloud: Cloud, shape: tuple[int, int]) -> Cloud:
                                f"{cloud.size}", params=("shape",))
     fields = {k: np.asarray(v).reshape((h, w) + np.shape(v)[1:]) for k, v in
               cloud.fields.items()}
-    return Cloud.from_xyz(cloud.xyz.reshape(h, w, 3), fields, cloud.origin, cloud.source,
-                          cloud.meta)
+    return cloud.with_points(cloud.xyz.reshape(h, w, 3), fields)
 
 
-def save(path, cloud: Cloud, result, fmt: str | None = None, force: bool = False) -> None:
-    """Write a scored cloud atomically (temporary file, then rename)."""
+#: the formats ``compress`` applies to (LAS: write .laz; NPZ is always compressed)
+COMPRESSIBLE = ("pcd",)
+
+
+def check_compress(path, fmt: str, compress: bool) -> None:
+    """OutputError where ``compress`` is asked of a format it does nothing for."""
+    if compress and fmt not in COMPRESSIBLE:
+        raise OutputError(path, f"compress does nothing for {fmt} output (it writes PCD "
+                                "binary_compressed; for LAS write .laz; NPZ is always "
+                                "compressed)", params=("compress",))
+
+
+def save(path, cloud: Cloud, result, fmt: str | None = None, force: bool = False,
+         compress: bool = False) -> None:
+    """Write a scored cloud atomically (temporary file, then rename); ``compress``: PCD
+    binary_compressed."""
     fmt = format_of(path, WRITERS, fmt)
+    check_compress(path, fmt, compress)
     with atomic_path(Path(path), force) as tmp:
-        WRITERS[fmt](tmp, cloud, result)
+        notes = WRITERS[fmt](tmp, cloud, result, **({"compress": True} if compress else {}))
+    _tell(path, notes)
 
 
-def save_cloud(path, cloud: Cloud, fmt: str | None = None, force: bool = False) -> None:
+def save_cloud(path, cloud: Cloud, fmt: str | None = None, force: bool = False,
+               compress: bool = False) -> None:
     """Write a plain cloud (no scores) atomically: ``tt3d convert``."""
     fmt = format_of(path, CLOUD_WRITERS, fmt)
+    check_compress(path, fmt, compress)
     with atomic_path(Path(path), force) as tmp:
-        CLOUD_WRITERS[fmt](tmp, cloud)
+        notes = CLOUD_WRITERS[fmt](tmp, cloud, **({"compress": True} if compress else {}))
+    _tell(path, notes)
+
+
+def _tell(path, notes) -> None:
+    """A writer's notes (a choice the user should know of) go to the logger ``tt3d``; the
+    CLI prints them on stderr (not with -q)."""
+    import logging
+
+    for note in notes or ():
+        logging.getLogger("tt3d").warning("%s: %s", path, note)
 
 
 __all__ = ["FORMATS", "READERS", "WRITERS", "CLOUD_WRITERS", "ReadOptions", "load", "save",

@@ -1,20 +1,35 @@
 """ASPRS LAS and LAZ (laspy, with the lazrs backend for LAZ).
 
 Reader: scaled x, y, z become ``Cloud.xyz``; every other dimension, standard or extra bytes
-(intensity, classification, gps_time, red/green/blue, ...), is kept as a field. LAS has no
-invalid points and no organized layout; a file written by tt3d carries both back (below).
+(intensity, classification, return_number, gps_time, red/green/blue, ...), is kept as a field
+under its own name. The coordinate system (the WKT VLR, else the GeoTIFF keys' EPSG code)
+becomes ``Cloud.crs``; the point format, version, scales, offsets, global encoding and every
+VLR and EVLR are kept in ``Cloud.header`` for the writer. LAS has no invalid points and no
+organized layout; a file written by tt3d carries both back (below).
 
-Writer: LAS 1.4, point format 7 (RGB), coordinates stored at 0.1 mm (1 um when the cloud
-spans less than 2 km), offsets at the minimum corner. LAS cannot hold NaN, so only valid
-points are written, with an extra dimension ``tt3d_index`` (their flat index in the cloud)
-and a VLR (user id ``tt3d``, record 1) holding the shape and sensor origin as JSON; tt3d's
-reader uses them to rebuild the organized cloud with its invalid points (their fields read
-back as NaN, -1 for signed and 0 for unsigned integers). Scored clouds add
-extra dimensions score, label, nx, ny, nz, tau<c>_x/y/z; colours go in red, green, blue.
+Writer: what a lidar pipeline (laspy, PDAL, lidR, CloudCompare) expects to keep using:
+
+- a cloud read from LAS keeps its point format (one with RGB when tt3d adds colours), version,
+  scales, offsets, global encoding, VLRs (coordinate system included) and EVLRs: ``tt3d
+  convert`` LAS -> LAS is lossless;
+- fields named like a standard dimension of the point format are written to it when their
+  values fit its type exactly (else as the extra dimension ``input_<name>``, read back as
+  ``<name>``); every other field, and tt3d's ``tt3d_*`` fields, are documented extra bytes;
+- return_number and number_of_returns are 1 where the input has none (0 is not a valid
+  LAS 1.4 return number); classification is the input's, else 0 (created, never classified);
+- other clouds: LAS 1.4, point format 7, coordinates at 0.1 mm (1 um when the cloud spans
+  less than 2 km), offsets at the minimum corner.
+
+LAS cannot hold NaN, so only valid points are written, with an extra dimension
+``tt3d_index`` (their flat index in the cloud) and a VLR (user id ``tt3d``, record 1) holding
+the shape and sensor origin as JSON; tt3d's reader uses them to rebuild the organized cloud
+with its invalid points (their fields read back as NaN, -1 for signed and 0 for unsigned
+integers). A cloud with no invalid point and no organized layout gets neither.
 """
 
 from __future__ import annotations
 
+import base64
 import json
 import struct
 from pathlib import Path
@@ -27,7 +42,13 @@ from tt3d.errors import InputError
 
 _STANDARD = {"X", "Y", "Z", "x", "y", "z"}
 _COLOURS = ("red", "green", "blue")
-_RENAMED = "tt3d_std_"  # prefix of a field that shares a standard dimension's name
+_RENAMED = "input_"  # prefix of an input field that could not go into its standard dimension
+_OWN_VLR = ("tt3d", 1)
+#: point formats, and the one with RGB that keeps every dimension of each
+_WITH_RGB = {0: 2, 1: 3, 2: 2, 3: 3, 4: 5, 5: 5, 6: 7, 7: 7, 8: 8, 9: 10, 10: 10}
+_WKT = ("LASF_Projection", 2112)
+_GEOKEYS = ("LASF_Projection", 34735)
+_SKIPPED_VLRS = {("LASF_Spec", 4), ("laszip encoded", 22204), _OWN_VLR}
 
 
 def read(path, opts=None) -> Cloud:
@@ -55,12 +76,16 @@ def read(path, opts=None) -> Cloud:
         if name in _STANDARD:
             continue
         fields[name] = np.asarray(las[name])
-    for name in [n for n in fields if n.startswith(_RENAMED)]:  # see write()
-        fields[name[len(_RENAMED):]] = fields.pop(name)
-    layout = next((v for v in las.vlrs if getattr(v, "user_id", "") == "tt3d"), None)
+    header, crs = _header_record(las)
+    layout = next((v for v in las.vlrs if (getattr(v, "user_id", ""), getattr(
+        v, "record_id", None)) == _OWN_VLR), None)
+    info = {} if layout is None else json.loads(bytes(layout.record_data).decode())
+    for name, was in info.get("renamed", {}).items():  # see write()
+        if name in fields:
+            fields[was] = fields.pop(name)
     if layout is None or "tt3d_index" not in fields:
-        return Cloud.from_xyz(xyz, fields, None, str(path))
-    info = json.loads(bytes(layout.record_data).decode())
+        return Cloud.from_xyz(xyz, fields, info.get("origin"), str(path), crs=crs,
+                              header=header)
     shape = tuple(info["shape"])
     if len(shape) not in (1, 2) or not all(isinstance(v, int) and v > 0 for v in shape):
         raise InputError(path, f"tt3d layout record: shape {list(shape)} is not N or H x W")
@@ -78,44 +103,168 @@ def read(path, opts=None) -> Cloud:
         b = np.full(n, fill, a.dtype)
         b[index] = a
         out[name] = b.reshape(shape)
-    return Cloud.from_xyz(full.reshape(shape + (3,)), out, info.get("origin"), str(path))
+    return Cloud.from_xyz(full.reshape(shape + (3,)), out, info.get("origin"), str(path),
+                          crs=crs, header=header)
 
 
-def write(path, columns: dict, shape: tuple, origin) -> None:
-    """Write flat (N,) ``columns`` (x y z first) as LAS/LAZ (by the path's suffix)."""
+def _vlr_bytes(v) -> bytes:
+    data = v.record_data_bytes() if hasattr(v, "record_data_bytes") else v.record_data
+    return bytes(data)
+
+
+def _header_record(las) -> tuple[dict, str | None]:
+    """The file's layout as JSON-ready ``Cloud.header``, and its coordinate system."""
+    h = las.header
+    vlrs = []
+    for group, items in (("vlrs", h.vlrs), ("evlrs", las.evlrs or [])):
+        for v in items:
+            key = (v.user_id, v.record_id)
+            if key in _SKIPPED_VLRS or type(v).__name__ == "ExtraBytesVlr":
+                continue
+            vlrs.append({"group": group, "user_id": v.user_id, "record_id": v.record_id,
+                         "description": v.description,
+                         "data": base64.b64encode(_vlr_bytes(v)).decode()})
+    record = {"format": "las", "point_format": int(h.point_format.id),
+              "version": str(h.version), "scales": [float(v) for v in h.scales],
+              "offsets": [float(v) for v in h.offsets],
+              "global_encoding": int(h.global_encoding.value), "vlrs": vlrs,
+              "system_identifier": h.system_identifier,
+              "generating_software": h.generating_software}
+    return record, _crs_of(h.vlrs)
+
+
+def _crs_of(vlrs) -> str | None:
+    """WKT from the WKT VLR, else ``EPSG:n`` from the GeoTIFF keys (projected, else
+    geographic), else None."""
+    for v in vlrs:
+        if (v.user_id, v.record_id) == _WKT:
+            text = _vlr_bytes(v).split(b"\0", 1)[0].decode("utf-8", "replace").strip()
+            if text:
+                return text
+    for v in vlrs:
+        if (v.user_id, v.record_id) == _GEOKEYS and hasattr(v, "geo_keys"):
+            keys = {k.id: k.value_offset for k in v.geo_keys}
+            for key in (3072, 2048):  # ProjectedCSTypeGeoKey, GeographicTypeGeoKey
+                code = keys.get(key)
+                if code and code != 32767:  # 32767: user-defined, not an EPSG code
+                    return f"EPSG:{int(code)}"
+    return None
+
+
+def _fits(values: np.ndarray, dtype: np.dtype) -> bool:
+    """Do ``values`` convert to ``dtype`` exactly (integers in range, or floats)?"""
+    v = np.asarray(values)
+    if dtype.kind == "f":
+        return v.dtype.kind in "fiu"
+    if v.dtype.kind == "f" and not (np.isfinite(v).all() and (v == np.round(v)).all()):
+        return False
+    info = np.iinfo(dtype)
+    return v.size == 0 or (info.min <= v.min() and v.max() <= info.max)
+
+
+def write(path, columns: dict, shape: tuple, origin, header=None) -> None:
+    """Write flat (N,) ``columns`` (x y z first) as LAS/LAZ (by the path's suffix); a
+    ``header`` from ``Cloud.header`` (a LAS input) keeps its layout (module doc)."""
     import laspy
+    from laspy.vlrs.vlrlist import VLRList
 
     xyz = np.c_[columns["x"], columns["y"], columns["z"]].astype(np.float64)
     valid = np.isfinite(xyz).all(axis=1)
     pts = xyz[valid]
-    header = laspy.LasHeader(point_format=7, version="1.4")
-    lo = np.floor(pts.min(axis=0)) if len(pts) else np.zeros(3)
-    span = float(np.ptp(pts, axis=0).max()) if len(pts) else 0.0
-    header.offsets = lo
-    # the finest of 1 um, 0.1 mm, 1 mm ... 1 m whose int32 coordinates span the cloud
-    scale = next(sc for sc in (1e-6, 1e-4, 1e-3, 1e-2, 1e-1, 1.0) if span / sc < 2e9)
-    header.scales = np.full(3, scale)
-    # a field named like a standard dimension (intensity, classification, ...) becomes the
-    # extra dimension tt3d_std_<name>, which tt3d's reader names <name> again
-    standard = set(header.point_format.standard_dimension_names)
-    extras = {(_RENAMED + k if k in standard else k): np.asarray(v)
-              for k, v in columns.items() if k not in ("x", "y", "z") + _COLOURS}
-    header.add_extra_dims([laspy.ExtraBytesParams(name="tt3d_index", type=np.uint32)] +
-                          [laspy.ExtraBytesParams(name=_name(k), type=v.dtype)
-                           for k, v in extras.items()])
-    header.vlrs.append(laspy.VLR(user_id="tt3d", record_id=1,
-                                 description="shape and origin (JSON)",
-                                 record_data=json.dumps({"shape": list(shape), "origin": [
-                                     float(v) for v in origin]}).encode()))
-    las = laspy.LasData(header)
+    kept = header if header is not None and header.get("format") == "las" else None
+    point_format = int(kept["point_format"]) if kept else 7
+    colours = [c for c in _COLOURS if c in columns]
+    if len(colours) == 3:
+        point_format = _WITH_RGB.get(point_format, point_format)
+    h = laspy.LasHeader(point_format=point_format, version=kept["version"] if kept else "1.4")
+    if kept:
+        h.offsets, h.scales = np.array(kept["offsets"]), np.array(kept["scales"])
+        h.global_encoding.value = int(kept["global_encoding"])
+        h.system_identifier = kept.get("system_identifier", "")
+        h.generating_software = kept.get("generating_software", "")
+    else:
+        lo = np.floor(pts.min(axis=0)) if len(pts) else np.zeros(3)
+        span = float(np.ptp(pts, axis=0).max()) if len(pts) else 0.0
+        h.offsets = lo
+        # the finest of 1 um, 0.1 mm, 1 mm ... 1 m whose int32 coordinates span the cloud
+        scale = next(sc for sc in (1e-6, 1e-4, 1e-3, 1e-2, 1e-1, 1.0) if span / sc < 2e9)
+        h.scales = np.full(3, scale)
+    standard = {d.name: d.dtype for d in h.point_format.dimensions}
+    std, extras, renamed = {}, {}, {}
+    for k, v in columns.items():
+        v = np.asarray(v)
+        if k in ("x", "y", "z"):
+            continue
+        if k in _COLOURS and len(colours) == 3:
+            std[k] = v if v.dtype == np.uint16 else v.astype(np.uint16) * 257  # 8 -> 16 bit
+        elif k in standard and _fits(v[valid], np.dtype(standard[k])):
+            std[k] = v
+        elif k in standard:
+            extras[_name(_RENAMED + k)] = v
+            renamed[_name(_RENAMED + k)] = k
+        else:
+            extras[_name(k)] = v
+    flat = len(shape) == 1 and valid.all()
+    if not flat:
+        extras = {"tt3d_index": np.arange(len(valid), dtype=np.uint32)} | extras
+    h.add_extra_dims([laspy.ExtraBytesParams(name=k, type=v.dtype,
+                                             description=_describe(k))
+                      for k, v in extras.items()])
+    for v in (kept or {}).get("vlrs", []):
+        vlr = laspy.VLR(user_id=v["user_id"], record_id=int(v["record_id"]),
+                        description=v["description"], record_data=base64.b64decode(v["data"]))
+        if v["group"] == "evlrs":
+            if h.evlrs is None:
+                h.evlrs = VLRList()
+            h.evlrs.append(vlr)
+        else:
+            h.vlrs.append(vlr)
+    if not flat or renamed or np.any(np.asarray(origin) != 0):
+        record = {"shape": list(shape), "origin": [float(v) for v in origin]}
+        if renamed:
+            record["renamed"] = renamed
+        h.vlrs.append(laspy.VLR(user_id=_OWN_VLR[0], record_id=_OWN_VLR[1],
+                                description="shape and origin (JSON)",
+                                record_data=json.dumps(record).encode()))
+    _check_range(path, pts, h)
+    las = laspy.LasData(h)
     las.x, las.y, las.z = pts[:, 0], pts[:, 1], pts[:, 2]
-    las.tt3d_index = np.flatnonzero(valid).astype(np.uint32)
+    for k, v in std.items():
+        las[k] = v[valid]
     for k, v in extras.items():
-        setattr(las, _name(k), v[valid])
-    if all(c in columns for c in _COLOURS):
-        for c in _COLOURS:
-            setattr(las, c, np.asarray(columns[c])[valid].astype(np.uint16) * 257)
+        las[k] = v[valid]
+    if h.point_format.id >= 6:  # return_number 0 is not a LAS 1.4 return
+        for k in ("return_number", "number_of_returns"):
+            if k not in std:
+                las[k] = np.ones(len(pts), np.uint8)
+    elif "return_number" not in std:
+        las.return_number = np.ones(len(pts), np.uint8)
+        if "number_of_returns" not in std:
+            las.number_of_returns = np.ones(len(pts), np.uint8)
     las.write(str(path))
+
+
+def _describe(name: str) -> str:
+    """The description stored with an extra dimension (32 bytes at most)."""
+    from tt3d.cloud import OUTPUT_FIELDS
+
+    for spec in OUTPUT_FIELDS:
+        if spec.name == name or (name.startswith("tt3d_tau") and spec.name.startswith(
+                "tt3d_tau")):
+            return f"tt3d: {spec.meaning}"[:31]
+    return {"tt3d_index": "tt3d: flat index in the cloud"}.get(name, "")[:31]
+
+
+def _check_range(path, pts: np.ndarray, h) -> None:
+    """Coordinates that the scales and offsets kept from the input cannot hold (int32)."""
+    from tt3d.errors import OutputError
+
+    if not len(pts):
+        return
+    q = (pts - np.asarray(h.offsets)) / np.asarray(h.scales)
+    if np.abs(q).max() >= 2**31 - 1:
+        raise OutputError(path, "a coordinate lies beyond what the LAS header's scale and "
+                                "offset can store")
 
 
 def _lazrs_errors() -> tuple:

@@ -1,11 +1,95 @@
-"""LZF decompression (the codec of PCD ``binary_compressed``), compiled with numba on first
-use (reading other files never imports numba)."""
+"""LZF (the codec of PCD ``binary_compressed``): a decoder and a greedy encoder, compiled
+with numba on first use (reading or writing other files never imports numba).
+
+Format (liblzf's): a control byte ``c < 32`` is followed by ``c + 1`` literal bytes; else
+``c >> 5`` is the match length - 2 (7: one more length byte follows) and ``(c & 31) << 8``
+plus the next byte is the distance - 1 (< 8192) back into the output.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 _compiled = None
+_compiled_encoder = None
+MAX_OFFSET = 8192
+MAX_MATCH = 264  # 2 + 7 + 255
+
+
+def compress(data: bytes) -> bytes:
+    """LZF-compress ``data`` (``decompress(compress(d), len(d)) == d``)."""
+    src = np.frombuffer(data, dtype=np.uint8)
+    out = np.empty(len(src) + len(src) // 32 + 16, dtype=np.uint8)
+    n = _encoder()(src, out)
+    return out[:n].tobytes()
+
+
+def _encoder():
+    global _compiled_encoder
+    if _compiled_encoder is None:
+        from numba import njit
+
+        _compiled_encoder = njit(cache=True, nogil=True)(_compress)
+    return _compiled_encoder
+
+
+def _compress(src, out):
+    """The LZF encoder loop (plain Python; ``_encoder`` compiles it): greedy matches of at
+    least 3 bytes found through a hash of the next 3 bytes; bytes written to ``out``."""
+    n = src.shape[0]
+    table = np.full(1 << 16, -1, np.int64)
+    ip = 0
+    op = 0
+    lit = 0  # literals pending: src[ip - lit:ip]
+    while ip < n:
+        ref = -1
+        if ip + 2 < n:
+            key = (np.int64(src[ip]) << 16) | (np.int64(src[ip + 1]) << 8) | np.int64(src[ip + 2])
+            h = ((key * 2654435761) & 0xFFFFFFFF) >> 16
+            ref = table[h]
+            table[h] = ip
+        if (ref >= 0 and ip - ref <= MAX_OFFSET and src[ref] == src[ip]
+                and src[ref + 1] == src[ip + 1] and src[ref + 2] == src[ip + 2]):
+            if lit:
+                out[op] = lit - 1
+                op += 1
+                for k in range(lit):
+                    out[op + k] = src[ip - lit + k]
+                op += lit
+                lit = 0
+            longest = min(MAX_MATCH, n - ip)
+            m = 3
+            while m < longest and src[ref + m] == src[ip + m]:
+                m += 1
+            off = ip - ref - 1
+            length = m - 2
+            if length < 7:
+                out[op] = (length << 5) | (off >> 8)
+                op += 1
+            else:
+                out[op] = (7 << 5) | (off >> 8)
+                out[op + 1] = length - 7
+                op += 2
+            out[op] = off & 0xFF
+            op += 1
+            ip += m
+        else:
+            lit += 1
+            ip += 1
+            if lit == 32:
+                out[op] = 31
+                op += 1
+                for k in range(32):
+                    out[op + k] = src[ip - 32 + k]
+                op += 32
+                lit = 0
+    if lit:
+        out[op] = lit - 1
+        op += 1
+        for k in range(lit):
+            out[op + k] = src[n - lit + k]
+        op += lit
+    return op
 
 
 def decompress(data: bytes, size: int) -> bytes:

@@ -157,8 +157,9 @@ def _cloud_from_array(path, arr, extra: dict, origin) -> Cloud:
                                f"depth image, got {arr.dtype} {arr.shape}")
     shape = arr.shape[:-1]
     fields = {f"c{k}": arr[..., k] for k in range(3, arr.shape[-1])}
-    if "tau" in extra and extra["tau"].shape[1:1 + len(shape)] == shape:
-        extra["tau"] = np.moveaxis(extra["tau"], 0, len(shape))  # scales after the shape
+    for tau in ("tt3d_tau", "tau"):  # tau: files of tt3d before 0.3
+        if tau in extra and extra[tau].shape[1:1 + len(shape)] == shape:
+            extra[tau] = np.moveaxis(extra[tau], 0, len(shape))  # scales after the shape
     for name, a in extra.items():
         if a.shape[: len(shape)] == shape and a.ndim >= len(shape):
             fields[name] = a
@@ -166,15 +167,21 @@ def _cloud_from_array(path, arr, extra: dict, origin) -> Cloud:
 
 
 def write_npz(path, cloud: Cloud, result) -> None:
-    """The scored cloud as NPZ: xyz, score, label, normals, tau (scales first; method paper
-    only), scales, radii, origin and params (a JSON string of every parameter; ``radii`` =
-    the radii used)."""
+    """The scored cloud as NPZ: xyz (NaN where invalid), origin, the input's fields under
+    their own names (but ``xyz``, ``origin`` and ``tt3d_*``), then tt3d's: tt3d_score,
+    tt3d_label, tt3d_normals, tt3d_tau (scales first; method paper only), tt3d_scales,
+    tt3d_radii (the radii used), tt3d_params (a JSON string of every parameter) and the
+    method's parts (tt3d_slope_deg ...)."""
     params = result.params_record()
-    tau = {"tau": result.tau} if result.tau.shape[0] else {}
-    savez(path, xyz=cloud.xyz, score=result.score, label=result.label, normals=result.normals,
-          **tau, scales=np.array(result.scales), radii=np.array(result.radii),
-          origin=cloud.origin, params=np.array(json.dumps(params)),
-          **{name: arr.astype(np.float32) for name, arr in result.parts.items()})
+    xyz = np.where(result.valid[..., None], cloud.xyz, np.nan)
+    carried = {k: v for k, v in cloud.fields.items()
+               if k not in ("xyz", "origin") and not k.startswith("tt3d_")}
+    tau = {"tt3d_tau": result.tau} if result.tau.shape[0] else {}
+    savez(path, xyz=xyz, origin=cloud.origin, **carried, tt3d_score=result.score,
+          tt3d_label=result.label, tt3d_normals=result.normals, **tau,
+          tt3d_scales=np.array(result.scales), tt3d_radii=np.array(result.radii),
+          tt3d_params=np.array(json.dumps(params)),
+          **{f"tt3d_{name}": arr.astype(np.float32) for name, arr in result.parts.items()})
 
 
 def write_cloud_npz(path, cloud: Cloud) -> None:
@@ -203,7 +210,8 @@ def _structured(columns: dict, shape: tuple) -> np.ndarray:
 
 def write_npy(path, cloud: Cloud, result) -> None:
     """The scored cloud as one structured NPY array of the cloud's shape, fields as in
-    ``OUTPUT_FIELDS`` (x y z score label nx ny nz tau... red green blue): what pipes carry."""
+    ``tt3d.io.columns`` (x y z, normals, colours, the input's fields, tt3d_*): what pipes
+    carry."""
     from tt3d.io.columns import scored_columns
 
     with open(path, "wb") as f:

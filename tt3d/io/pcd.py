@@ -3,9 +3,11 @@
 Reader: fields x, y, z become ``Cloud.xyz`` (float64); every other field (padding ``_``
 excepted) is kept in ``Cloud.fields`` with its stored dtype (COUNT > 1 adds a last axis).
 HEIGHT > 1 gives an organized (HEIGHT, WIDTH) cloud. VIEWPOINT's translation is the origin.
-Writer: binary, little endian, VIEWPOINT from the origin. x, y, z are written as F 4 when
-float32 holds them exactly (Open3D reads only F 4 coordinates), else as F 8 (PCL reads
-both); red, green, blue are packed into PCL's ``rgb`` field (F 4 holding 0x00RRGGBB).
+Writer: binary (or ``binary_compressed``, LZF, as PCL writes it), little endian, VIEWPOINT
+from the origin. x, y, z are F 4 unless float32 would round them by more than 0.5 mm (then
+F 8, and a note says so: Open3D's legacy reader reads F 8 coordinates as 0); red, green,
+blue are packed into PCL's ``rgb`` field (F 4 holding 0x00RRGGBB; 16-bit colours, as LAS
+holds them, keep their high byte).
 """
 
 from __future__ import annotations
@@ -165,23 +167,29 @@ def _to_cloud(path, table: np.ndarray, header: dict) -> Cloud:
     return Cloud.from_xyz(xyz, fields, header["origin"], str(path))
 
 
-def pcl_columns(columns: dict) -> dict:
-    """Columns as PCL stores them: packed ``rgb``, and float32 x y z where that is exact."""
-    cols = dict(columns)
-    xyz = [np.asarray(cols[a]) for a in "xyz"]
-    if all(np.array_equal(a.astype(np.float32), a, equal_nan=True) for a in xyz):
-        for a, v in zip("xyz", xyz):
-            cols[a] = v.astype(np.float32)
-    if all(c in cols for c in ("red", "green", "blue")):
-        packed = (cols.pop("red").astype(np.uint32) << 16 | cols.pop("green").astype(np.uint32)
-                  << 8 | cols.pop("blue").astype(np.uint32))
-        cols["rgb"] = packed.view(np.float32)
-    return cols
+def pcl_columns(columns: dict) -> tuple[dict, str | None]:
+    """Columns as PCL stores them: packed ``rgb`` and compact x y z
+    (``columns.compact_coordinates``, whose note it returns)."""
+    from tt3d.io.columns import compact_coordinates
+
+    cols, note = compact_coordinates(dict(columns), (
+        "; Open3D's legacy reader reads them as 0, its tensor reader (open3d.t.io) and PCL "
+        "read them"))
+    if all(c in cols for c in ("red", "green", "blue")) and "rgb" not in cols:
+        rgb = [np.asarray(cols.pop(c)) for c in ("red", "green", "blue")]
+        if any(a.dtype.itemsize > 1 for a in rgb):  # 16-bit colour: keep the high byte
+            rgb = [np.clip(a, 0, 65535).astype(np.uint32) >> 8 for a in rgb]
+        r, g, b = (a.astype(np.uint32) & 0xFF for a in rgb)
+        cols["rgb"] = (r << 16 | g << 8 | b).view(np.float32)
+    return cols, note
 
 
-def write(path, columns: dict, shape: tuple, origin) -> None:
-    """Write flat (N,) or (N, k) ``columns`` as a binary PCD of ``shape`` ((H, W) or (N,))."""
-    columns = pcl_columns(columns)
+def write(path, columns: dict, shape: tuple, origin, compressed: bool = False) -> list[str]:
+    """Write flat (N,) or (N, k) ``columns`` as a PCD of ``shape`` ((H, W) or (N,)):
+    ``DATA binary``, or ``binary_compressed`` (LZF, fields stored one after another).
+    Returns notes for the user (float64 coordinates)."""
+    columns, note = pcl_columns(columns)
+    notes = [] if note is None else [note]
     n = int(np.prod(shape))
     height, width = (shape[0], shape[1]) if len(shape) == 2 else (1, shape[0])
     names, sizes, types, counts, dtype = [], [], [], [], []
@@ -203,8 +211,16 @@ def write(path, columns: dict, shape: tuple, origin) -> None:
         "VERSION 0.7\n"
         f"FIELDS {' '.join(names)}\nSIZE {' '.join(sizes)}\nTYPE {' '.join(types)}\n"
         f"COUNT {' '.join(counts)}\nWIDTH {width}\nHEIGHT {height}\n"
-        f"VIEWPOINT {o[0]!r} {o[1]!r} {o[2]!r} 1 0 0 0\nPOINTS {n}\nDATA binary\n"
+        f"VIEWPOINT {o[0]!r} {o[1]!r} {o[2]!r} 1 0 0 0\nPOINTS {n}\n"
+        f"DATA {'binary_compressed' if compressed else 'binary'}\n"
     )
     with open(path, "wb") as f:
         f.write(header.encode("ascii"))
-        f.write(table.tobytes())
+        if not compressed:
+            f.write(table.tobytes())
+            return notes
+        flat = b"".join(np.ascontiguousarray(table[name]).tobytes() for name in names)
+        packed = lzf.compress(flat)
+        f.write(np.array([len(packed), len(flat)], "<u4").tobytes())
+        f.write(packed)
+    return notes

@@ -1,9 +1,18 @@
 """PLY: ascii and binary (little and big endian) vertex data; faces and other elements skipped.
 
 Reader: vertex properties x, y, z become ``Cloud.xyz``; every other scalar vertex property is
-kept in ``Cloud.fields``. A ``comment tt3d shape H W`` line (written by tt3d) restores the
-organized layout and ``comment tt3d viewpoint X Y Z`` the sensor origin.
-Writer: binary_little_endian, one property per column, with those two comments.
+kept in ``Cloud.fields`` (``scalar_tt3d_*``, as tt3d writes its own fields, read back as
+``tt3d_*``). PCL's ``obj_info num_cols W`` / ``num_rows H`` (or tt3d's ``comment tt3d shape H
+W``) restore the organized layout and ``comment tt3d viewpoint X Y Z`` the sensor origin.
+
+Writer: binary_little_endian, one property per column (PCL's packed ``rgb`` as red green
+blue), in types every client reads:
+Open3D's tensor reader loads only uchar, int, float and double, so char, short, ushort
+become int and uint, 64-bit integers become double (exact below 2^53). tt3d's own fields are
+named ``scalar_tt3d_*``: CloudCompare's command line loads a property as a scalar field only
+under a ``scalar_`` name. An organized cloud keeps every pixel (NaN where invalid) and says its
+width and height as PCL does (obj_info); an unorganized one keeps only its valid points (a
+NaN row would be a point at the origin in CloudCompare).
 """
 
 from __future__ import annotations
@@ -43,9 +52,21 @@ def read(path, opts=None) -> Cloud:
         raise InputError(path, f"PLY vertex has no x, y, z; properties are {' '.join(names)}")
     shape, origin = _layout(path, comments, len(vertex))
     xyz = np.stack([vertex[a].astype(np.float64) for a in "xyz"], axis=-1).reshape(shape + (3,))
-    fields = {k: np.ascontiguousarray(vertex[k]).reshape(shape)
+    fields = {_field_name(k): np.ascontiguousarray(vertex[k]).reshape(shape)
               for k in names if k not in ("x", "y", "z")}
     return Cloud.from_xyz(xyz, fields, origin, str(path))
+
+
+#: the prefix CloudCompare loads as scalar fields; tt3d_score is written scalar_tt3d_score
+SCALAR = "scalar_"
+
+
+def _field_name(prop: str) -> str:
+    return prop[len(SCALAR):] if prop.startswith(SCALAR + "tt3d_") else prop
+
+
+def _prop_name(column: str) -> str:
+    return SCALAR + column if column.startswith("tt3d_") else column
 
 
 def _parse_header(path, raw: bytes):
@@ -152,31 +173,72 @@ def _skip(path, fmt, order, body, pos, count, props):
 
 
 def _layout(path, comments, n):
-    shape, origin = (n,), None
+    shape, origin, pcl = (n,), None, {}
     for c in comments:
         words = c.split()
         if words[:2] == ["tt3d", "shape"] and len(words) == 4:
-            h, w = int(words[2]), int(words[3])
-            if h * w != n:
-                raise InputError(path, f"PLY comment says shape {h} x {w}, data has {n} "
-                                       "vertices")
-            shape = (h, w)
+            shape = _organized(path, int(words[2]), int(words[3]), n, "comment")
         elif words[:2] == ["tt3d", "viewpoint"] and len(words) == 5:
             origin = [float(v) for v in words[2:]]
+        elif len(words) == 2 and words[0] in ("num_cols", "num_rows") and words[1].isdigit():
+            pcl[words[0]] = int(words[1])
+    if (len(shape) == 1 and len(pcl) == 2 and pcl["num_rows"] > 1
+            and pcl["num_rows"] * pcl["num_cols"] == n):  # a range grid of fewer vertices
+        shape = (pcl["num_rows"], pcl["num_cols"])  # (Stanford's scans) stays unorganized
     return shape, origin
 
 
-def write(path, columns: dict, shape: tuple, origin) -> None:
-    """Write flat (N,) ``columns`` as binary little-endian PLY vertices of ``shape``."""
-    n = int(np.prod(shape))
-    dtype = np.dtype([(name, np.asarray(a).dtype.newbyteorder("<")) for name, a in
-                      columns.items()])
-    table = np.empty(n, dtype=dtype)
+def _organized(path, h: int, w: int, n: int, where: str) -> tuple[int, int]:
+    if h * w != n:
+        raise InputError(path, f"PLY {where} says shape {h} x {w}, data has {n} vertices")
+    return (h, w)
+
+
+def _unpacked_colour(columns: dict) -> dict:
+    """PCL's packed ``rgb`` (0x00RRGGBB in a float32 or uint32) as PLY's red green blue."""
+    packed = columns.get("rgb")
+    if packed is None or any(c in columns for c in ("red", "green", "blue")) or \
+            np.asarray(packed).dtype.str[1:] not in ("f4", "u4", "i4"):
+        return columns
+    v = np.asarray(packed).view(np.uint32)
+    out = {}
     for name, arr in columns.items():
+        if name != "rgb":
+            out[name] = arr
+            continue
+        for k, c in enumerate(("red", "green", "blue")):
+            out[c] = ((v >> (16 - 8 * k)) & 0xFF).astype(np.uint8)
+    return out
+
+
+#: the PLY type each numpy type is written as (Open3D's tensor reader: uchar int float double)
+_WRITTEN = {"i1": "i4", "i2": "i4", "u2": "i4", "u4": "f8", "i8": "f8", "u8": "f8",
+            "f2": "f4"}
+
+
+def write(path, columns: dict, shape: tuple, origin) -> list[str]:
+    """Write flat (N,) ``columns`` as binary little-endian PLY vertices of ``shape`` (an
+    unorganized cloud: its rows with finite x, y, z only). Returns notes for the user."""
+    from tt3d.io.columns import compact_coordinates
+
+    columns, note = compact_coordinates(columns)
+    keep = None
+    if len(shape) == 1:
+        keep = np.isfinite(np.c_[columns["x"], columns["y"], columns["z"]]).all(axis=1)
+        keep = None if keep.all() else keep
+    n = int(np.prod(shape)) if keep is None else int(keep.sum())
+    cols = {}
+    for name, arr in _unpacked_colour(columns).items():
+        a = np.asarray(arr)
+        a = a.astype(_WRITTEN.get(a.dtype.str[1:], a.dtype.str[1:]))
+        cols[_prop_name(name)] = a if keep is None else a[keep]
+    dtype = np.dtype([(name, a.dtype.newbyteorder("<")) for name, a in cols.items()])
+    table = np.empty(n, dtype=dtype)
+    for name, arr in cols.items():
         table[name] = arr
     lines = ["ply", "format binary_little_endian 1.0", "comment written by tt3d"]
     if len(shape) == 2:
-        lines.append(f"comment tt3d shape {shape[0]} {shape[1]}")
+        lines += [f"obj_info num_cols {shape[1]}", f"obj_info num_rows {shape[0]}"]
     lines.append("comment tt3d viewpoint " + " ".join(repr(float(v)) for v in origin))
     lines.append(f"element vertex {n}")
     for name in dtype.names:
@@ -185,3 +247,4 @@ def write(path, columns: dict, shape: tuple, origin) -> None:
     with open(path, "wb") as f:
         f.write(("\n".join(lines) + "\n").encode("ascii"))
         f.write(table.tobytes())
+    return [] if note is None else [note]

@@ -14,18 +14,19 @@ def evaluate_files(scored: Path, labels: Path) -> dict:
     """``tt3d eval``: a scored cloud against a truth file (tt3d simulate's NPZ or any cloud
     with a ``label`` field)."""
     from tt3d.evaluate import evaluate
+    from tt3d.io.columns import scored_fields
 
     s = io.load(scored)
-    if "score" not in s.fields or "label" not in s.fields:
-        raise InputError(scored, "not a scored cloud: no score and label fields")
+    if scored_fields(s) is None:
+        raise InputError(scored, "not a scored cloud: no tt3d_score and tt3d_label fields")
     truth, distance = _truth(labels)
-    score = np.asarray(s.fields["score"], np.float64)
+    score, label = scored_fields(s)
     if truth.shape != score.shape:
         raise InputError(labels, f"truth has shape {truth.shape}, the scored cloud "
                                  f"{score.shape}")
     if distance is None:
         distance = np.linalg.norm(s.xyz - s.origin, axis=-1)
-    rec = evaluate(score, np.asarray(s.fields["label"]), truth, distance)
+    rec = evaluate(score, label, truth, distance)
     return {"scored": str(scored), "labels": str(labels)} | rec
 
 

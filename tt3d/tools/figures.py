@@ -56,10 +56,11 @@ def view_file(src: Path, out: Path, kind: str = "oblique", params: ScoreParams |
     if kind not in VIEWS:
         raise ParameterError("view", f"must be one of {list(VIEWS)}, got {kind!r}")
     check_writable(out, force)
+    from tt3d.io.columns import scored_fields
+
     cloud = io.load(src, fmt, read)
-    if "score" in cloud.fields and "label" in cloud.fields:
-        score = np.asarray(cloud.fields["score"], np.float64)
-        label = np.asarray(cloud.fields["label"])
+    if scored_fields(cloud) is not None:
+        score, label = scored_fields(cloud)
         obstacle = score[(label == 1) & np.isfinite(score)]
         threshold = float(obstacle.min()) if obstacle.size else float(np.nanmax(score))
         scored_by = "file"

@@ -32,14 +32,15 @@ def describe(src: Path, fmt: str | None = None, read: ReadOptions | None = None)
 
 
 def convert_file(src: Path, dst: Path, fmt: str | None = None, out_fmt: str | None = None,
-                 force: bool = False, read: ReadOptions | None = None) -> dict:
+                 force: bool = False, read: ReadOptions | None = None,
+                 compress: bool = False) -> dict:
     """``tt3d convert``: any readable cloud to any cloud writer, organization kept."""
-    io.format_of(dst, io.CLOUD_WRITERS, out_fmt)
+    io.check_compress(dst, io.format_of(dst, io.CLOUD_WRITERS, out_fmt), compress)
     if Path(dst).resolve() == Path(src).resolve():
         raise OutputError(dst, "is the input; choose another output path")
     check_writable(dst, force)
     cloud = io.load(src, fmt, read)
-    io.save_cloud(dst, cloud, out_fmt, force)
+    io.save_cloud(dst, cloud, out_fmt, force, compress)
     return {"input": str(src), "output": str(dst), "points": cloud.size,
             "shape": list(cloud.shape), "valid": int(cloud.valid.sum()),
             "fields": ["x", "y", "z"] + list(cloud.fields), **dict(cloud.meta)}

@@ -12,8 +12,8 @@ from tt3d.io.options import ReadOptions
 from tt3d.params import MapOptions, ScoreParams
 
 
-def default_paths(src: Path, output: Path | None, map_png: Path | None, want_map: bool
-                  ) -> FramePaths:
+def default_paths(src: Path, output: Path | None, map_png: Path | None, want_map: bool,
+                  compress: bool = False) -> FramePaths:
     """Output paths: given ones, else ``<stem>.tt3d.ply`` beside the input, and the map
     ``<stem>.tt3d.map.png`` beside the scored cloud (``<stem>``: the input's name without
     its suffix)."""
@@ -27,7 +27,7 @@ def default_paths(src: Path, output: Path | None, map_png: Path | None, want_map
     png = None
     if want_map:
         png = Path(map_png) if map_png is not None else out.with_name(f"{stem}.tt3d.map.png")
-    return FramePaths(out, png)
+    return FramePaths(out, png, compress=compress)
 
 
 def score_file(src: Path, paths: FramePaths, params: ScoreParams = ScoreParams(),
