@@ -25,11 +25,16 @@ syslibs:
 	  fi; \
 	fi
 
-# PCL's command-line tools let the tests check that PCL reads our PCD files (skipped if absent).
+# PCL's command-line tools and CloudCompare let the tests check that the field's own tools
+# read our files (tests/test_clients.py; each test skips where its client is absent).
 pcltools:
 	@if ! command -v pcl_convert_pcd_ascii_binary >/dev/null && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
-	  echo "installing pcl-tools (PCL's own reader, used by one test)"; \
-	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq pcl-tools >/dev/null) || echo "pcl-tools not installed: that test will skip"; \
+	  echo "installing pcl-tools (PCL's own reader, used by the client tests)"; \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq pcl-tools >/dev/null) || echo "pcl-tools not installed: those tests will skip"; \
+	fi
+	@if ! command -v CloudCompare >/dev/null && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  echo "installing cloudcompare (its command line reads our PLY in the client tests)"; \
+	  (DEBIAN_FRONTEND=noninteractive apt-get install -y -qq cloudcompare >/dev/null) || echo "cloudcompare not installed: those tests will skip"; \
 	fi
 
 demo: $(STAMP) syslibs

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from tt3d.cloud import Cloud
-from tt3d.errors import GeometryError, OutputError
+from tt3d.errors import GeometryError
 from tt3d.params import MapOptions, ScoreParams
 
 
@@ -98,14 +98,25 @@ def draw_map(cloud: Cloud, result, options: MapOptions):
 
     given = None if options.up is None else np.asarray(options.up, np.float64)
     up, up_from = map_up(given, result)
+    world = in_world_frame(cloud)
+    if world and given is None:
+        up = None  # drawn gravity-aligned, in the file's own x, y
     return top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
-                        result.threshold, options.cell, up, up_from)
+                        result.threshold, options.cell, up, up_from, world, cloud.crs)
+
+
+def in_world_frame(cloud: Cloud) -> bool:
+    """Is the cloud in a world or georeferenced frame (its map then gravity-aligned, in its
+    own x, y)? Yes for a coordinate system named, or a LAS file (survey data)."""
+    return cloud.crs is not None or (cloud.header or {}).get("format") == "las"
 
 
 @dataclass(frozen=True)
 class FramePaths:
     """Where a frame's files go: the scored cloud (format from the suffix, or ``fmt``)
-    and the map picture (``x.png``; its grid ``x.npy`` and sidecar ``x.json`` beside it).
+    and the map (its suffix picks the product, ``tt3d.io.mapfiles.MAP_PRODUCTS``: ``x.png``
+    with its grid ``x.npy`` and sidecar ``x.json``, ``x.yaml`` + ``x.pgm``, ``x.tif``,
+    ``x.npz``).
     Either may be None (not written). ``compress``: a PCD cloud as binary_compressed."""
 
     cloud: Path | None = None
@@ -123,7 +134,7 @@ class FramePaths:
 
 def plan_outputs(paths: FramePaths, force: bool, inputs=()) -> None:
     """Fail before any work if a frame's outputs cannot all be written: a format no
-    writer has, a map that is not a .png, two outputs on one file, an output that is an
+    writer has, a map suffix no product has, two outputs on one file, an output that is an
     input, an existing file without ``force``, a folder that does not exist."""
     from tt3d import io
     from tt3d.io.plan import check_plan
@@ -131,8 +142,6 @@ def plan_outputs(paths: FramePaths, force: bool, inputs=()) -> None:
     if paths.cloud is not None:
         io.check_compress(paths.cloud, io.format_of(paths.cloud, io.WRITERS, paths.fmt),
                           paths.compress)
-    if paths.map is not None and Path(paths.map).suffix.lower() != ".png":
-        raise OutputError(paths.map, "the map must be a .png path")
     check_plan(paths.all(), inputs, force)
 
 

@@ -1,15 +1,21 @@
-"""Top-down maps (the paper's Fig. 3): the ground frame, then a grid of per-cell max scores.
+"""Top-down maps (the paper's Fig. 3): the ground frame, then a grid of per-cell layers.
 
 Orientation, stated once: the map looks down along -up. Column index grows along ``right``,
-row index grows along ``-forward``: row 0 is the farthest strip ahead, column 0 the leftmost.
-``forward`` is the mean viewing direction projected on the ground plane (for a camera, the
-optical axis), or, when that is undefined (a 360 degree lidar), the world axis closest to
-the ground plane; ``right = forward x up``. Cell (0, 0)'s outer corner is ``corner``.
+row index grows along ``-forward``: row 0 is the farthest strip ahead, column 0 the leftmost;
+``right = forward x up``. Cell (0, 0)'s outer corner is ``corner``. The frame:
+
+- a cloud in a world or georeferenced frame (``world``: a LAS tile, a fused map) is drawn
+  gravity-aligned: up = +z, forward = +y (north), right = +x (east), so the grid's columns
+  and rows are the file's own easting and northing;
+- a sensor's cloud: up is given (``--up``), the score's, or the dominant plane's normal;
+  forward is the mean viewing direction on the ground plane (a camera's optical axis), or,
+  where the views go all around (a 360 degree lidar), the sensor's forward axis +x (ROS REP
+  103) on the ground plane (+y if x is nearly vertical): a small tilt never turns the map.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -37,8 +43,13 @@ class GroundFrame:
 class TopDownMap:
     """score : (rows, cols) float64, max score of the cell's points, NaN where no point.
     label : (rows, cols) int8, 1 obstacle, 0 traversable, -1 unknown (no scored point).
+    count : (rows, cols) int64, valid points in the cell (scored or not).
     corner : (3,) the outer corner of cell (0, 0) on the plane through the lowest point.
     cell : cell side, metres.
+    layers : more (rows, cols) float64 layers by name (NaN where no point): ``mean_score``,
+        ``obstacle_fraction`` (of the cell's scored points), ``min_height``, ``max_height``
+        (the points' coordinate along up, metres: their z in a world frame).
+    crs : the cloud's coordinate system (WKT or EPSG:n), or None.
     """
 
     score: np.ndarray
@@ -48,6 +59,14 @@ class TopDownMap:
     cell: float
     frame: GroundFrame
     threshold: float
+    layers: dict = field(default_factory=dict)
+    crs: str | None = None
+
+    @property
+    def west_north(self) -> tuple[float, float]:
+        """(A, B) map coordinates of the grid's outer top-left corner: A along ``right``, B
+        along ``forward`` (for a world frame: easting and northing, metres)."""
+        return float(self.corner @ self.frame.right), float(self.corner @ self.frame.forward)
 
     def npy(self) -> np.ndarray:
         """The grid saved beside the PNG: float32 max score, NaN unknown."""
@@ -77,7 +96,7 @@ class TopDownMap:
         rows, cols = self.score.shape
         return {
             "shape": [rows, cols], "cell_m": self.cell,
-            "corner": self.corner.tolist(),
+            "corner": self.corner.tolist(), "crs": self.crs,
             "col_axis": self.frame.right.tolist(), "row_axis": (-self.frame.forward).tolist(),
             "up": self.frame.up.tolist(), "up_from": self.frame.method,
             "row0": "farthest ahead (largest forward coordinate); column 0 is leftmost",
@@ -156,11 +175,19 @@ def fit_ground_up(points: np.ndarray, origin: np.ndarray, tol: float | None = No
     return up
 
 
+#: the gravity-aligned frame of a world or georeferenced cloud
+WORLD = "world frame (+z up, +y north)"
+
+
 def ground_frame(points: np.ndarray, origin: np.ndarray, up: np.ndarray | None,
-                 up_from: str = "given (--up)") -> GroundFrame:
+                 up_from: str = "given (--up)", world: bool = False) -> GroundFrame:
     """The map frame for (M, 3) valid ``points`` seen from ``origin``; see module doc.
-    ``up_from`` says where a given ``up`` came from."""
+    ``up_from`` says where a given ``up`` came from; ``world``: the cloud is in a world or
+    georeferenced frame (drawn gravity-aligned unless ``up`` is given)."""
     method = up_from
+    if world and up is None:
+        x, y, z = np.eye(3)
+        return GroundFrame(z, y, x, WORLD)
     if up is None:
         up = fit_ground_up(points, origin)
         method = "dominant plane (RANSAC)"
@@ -169,9 +196,8 @@ def ground_frame(points: np.ndarray, origin: np.ndarray, up: np.ndarray | None,
     ahead = norm > 0  # a point at the sensor has no direction
     view = (view[ahead] / norm[ahead, None]).mean(axis=0) if ahead.any() else np.zeros(3)
     fwd = view - (view @ up) * up
-    if np.linalg.norm(fwd) < 0.2:  # views all around: no forward direction
-        axes = np.eye(3)
-        fwd = axes[np.argmin(np.abs(axes @ up))]
+    if np.linalg.norm(fwd) < 0.2:  # views all around: the sensor's forward axis, +x
+        fwd = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
         fwd = fwd - (fwd @ up) * up
     fwd /= np.linalg.norm(fwd)
     right = np.cross(fwd, up)
@@ -213,7 +239,7 @@ def auto_cell(a: np.ndarray, b: np.ndarray) -> float:
 
 def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
             cell: float | None = 0.05, up: np.ndarray | None = None,
-            up_from: str = "given (--up)") -> Grid:
+            up_from: str = "given (--up)", world: bool = False) -> Grid:
     """The top-down grid of the valid points of ``xyz``; see the module doc for orientation.
     ``cell`` None picks one that fits the data (``auto_cell``)."""
     if cell is not None and not (np.isfinite(cell) and cell > 0):
@@ -222,13 +248,16 @@ def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
     if len(pts) < 3:
         raise GeometryError("too few valid points for a map")
     centre = pts.mean(axis=0)
-    frame = ground_frame(pts - centre, origin - centre, up, up_from)
+    frame = ground_frame(pts - centre, origin - centre, up, up_from, world)
     a = (pts - centre) @ frame.right
     b = (pts - centre) @ frame.forward
     h = (pts - centre) @ frame.up
     if cell is None:
         cell = auto_cell(a, b)
     a0, b1 = a.min(), b.max()
+    if frame.method == WORLD:  # grid lines on whole multiples of the cell in world x, y
+        a0 = np.floor((a0 + centre @ frame.right) / cell) * cell - centre @ frame.right
+        b1 = np.ceil((b1 + centre @ frame.forward) / cell) * cell - centre @ frame.forward
     with np.errstate(over="ignore", invalid="ignore"):
         cols_f = np.floor((a.max() - a0) / cell) + 1
         rows_f = np.floor((b1 - b.min()) / cell) + 1
@@ -248,20 +277,39 @@ def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
 
 def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: np.ndarray,
                  threshold: float, cell: float | None = 0.05, up: np.ndarray | None = None,
-                 up_from: str = "given (--up)") -> TopDownMap:
+                 up_from: str = "given (--up)", world: bool = False,
+                 crs: str | None = None) -> TopDownMap:
     """Rasterize per-point ``score`` (shape S) of ``xyz`` (S + (3,)) into a top-down grid.
 
-    Each cell holds the maximum score of its points; cells with no scored point are unknown.
+    Each cell holds the maximum score of its points (and the layers of ``TopDownMap``);
+    cells with no scored point are unknown.
     """
-    g = grid_of(xyz, valid, origin, cell, up, up_from)
+    g = grid_of(xyz, valid, origin, cell, up, up_from, world)
+    size = g.rows * g.cols
     s = score[valid]
-    grid = np.full(g.rows * g.cols, -np.inf)
     scored = np.isfinite(s)
-    np.maximum.at(grid, g.flat[scored], s[scored])
+    cells = g.flat[scored]
+    grid = np.full(size, -np.inf)
+    np.maximum.at(grid, cells, s[scored])
     grid[np.isinf(grid)] = np.nan
-    count = np.bincount(g.flat, minlength=g.rows * g.cols).reshape(g.rows, g.cols)
-    grid = grid.reshape(g.rows, g.cols)
+    count = np.bincount(g.flat, minlength=size).reshape(g.rows, g.cols)
+    n_scored = np.bincount(cells, minlength=size)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.bincount(cells, weights=s[scored], minlength=size) / n_scored
+        obstacles = np.bincount(cells, weights=(s[scored] > threshold).astype(float),
+                                minlength=size) / n_scored
+    height = xyz[valid] @ g.frame.up
+    low, high = np.full(size, np.inf), np.full(size, -np.inf)
+    np.minimum.at(low, g.flat, height)
+    np.maximum.at(high, g.flat, height)
+    low[np.isinf(low)] = np.nan
+    high[np.isinf(high)] = np.nan
+    shape = (g.rows, g.cols)
+    grid = grid.reshape(shape)
     label = np.full(grid.shape, -1, np.int8)
     known = np.isfinite(grid)
     label[known] = (grid[known] > threshold).astype(np.int8)
-    return TopDownMap(grid, label, count, g.corner, g.cell, g.frame, float(threshold))
+    layers = {"mean_score": mean.reshape(shape), "obstacle_fraction": obstacles.reshape(shape),
+              "min_height": low.reshape(shape), "max_height": high.reshape(shape)}
+    return TopDownMap(grid, label, count, g.corner, g.cell, g.frame, float(threshold),
+                      layers, crs)

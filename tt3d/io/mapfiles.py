@@ -1,4 +1,10 @@
-"""Map files: a PNG picture with a legend, the NPY grid and a JSON sidecar beside it."""
+"""Map files, the product picked by the path's suffix (``MAP_PRODUCTS``):
+
+- ``.png``: a picture with a legend, the NPY grid (max score) and a JSON sidecar beside it;
+- ``.yaml``: a ROS map_server map, PGM + YAML (``tt3d.io.rosmap``);
+- ``.tif``: a GeoTIFF of every layer, in the cloud's coordinate system (``tt3d.io.geotiff``);
+- ``.npz``: every layer as arrays, with the frame and the coordinate system (``write_npz``).
+"""
 
 from __future__ import annotations
 
@@ -14,10 +20,37 @@ OBSTACLE = (180, 4, 38)
 UNKNOWN = (235, 235, 235)
 
 
-def map_paths(png: Path) -> tuple[Path, Path, Path]:
-    """``x.png`` -> (x.png, x.npy, x.json)."""
-    png = Path(png)
-    return png, png.with_suffix(".npy"), png.with_suffix(".json")
+#: map path suffix -> what is written
+MAP_PRODUCTS = {".png": "picture with legend + grid (.npy) + sidecar (.json)",
+                ".yaml": "ROS map_server: occupancy .pgm + .yaml",
+                ".tif": "GeoTIFF, one band per layer, the cloud's coordinate system",
+                ".npz": "every layer as arrays, with the frame and coordinate system"}
+_ALIASES = {".yml": ".yaml", ".tiff": ".tif"}
+
+
+def product_of(path: Path) -> str:
+    """The map product (a key of ``MAP_PRODUCTS``) a path's suffix asks for; OutputError for
+    any other suffix."""
+    from tt3d.errors import OutputError
+
+    suffix = Path(path).suffix.lower()
+    suffix = _ALIASES.get(suffix, suffix)
+    if suffix not in MAP_PRODUCTS:
+        raise OutputError(path, "a map path ends in .png (picture + grid), .yaml (ROS "
+                                "map_server), .tif (GeoTIFF) or .npz (layers)")
+    return suffix
+
+
+def map_paths(path: Path) -> tuple[Path, ...]:
+    """Every file a map path stands for: ``x.png`` -> (x.png, x.npy, x.json); ``x.yaml`` ->
+    (x.yaml, x.pgm); ``x.tif``, ``x.npz`` -> themselves."""
+    path = Path(path)
+    product = product_of(path)
+    if product == ".png":
+        return path, path.with_suffix(".npy"), path.with_suffix(".json")
+    if product == ".yaml":
+        return path, path.with_suffix(".pgm")
+    return (path,)
 
 
 def check_map_writable(png: Path, force: bool) -> None:
@@ -65,7 +98,49 @@ def write_png(path: Path, image: np.ndarray, force: bool = False) -> None:
         Image.fromarray(image).save(tmp, format="PNG")
 
 
-def write_map(png: Path, topdown, force: bool = False) -> list[Path]:
+def write_map(path: Path, topdown, force: bool = False) -> list[Path]:
+    """Write the map product ``path``'s suffix asks for (module doc); return its files."""
+    from tt3d.errors import OutputError
+
+    product = product_of(path)
+    for p in map_paths(path):
+        check_writable(p, force)
+    if product == ".png":
+        return write_png_map(path, topdown, force)
+    if not hasattr(topdown, "layers"):
+        raise OutputError(path, "this map is written as .png only")
+    if product == ".yaml":
+        from tt3d.io import rosmap
+
+        return rosmap.write(path, topdown, force)
+    if product == ".tif":
+        from tt3d.io import geotiff
+
+        return geotiff.write(path, topdown, force)
+    return write_npz(path, topdown, force)
+
+
+def write_npz(path: Path, topdown, force: bool = False) -> list[Path]:
+    """Every layer (``geotiff.BANDS``: max_score, label, mean_score, obstacle_fraction,
+    count, min_height, max_height; label int8, count int64, the rest float32) and where
+    the grid lies: cell_m, corner (3,), col_axis, row_axis, up (3,), west_north (2,), crs
+    (WKT or EPSG:n, '' none), threshold, sidecar (the PNG sidecar's JSON)."""
+    from tt3d.io.geotiff import layers_of
+    from tt3d.io.npy import savez
+
+    layers = layers_of(topdown)
+    layers["label"] = topdown.label
+    layers["count"] = topdown.count
+    with atomic_path(Path(path), force) as tmp:
+        savez(tmp, **layers, cell_m=np.float64(topdown.cell), corner=topdown.corner,
+              col_axis=topdown.frame.right, row_axis=-topdown.frame.forward,
+              up=topdown.frame.up, west_north=np.array(topdown.west_north),
+              crs=np.array(topdown.crs or ""), threshold=np.float64(topdown.threshold),
+              sidecar=np.array(json.dumps(topdown.sidecar())))
+    return [Path(path)]
+
+
+def write_png_map(png: Path, topdown, force: bool = False) -> list[Path]:
     """Write the PNG, the NPY grid (``topdown.npy()``: for a frame, float32 max score, NaN
     unknown) and the JSON sidecar."""
     png_path, npy_path, json_path = map_paths(png)
