@@ -420,7 +420,7 @@ def test_bad_options_are_refused_before_any_work(seq, tmp_path):
         (replace(config(str(seq), out), tau=True), "tau stores"),
         (replace(config(str(seq), out), fuse=True), "fuse needs poses"),
         (replace(config(str(seq), out), poses=Path("p.txt")), "add fuse"),
-        (replace(config(str(seq), out), per_frame=tmp_path / "nope"), "does not exist"),
+        (replace(config(str(seq), out), per_frame=seq / "nope"), "is a file, not a folder"),
         (replace(config(str(seq), out), per_frame=tmp_path, per_frame_format="xyz"),
          r"per_frame_format must be one of \['las', 'npy', 'npz', 'pcd', 'ply'\]"),
         (replace(config(str(seq), tmp_path / "r.csv")), ".h5 or .hdf5"),

@@ -124,7 +124,8 @@ def test_version_and_formats():
     assert v.returncode == 0 and v.stdout.startswith("tt3d ") and "numpy" in v.stdout
     rec = json.loads(tt3d("formats", "--json").stdout)
     assert rec["read"] == sorted(io.READERS) and rec["write"] == sorted(io.WRITERS)
-    assert rec["convert"] == sorted(io.CLOUD_WRITERS) and rec["map"] == ["png"]
+    assert rec["convert"] == sorted(io.CLOUD_WRITERS)
+    assert rec["map"] == ["png", "yaml", "tif", "npz"]
     assert set(rec["formats"]) == set(io.FORMATS)
     assert rec["formats"]["depth"]["suffixes"] == [".png", ".tif", ".tiff"]
     table = tt3d("formats").stdout

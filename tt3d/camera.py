@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -84,14 +85,13 @@ class CameraModel:
             raise ParameterError(f"camera {self.name}: distortion must be finite numbers")
         return self
 
-    def rays(self) -> np.ndarray:
-        """(H, W, 3) undistorted normalized rays (x, y, 1) of every pixel centre."""
-        u, v = np.meshgrid(np.arange(self.width, dtype=np.float64),
-                           np.arange(self.height, dtype=np.float64))
-        xd = (u - self.cx) / self.fx
-        yd = (v - self.cy) / self.fy
-        x, y = undistort(xd, yd, self.distortion)
-        return np.stack([x, y, np.ones_like(x)], axis=-1)
+    def rays(self, unit: bool = False) -> np.ndarray:
+        """(H, W, 3) undistorted normalized rays (x, y, 1) of every pixel centre (``unit``:
+        scaled to length 1). Read-only: computed once per camera and kept (the iterative
+        undistortion of a 640 x 576 frame takes about half a second)."""
+        return _rays(self.width, self.height, float(self.fx), float(self.fy),
+                     float(self.cx), float(self.cy), tuple(map(float, self.distortion)),
+                     unit)
 
     def backproject(self, depth: np.ndarray) -> np.ndarray:
         """Depth image (H, W) in metres (NaN or <= 0 invalid) -> (H, W, 3) points, NaN where
@@ -99,11 +99,20 @@ class CameraModel:
         if depth.shape != (self.height, self.width):
             raise ValueError(f"depth image is {depth.shape[1]} x {depth.shape[0]}, camera "
                              f"{self.name} is {self.width} x {self.height}")
-        rays = self.rays()
-        if self.depth == "radial":
-            rays = rays / np.linalg.norm(rays, axis=-1, keepdims=True)
+        rays = self.rays(unit=self.depth == "radial")
         d = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan)
         return rays * d[..., None]
+
+
+@lru_cache(maxsize=4)  # a sequence's frames share one camera: 4 x 8.8 MB at 640 x 576
+def _rays(width, height, fx, fy, cx, cy, distortion, unit) -> np.ndarray:
+    u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+    x, y = undistort((u - cx) / fx, (v - cy) / fy, distortion)
+    rays = np.stack([x, y, np.ones_like(x)], axis=-1)
+    if unit:
+        rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    rays.flags.writeable = False
+    return rays
 
 
 def distort(x, y, k):

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from tt3d.batch.results import config_of, damaged_file, finished, open_results
-from tt3d.io.atomic import atomic_path
+from tt3d.io.atomic import atomic_path, check_folder
 
 CSV_COLUMNS = ("frame", "address", "status", "points", "valid_points", "obstacle_fraction",
                "seconds", "error")
@@ -93,7 +93,7 @@ def plan_report(results, csv=None, plot=None, fuse_map=None, maps=None, frames=N
     """Check every file ``tt3d report`` would write before writing any: none may be the
     results file or another output, none may exist without ``force``; map names come from
     the results file and must be plain, distinct file names."""
-    from tt3d.errors import OutputError, ParameterError
+    from tt3d.errors import ParameterError
     from tt3d.io.mapfiles import map_paths
     from tt3d.io.plan import check_plan
 
@@ -104,8 +104,7 @@ def plan_report(results, csv=None, plot=None, fuse_map=None, maps=None, frames=N
     if fuse_map is not None:
         outputs += list(map_paths(fuse_map))
     if maps is not None:
-        if not Path(maps).is_dir():
-            raise OutputError(maps, "folder does not exist")
+        check_folder(maps)
         for name in map_names(results, frames):
             outputs += list(map_paths(Path(maps) / f"{name}.tt3d.map.png"))
     check_plan(outputs, [results], force)
@@ -190,8 +189,7 @@ def write_maps(path, folder: Path, force: bool = False, frames=None) -> list[Pat
     from tt3d.maps import TopDownMap
 
     folder = Path(folder)
-    if not folder.is_dir():
-        raise OutputError(folder, "folder does not exist")
+    check_folder(folder)
     names = map_names(path, frames)
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)

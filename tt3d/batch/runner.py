@@ -13,7 +13,8 @@ from pathlib import Path
 from tt3d.batch import frames as frames_mod
 from tt3d.batch.results import ResultsWriter
 from tt3d.batch.work import Job, PerFrame
-from tt3d.errors import OutputError, ParameterError
+from tt3d.errors import ParameterError
+from tt3d.io.atomic import check_folder
 from tt3d.io.options import ReadOptions
 from tt3d.params import MapOptions, ScoreParams
 
@@ -126,8 +127,7 @@ def _validate(cfg: BatchConfig) -> tuple[BatchConfig, ScoreParams]:
         if cfg.per_frame_format not in io.WRITERS:
             raise ParameterError("per_frame_format", f"must be one of {sorted(io.WRITERS)}, "
                                  f"got {cfg.per_frame_format!r}")
-        if not Path(cfg.per_frame).is_dir():
-            raise OutputError(cfg.per_frame, "folder does not exist")
+        check_folder(cfg.per_frame)
     return cfg, params
 
 

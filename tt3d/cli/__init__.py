@@ -10,7 +10,27 @@ from tt3d.cli.app import app
 
 
 def main():
-    app()
+    """``tt3d``: usage errors (a flag misspelt, a value of the wrong type) in one line, exit 2;
+    the command's own exit code otherwise."""
+    import sys
+
+    import typer
+    from typer._click.exceptions import NoArgsIsHelpError, UsageError
+
+    try:
+        code = app(standalone_mode=False)
+    except NoArgsIsHelpError as e:  # ``tt3d`` or ``tt3d score`` alone: the help
+        typer.echo(e.ctx.get_help() if e.ctx is not None else str(e), err=True)
+        sys.exit(2)
+    except UsageError as e:
+        where = f" (see {e.ctx.command_path} --help)" if e.ctx is not None else ""
+        message = " ".join(e.format_message().split())
+        typer.echo(f"tt3d: error: {message}{where}", err=True)
+        sys.exit(2)
+    except typer.Abort:
+        typer.echo("tt3d: interrupted", err=True)
+        sys.exit(130)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 __all__ = ["app", "main"]

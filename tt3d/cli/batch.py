@@ -7,7 +7,7 @@ import typer
 
 from tt3d.cli.app import app
 from tt3d.cli.common import Progress, frame_list, memory_limit, pct, run, show_notes
-from tt3d.cli.options import FORMAT, FUSE_RULE, MAP, MAX_MEMORY, READ, SCORE, TRACEBACK, uses
+from tt3d.cli.options import FORMAT, FUSE_RULE, MAP, MAX_MEMORY, QUIET, READ, SCORE, TRACEBACK, uses
 from tt3d.errors import ParameterError
 
 
@@ -124,6 +124,7 @@ def report(
     fuse_rule: str = FUSE_RULE,
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+    quiet: bool = QUIET,
     traceback: bool = TRACEBACK,
 ):
     """The summary of a results file: counts, failures, timings; renders maps from it."""
@@ -155,6 +156,8 @@ def report(
     rec = run(tool, traceback)
     if as_json:
         typer.echo(json.dumps(rec))
+        return
+    if quiet:
         return
     s = rec["seconds_per_frame"]
     o = rec["obstacle_fraction"]

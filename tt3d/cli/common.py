@@ -168,25 +168,45 @@ def pct(x) -> str:
 
 
 class Progress:
-    """tqdm on stderr: frames done, frames per second, ETA, failures so far."""
+    """Frames done on stderr: a tqdm bar (rate, ETA, failures) on a terminal; in a piped or
+    redirected log, one plain line each tenth of the run (a bar's redraws would fill it)."""
 
-    def __init__(self, quiet: bool):
+    def __init__(self, quiet: bool, stream=None):
         self.quiet = quiet
+        self.stream = stream or sys.stderr
         self.bar = None
         self.failed = 0
+        self.done = self.total = 0
+        self.shown = 0
+        self.t0 = 0.0
 
     def start(self, total: int, done: int) -> None:
+        import time
+
+        self.total, self.done, self.shown, self.t0 = total, done, done, time.perf_counter()
+        if self.quiet or not self.stream.isatty():
+            return
         from tqdm import tqdm
 
-        self.bar = tqdm(total=total, initial=done, unit="frame", file=sys.stderr,
-                        disable=self.quiet, dynamic_ncols=True, smoothing=0.05,
-                        desc="tt3d batch")
+        self.bar = tqdm(total=total, initial=done, unit="frame", file=self.stream,
+                        dynamic_ncols=True, smoothing=0.05, desc="tt3d batch")
 
     def __call__(self, n: int, failed: int) -> None:
         self.failed += failed
-        if failed:
-            self.bar.set_postfix(failed=self.failed, refresh=False)
-        self.bar.update(n)
+        self.done += n
+        if self.bar is not None:
+            if failed:
+                self.bar.set_postfix(failed=self.failed, refresh=False)
+            self.bar.update(n)
+        elif not self.quiet and self.done - self.shown >= max(1, self.total // 10):
+            self._line()
+
+    def _line(self) -> None:
+        import time
+
+        self.shown = self.done
+        print(f"tt3d batch: {self.done}/{self.total} frames, {self.failed} failed, "
+              f"{time.perf_counter() - self.t0:.1f} s", file=self.stream, flush=True)
 
     def close(self) -> None:
         if self.bar is not None:

@@ -6,7 +6,7 @@ import typer
 
 from tt3d.cli.app import app
 from tt3d.cli.common import run
-from tt3d.cli.options import FORMAT, READ, TRACEBACK, parse_up, uses
+from tt3d.cli.options import FORMAT, QUIET, READ, TRACEBACK, parse_up, uses
 
 
 @app.command()
@@ -20,6 +20,7 @@ def sweep(
     up: str | None = typer.Option(None, help="Up axis (as tt3d score)."),
     fmt: str | None = FORMAT,
     force: bool = typer.Option(False, "--force", help="Overwrite OUT."),
+    quiet: bool = QUIET,
     traceback: bool = TRACEBACK,
     *, read,
 ):
@@ -31,7 +32,8 @@ def sweep(
                           read, force)
 
     rec = run(tool, traceback)
-    typer.echo(f"wrote {rec['output']}: scales {rec['scales'][0]}..{rec['scales'][-1]}")
+    if not quiet:
+        typer.echo(f"wrote {rec['output']}: scales {rec['scales'][0]}..{rec['scales'][-1]}")
 
 
 @app.command("view")
@@ -45,6 +47,7 @@ def view_cmd(
     up: str | None = typer.Option(None, help="Up axis (as tt3d score)."),
     fmt: str | None = FORMAT,
     force: bool = typer.Option(False, "--force", help="Overwrite OUT."),
+    quiet: bool = QUIET,
     traceback: bool = TRACEBACK,
     *, read,
 ):
@@ -55,7 +58,8 @@ def view_cmd(
         return view_file(src, output, kind, None, _up(up), fmt, read, force)
 
     rec = run(tool, traceback)
-    typer.echo(f"wrote {rec['output']} ({rec['view']} view, scores from {rec['scores']})")
+    if not quiet:
+        typer.echo(f"wrote {rec['output']} ({rec['view']} view, scores from {rec['scores']})")
 
 
 def _up(text):

@@ -6,8 +6,8 @@ from pathlib import Path
 import typer
 
 from tt3d.cli.app import app
-from tt3d.cli.common import run, streams
-from tt3d.cli.options import AS_JSON, COMPRESS, FORMAT, READ, TRACEBACK, uses
+from tt3d.cli.common import run, show_notes, streams
+from tt3d.cli.options import AS_JSON, COMPRESS, FORMAT, QUIET, READ, TRACEBACK, uses
 
 
 @app.command()
@@ -57,13 +57,14 @@ def info(
 def convert(
     src: Path = typer.Argument(..., metavar="IN"),
     dst: Path = typer.Argument(..., metavar="OUT", help="Output; format from the suffix "
-                               "(.pcd .ply .npz)."),
+                               "(.pcd .ply .npz .npy .las .laz)."),
     fmt: str | None = FORMAT,
     out_fmt: str | None = typer.Option(None, "--to", help="Output format, if OUT's suffix "
                                           "does not say it."),
     force: bool = typer.Option(False, "--force", help="Overwrite OUT."),
     compress: bool = COMPRESS,
     as_json: bool = AS_JSON,
+    quiet: bool = QUIET,
     traceback: bool = TRACEBACK,
     *, read,
 ):
@@ -77,11 +78,12 @@ def convert(
                                read, compress)
             return rec | {"input": str(src), "output": str(dst), "stdout_data": to_stdout}
 
+    show_notes(quiet)
     rec = run(tool, traceback)
     err = rec.pop("stdout_data")
     if as_json:
         typer.echo(json.dumps(rec), err=err)
-    else:
+    elif not quiet:
         typer.echo(f"{rec['input']} -> {rec['output']}: {rec['points']} points, shape "
                    f"{' x '.join(map(str, rec['shape']))}, {rec['valid']} valid", err=err)
 
@@ -90,10 +92,12 @@ def convert(
 def formats(as_json: bool = AS_JSON):
     """The formats tt3d reads and writes."""
     from tt3d import io
+    from tt3d.io.mapfiles import MAP_PRODUCTS
     from tt3d.io.options import USED_BY
 
     rec = {"read": sorted(io.READERS), "write": sorted(io.WRITERS),
-           "convert": sorted(io.CLOUD_WRITERS), "map": ["png"],
+           "convert": sorted(io.CLOUD_WRITERS), "map": [s[1:] for s in MAP_PRODUCTS],
+           "map_products": {s[1:]: what for s, what in MAP_PRODUCTS.items()},
            "formats": {n: {"suffixes": list(f.suffixes), "description": f.description,
                            "read": f.read is not None, "write": f.write is not None,
                            "read_options": [o for o, users in USED_BY.items() if n in users]
@@ -106,4 +110,6 @@ def formats(as_json: bool = AS_JSON):
     for n, f in rec["formats"].items():
         typer.echo(f"{n:7} {'yes' if f['read'] else '':5} {'yes' if f['write'] else '':6} "
                    f"{' '.join(f['suffixes']):22} {f['description']}")
-    typer.echo("maps: png (+ npy grid, json sidecar)")
+    typer.echo("maps (--map's suffix picks one):")
+    for suffix, what in rec["map_products"].items():
+        typer.echo(f"  .{suffix:6} {what}")

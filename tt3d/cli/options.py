@@ -220,5 +220,7 @@ FUSE_RULE = typer.Option("majority", "--fuse-rule", help="World map label: 'majo
                          "(obstacle where most frames that saw a cell called it one) or "
                          "'max' (where any frame did).")
 AS_JSON = typer.Option(False, "--json", help="Print JSON records to stdout.")
+QUIET = typer.Option(False, "-q", "--quiet", help="Print nothing but errors (and --json's "
+                     "record).")
 COMPRESS = typer.Option(False, "--compress", help="PCD output as binary_compressed (LZF, as "
                         "PCL writes it; PCL, Open3D and pypcd4 read it). LAS: write .laz.")

@@ -1,6 +1,7 @@
 """``tt3d score``: one file, many files (a shell loop in one process), or stdin."""
 
 import json
+import os
 from pathlib import Path
 
 import typer
@@ -25,12 +26,14 @@ def score(
     inputs: list[str] = typer.Argument(..., metavar="IN...", help="Point clouds (.pcd .ply "
                                        ".npy .npz .las ...; tt3d formats), globs ('run/*.pcd')"
                                        " or '-' (stdin)."),
-    output: Path | None = typer.Option(
+    output: str | None = typer.Option(
         None, "-o", "--output", help="Scored cloud; format from the suffix (.ply .pcd .npz "
-        ".las). Default IN-stem.tt3d.ply beside the input. With several inputs: an existing "
-        "folder for them all."),
+        ".npy .las .laz), or a folder (existing, or DIR/: made) for IN-stem.tt3d.ply. Default "
+        "IN-stem.tt3d.ply beside the input. Missing folders are made."),
     map_png: Path | None = typer.Option(
-        None, "--map", help="Top-down map PNG (an .npy grid and .json sidecar go beside it). "
+        None, "--map", help="Top-down map; its suffix picks the product: .png (picture, with "
+        "an .npy grid and .json sidecar beside it), .yaml (ROS map_server .pgm + .yaml), .tif "
+        "(GeoTIFF of every layer, in the cloud's coordinate system), .npz (every layer). "
         "Default IN-stem.tt3d.map.png beside the scored cloud."),
     no_map: bool = typer.Option(False, "--no-map", help="Write no map."),
     max_memory: float | None = MAX_MEMORY,
@@ -132,16 +135,19 @@ def _plan(inputs, output, map_png, no_map, force, fmt, compress=False):
 
     srcs = _expand(inputs)
     many = len(srcs) > 1
-    if many and output is not None and not Path(output).is_dir():
-        raise OutputError(output, "several inputs need -o to be an existing folder (or no "
-                                  "-o: each output goes beside its input)")
+    folder = output is not None and (str(output).endswith(("/", os.sep)) or
+                                     Path(output).is_dir())
+    if many and output is not None and not folder:
+        raise OutputError(output, "several inputs need -o to be a folder (an existing one, "
+                                  "or DIR/ to make it; or no -o: each output goes beside its "
+                                  "input)")
     if many and map_png is not None:
         raise ParameterError("--map names one map; with several inputs each map goes "
                              "beside its scored cloud")
     plans = []
     for src in srcs:
-        out = output
-        if many and output is not None:
+        out = None if output is None else Path(output)
+        if folder:
             stem = src.name[: -len(src.suffix)] if src.suffix else src.name
             out = Path(output) / f"{stem}.tt3d.ply"
         plans.append((src, default_paths(src, out, map_png, not no_map, compress)))
@@ -164,7 +170,8 @@ def _one_stream(src, output, map_png, no_map, params, map_options, fmt, out_fmt,
     from tt3d.tools.score import default_paths, score_file
 
     piped_in = str(src) == "-"
-    out_arg = Path("-") if piped_in and output is None else output
+    out_arg = Path("-") if piped_in and output is None else (
+        None if output is None else Path(output))
     with streams(Path(src), out_arg, fmt, out_fmt) as (path, out, to_stdout):
         want_map = not no_map and (map_png is not None or not (piped_in or to_stdout))
         paths = default_paths(path, out, map_png, want_map, compress)

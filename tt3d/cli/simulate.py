@@ -7,7 +7,7 @@ import typer
 
 from tt3d.cli.app import app
 from tt3d.cli.common import run
-from tt3d.cli.options import TRACEBACK
+from tt3d.cli.options import QUIET, TRACEBACK
 
 
 @app.command()
@@ -21,6 +21,7 @@ def simulate(
     step: float = typer.Option(0.05, "--step", help="Sequences: metres driven per frame."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
+    quiet: bool = QUIET,
     traceback: bool = TRACEBACK,
 ):
     """Simulate a ToF frame with ground truth: NAME.npz (distance, amplitude, label),
@@ -36,6 +37,8 @@ def simulate(
     rec = run(tool, traceback)
     if as_json:
         typer.echo(json.dumps(rec))
+        return
+    if quiet:
         return
     if "frames" in rec:
         typer.echo(f"{rec['name']} (seed {rec['seed']}): {rec['frames']} frames of "

@@ -11,14 +11,29 @@ from tt3d.errors import OutputError
 
 
 def check_writable(path: Path, force: bool) -> None:
-    """Raise OutputError if ``path`` exists (and not ``force``) or its folder is missing."""
+    """Raise OutputError if ``path`` exists (and not ``force``), is a folder, or its folder
+    cannot be made (a file stands where a folder would go). A missing folder is made when
+    the file is written (``atomic_path``)."""
     path = Path(path)
     if path.is_dir():
         raise OutputError(path, "is a directory")
     if path.exists() and not force:
         raise OutputError(path, "exists; use force to overwrite", params=("force",))
-    if not path.parent.resolve().is_dir():
-        raise OutputError(path, f"folder {str(path.parent)!r} does not exist")
+    folder = path.parent.resolve()
+    while not folder.exists():
+        folder = folder.parent
+    if not folder.is_dir():
+        raise OutputError(path, f"{str(folder)!r} is a file, not a folder")
+
+
+def check_folder(folder: Path) -> None:
+    """Raise OutputError if ``folder`` cannot be an output folder (it, or what would be its
+    parent, is a file); a missing folder is made by the first write into it."""
+    probe = Path(folder).resolve()
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise OutputError(folder, f"{str(probe)!r} is a file, not a folder")
 
 
 @contextmanager
@@ -29,6 +44,7 @@ def atomic_path(path: Path, force: bool = False):
     """
     path = Path(path)
     check_writable(path, force)
+    made = _make_folders(path.parent)
     _remove_orphans(path)
     try:
         # the temporary name ends in the target's suffix: some writers (LAZ) go by it, and
@@ -36,6 +52,7 @@ def atomic_path(path: Path, force: bool = False):
         fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.{os.getpid()}.",
                                    suffix=f".part{path.suffix}", dir=path.parent)
     except OSError as e:
+        _remove_folders(made)
         raise OutputError(path, f"cannot write: {e.strerror}") from e
     os.close(fd)
     try:
@@ -44,10 +61,38 @@ def atomic_path(path: Path, force: bool = False):
         os.replace(tmp, path)
     except OSError as e:
         _unlink(tmp)
+        _remove_folders(made)
         raise OutputError(path, f"cannot write: {e.strerror or e}") from e
     except BaseException:
         _unlink(tmp)
+        _remove_folders(made)
         raise
+
+
+def _make_folders(folder: Path) -> list[Path]:
+    """Make ``folder`` and its missing parents; return those made, deepest first."""
+    made = []
+    p = Path(folder)
+    while not p.exists():
+        made.append(p)
+        p = p.parent
+    for p in reversed(made):
+        try:
+            p.mkdir()
+        except FileExistsError:
+            pass
+        except OSError as e:
+            raise OutputError(p, f"cannot make the folder: {e.strerror}") from e
+    return made
+
+
+def _remove_folders(made: list[Path]) -> None:
+    """A failed write leaves no folder it made (only empty ones are removed)."""
+    for p in made:
+        try:
+            p.rmdir()
+        except OSError:
+            return
 
 
 def _remove_orphans(path: Path) -> None:

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from tt3d.camera import camera_yaml
-from tt3d.errors import OutputError, ParameterError
-from tt3d.io.atomic import atomic_path, check_writable
+from tt3d.errors import ParameterError
+from tt3d.io.atomic import atomic_path, check_folder, check_writable
 
 
 def _sim_spec(spec_path: Path, seed: int | None, outdir: Path):
@@ -21,8 +21,7 @@ def _sim_spec(spec_path: Path, seed: int | None, outdir: Path):
     if seed is not None:
         spec = dataclasses.replace(spec, seed=seed)
     outdir = Path(outdir)
-    if not outdir.is_dir():
-        raise OutputError(outdir, "folder does not exist")
+    check_folder(outdir)
     return spec, outdir
 
 
