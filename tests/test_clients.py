@@ -72,12 +72,13 @@ def test_open3d_tensor_reads_every_field_by_name(tmp_path, fmt):
     score = "scalar_tt3d_score" if fmt == "ply" else "tt3d_score"
     label = "scalar_tt3d_label" if fmt == "ply" else "tt3d_label"
     assert {score, label, "intensity", "ring", "label"} <= names, names
+    ok = result.valid.ravel() if fmt == "ply" else ...  # PLY vertices: the valid points
     got = pc.point[label].numpy().ravel()
-    np.testing.assert_array_equal(got, result.label.ravel())
+    np.testing.assert_array_equal(got, result.label.ravel()[ok])
     np.testing.assert_array_equal(pc.point["label"].numpy().ravel(),
-                                  cloud.fields["label"].ravel())  # the input's own label
+                                  cloud.fields["label"].ravel()[ok])  # the input's own label
     np.testing.assert_array_equal(pc.point["ring"].numpy().ravel(),
-                                  cloud.fields["ring"].ravel())
+                                  cloud.fields["ring"].ravel()[ok])
 
 
 def test_a_survey_frame_pcd_is_float64_and_said(tmp_path, caplog):
@@ -181,9 +182,14 @@ def test_plyfile_reads_the_organized_layout_and_types(tmp_path):
     ply = plyfile.PlyData.read(str(tmp_path / "o.ply"))
     assert ["num_cols 8", "num_rows 5"] == ply.obj_info
     v = ply["vertex"]
-    assert v.count == 40
+    ok = result.valid.ravel()
+    assert v.count == ok.sum()  # only valid points are vertices
     assert v["scalar_tt3d_label"].dtype == np.int32  # char is not read by Open3D's tensor
-    np.testing.assert_array_equal(v["label"], cloud.fields["label"].ravel())
+    np.testing.assert_array_equal(v["label"], cloud.fields["label"].ravel()[ok])
+    grid = ply["range_grid"]["vertex_indices"]  # each pixel's vertex, as Stanford's scans
+    assert len(grid) == 40
+    assert [len(g) for g in grid] == [int(k) for k in ok]
+    np.testing.assert_array_equal(np.concatenate(list(grid)), np.arange(ok.sum()))
 
 
 # --- laspy -------------------------------------------------------------------------------

@@ -139,7 +139,8 @@ def test_convert_round_trips_organized(tmp_path, data_dir, fmt):
     assert json.loads(run.stdout)["shape"] == [30, 40]
     a, b = io.load(src), io.load(tmp_path / f"o.{fmt}")
     assert b.shape == (30, 40)
-    ok = a.valid if fmt == "las" else np.ones(a.shape, bool)  # LAS keeps valid points only
+    # LAS and PLY keep the valid points only (PLY: a range grid says where they were)
+    ok = a.valid if fmt in ("las", "ply") else np.ones(a.shape, bool)
     np.testing.assert_allclose(a.xyz[ok], b.xyz[ok], rtol=0, atol=5e-7 if fmt == "las" else 0)
     assert np.array_equal(a.valid, b.valid)
     packed = a.fields["rgb"][ok]
@@ -175,7 +176,7 @@ REAL = [
     ("pcl_organized/pairwise_capture0001.pcd", {}, (480, 640), 57553),
     ("pcl_outdoor/min_cut_segmentation_tutorial.pcd", {}, (9311,), 0),
     ("pcl_outdoor/lamppost.pcd", {}, (1771,), 0),
-    ("stanford_range_scan/bun000.ply", {}, (40256,), 0),
+    ("stanford_range_scan/bun000.ply", {}, (400, 512), 204800 - 40256),  # its range_grid
 ] + [(f"isprs_terrain/{n}.pcd", {}, None, 0) for n in (
     "samp11-utm", "samp11-utm-ground", "samp51-utm", "samp51-utm-ground", "samp52-utm",
     "samp52-utm-ground", "samp53-utm", "samp53-utm-ground", "samp61-utm", "samp61-utm-ground")]

@@ -165,3 +165,39 @@ def test_real_binary_compressed_frame():
     assert c.shape == (480, 640)
     assert int((~c.valid).sum()) == 35625
     assert set(c.fields) == {"rgba"}
+
+
+def test_a_tiny_ply_declaring_a_huge_range_grid_is_refused_before_allocating(tmp_path):
+    p = tmp_path / "evil.ply"
+    p.write_bytes(b"ply\nformat binary_little_endian 1.0\nobj_info num_cols 50000\n"
+                  b"obj_info num_rows 40000\nelement vertex 1\nproperty float x\n"
+                  b"property float y\nproperty float z\nelement range_grid 2000000000\n"
+                  b"property list uchar int vertex_indices\nend_header\n" + bytes(12))
+    with pytest.raises(InputError, match="range_grid declares 2000000000 pixels"):
+        io.load(p)
+
+
+@pytest.mark.parametrize("encoding", ["ascii", "binary"])
+def test_a_range_grid_ply_reads_as_its_organized_frame(tmp_path, encoding):
+    """Stanford's range scans: vertices for the valid pixels, a range_grid saying which."""
+    xyz = np.array([[0.0, 0, 1], [1, 0, 1], [0, 1, 1]])
+    grid = [[0], [], [1], [], [2], []]  # 2 x 3 pixels, row by row
+    head = (f"ply\nformat {encoding}{'_little_endian' if encoding == 'binary' else ''} 1.0\n"
+            "obj_info num_cols 3\nobj_info num_rows 2\nelement vertex 3\nproperty float x\n"
+            "property float y\nproperty float z\nproperty uchar i\nelement range_grid 6\n"
+            "property list uchar int vertex_indices\nend_header\n").encode()
+    if encoding == "ascii":
+        body = "".join(f"{a} {b} {c} {k + 7}\n" for k, (a, b, c) in enumerate(xyz))
+        body += "".join(" ".join(map(str, [len(g), *g])) + "\n" for g in grid)
+        data = head + body.encode()
+    else:
+        rows = np.zeros(3, dtype=[("p", "<f4", 3), ("i", "u1")])
+        rows["p"], rows["i"] = xyz, [7, 8, 9]
+        data = head + rows.tobytes() + b"".join(
+            bytes([len(g)]) + np.array(g, "<i4").tobytes() for g in grid)
+    (tmp_path / "g.ply").write_bytes(data)
+    c = io.load(tmp_path / "g.ply")
+    assert c.shape == (2, 3)
+    np.testing.assert_array_equal(c.valid, [[True, False, True], [False, True, False]])
+    np.testing.assert_array_equal(c.xyz[c.valid], xyz)
+    np.testing.assert_array_equal(c.fields["i"], [[7, 0, 8], [0, 9, 0]])

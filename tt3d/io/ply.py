@@ -2,23 +2,26 @@
 
 Reader: vertex properties x, y, z become ``Cloud.xyz``; every other scalar vertex property is
 kept in ``Cloud.fields`` (``scalar_tt3d_*``, as tt3d writes its own fields, read back as
-``tt3d_*``). PCL's ``obj_info num_cols W`` / ``num_rows H`` (or tt3d's ``comment tt3d shape H
-W``) restore the organized layout and ``comment tt3d viewpoint X Y Z`` the sensor origin.
+``tt3d_*``). PCL's ``obj_info num_cols W`` / ``num_rows H``, with a ``range_grid`` element
+(Stanford's scans: each pixel's vertex, if any) or W x H vertices, or tt3d's earlier ``comment
+tt3d shape H W``, restore the organized layout (pixels without a vertex are invalid: NaN, and
+-1 / 0 / NaN in the fields); ``comment tt3d viewpoint X Y Z`` is the sensor origin.
 
 Writer: binary_little_endian, one property per column (PCL's packed ``rgb`` as red green
 blue), in types every client reads:
 Open3D's tensor reader loads only uchar, int, float and double, so char, short, ushort
 become int and uint, 64-bit integers become double (exact below 2^53). tt3d's own fields are
 named ``scalar_tt3d_*``: CloudCompare's command line loads a property as a scalar field only
-under a ``scalar_`` name. An organized cloud keeps every pixel (NaN where invalid) and says its
-width and height as PCL does (obj_info); an unorganized one keeps only its valid points (a
-NaN row would be a point at the origin in CloudCompare).
+under a ``scalar_`` name. Only valid points are vertices (CloudCompare reads a NaN vertex as a
+point at the origin); an organized cloud says its width and height (obj_info) and which
+vertex each pixel holds (range_grid), which PCL reads back as the organized cloud.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from tt3d import memory
 from tt3d.cloud import Cloud
 from tt3d.errors import InputError
 
@@ -37,12 +40,17 @@ def read(path, opts=None) -> Cloud:
     fmt, elements, comments, offset = _parse_header(path, raw)
     body = raw[offset:]
     order = "<" if fmt == "binary_little_endian" else ">"
-    vertex = None
+    vertex = grid = None
     pos = 0
     lines = body.split(b"\n") if fmt == "ascii" else None
-    for name, count, props in elements:
+    for k, (name, count, props) in enumerate(elements):
         if name == "vertex":
             vertex = _read_vertex(path, fmt, order, body, lines, pos, count, props)
+            pos += count if fmt == "ascii" else count * vertex.dtype.itemsize
+            after = elements[k + 1] if k + 1 < len(elements) else None
+            if after is not None and after[0] == "range_grid" and len(after[2]) == 1 \
+                    and after[2][0][2] is not None:
+                grid = _range_grid(path, fmt, order, body, lines, pos, after, len(vertex))
             break
         pos = _skip(path, fmt, order, body, pos, count, props)
     if vertex is None:
@@ -50,11 +58,60 @@ def read(path, opts=None) -> Cloud:
     names = vertex.dtype.names
     if not all(a in names for a in "xyz"):
         raise InputError(path, f"PLY vertex has no x, y, z; properties are {' '.join(names)}")
-    shape, origin = _layout(path, comments, len(vertex))
-    xyz = np.stack([vertex[a].astype(np.float64) for a in "xyz"], axis=-1).reshape(shape + (3,))
-    fields = {_field_name(k): np.ascontiguousarray(vertex[k]).reshape(shape)
+    shape, origin = _layout(path, comments, len(vertex), None if grid is None else len(grid))
+    xyz = np.stack([vertex[a].astype(np.float64) for a in "xyz"], axis=-1)
+    fields = {_field_name(k): np.ascontiguousarray(vertex[k])
               for k in names if k not in ("x", "y", "z")}
+    if len(shape) == 2 and grid is not None:  # the grid's pixels, NaN where no vertex
+        memory.check_declared(path, len(grid))
+        hit = grid >= 0
+        full = np.full((len(grid), 3), np.nan)
+        full[hit] = xyz[grid[hit]]
+        xyz = full
+        for name, a in fields.items():
+            fill = {"i": -1, "u": 0}.get(a.dtype.kind, np.nan)
+            b = np.full(len(grid), fill, a.dtype)
+            b[hit] = a[grid[hit]]
+            fields[name] = b
+    xyz = xyz.reshape(shape + (3,))
+    fields = {k: v.reshape(shape) for k, v in fields.items()}
     return Cloud.from_xyz(xyz, fields, origin, str(path))
+
+
+def _range_grid(path, fmt, order, body, lines, pos, element, n_vertices) -> np.ndarray:
+    """The ``range_grid`` element (Stanford's scans; PCL reads and writes it): for each
+    pixel, row by row, the index of its vertex, or -1 where it has none."""
+    _, count, ((_, count_type, item_type),) = element
+    step = np.dtype(count_type).itemsize
+    room = len(lines) - pos if fmt == "ascii" else (len(body) - pos) // step
+    if count > room:  # checked before allocating: a pixel takes a line or a count at least
+        raise InputError(path, f"PLY range_grid declares {count} pixels, the data holds "
+                               f"at most {max(room, 0)}")
+    out = np.full(count, -1, np.int64)
+    if fmt == "ascii":
+        for k, line in enumerate(lines[pos:pos + count]):
+            words = line.split()
+            if len(words) > 1 and words[0] != b"0":
+                out[k] = int(words[1])
+    else:
+        head, size = np.dtype(order + count_type), np.dtype(order + item_type)
+        n_head, n_item = head.itemsize, size.itemsize
+        byteorder = "little" if order == "<" else "big"
+        signed = (head.kind == "i", size.kind == "i")
+        end = len(body)
+        for k in range(count):  # plain ints: ~4x faster than numpy scalars per pixel
+            if pos + n_head > end:
+                raise InputError(path, "PLY data ends inside the range_grid element")
+            n = int.from_bytes(body[pos:pos + n_head], byteorder, signed=signed[0])
+            pos += n_head
+            if n > 0:
+                if pos + n * n_item > end:
+                    raise InputError(path, "PLY data ends inside the range_grid element")
+                out[k] = int.from_bytes(body[pos:pos + n_item], byteorder, signed=signed[1])
+                pos += n * n_item
+    if ((out < -1) | (out >= n_vertices)).any():
+        raise InputError(path, f"PLY range_grid names a vertex beyond the {n_vertices} read")
+    return out
 
 
 #: the prefix CloudCompare loads as scalar fields; tt3d_score is written scalar_tt3d_score
@@ -172,7 +229,9 @@ def _skip(path, fmt, order, body, pos, count, props):
     return pos
 
 
-def _layout(path, comments, n):
+def _layout(path, comments, n, pixels=None):
+    """(shape, origin): organized by tt3d's comment, or by PCL's obj_info when its width x
+    height is the vertex count or the range_grid's pixel count (``pixels``)."""
     shape, origin, pcl = (n,), None, {}
     for c in comments:
         words = c.split()
@@ -182,9 +241,9 @@ def _layout(path, comments, n):
             origin = [float(v) for v in words[2:]]
         elif len(words) == 2 and words[0] in ("num_cols", "num_rows") and words[1].isdigit():
             pcl[words[0]] = int(words[1])
-    if (len(shape) == 1 and len(pcl) == 2 and pcl["num_rows"] > 1
-            and pcl["num_rows"] * pcl["num_cols"] == n):  # a range grid of fewer vertices
-        shape = (pcl["num_rows"], pcl["num_cols"])  # (Stanford's scans) stays unorganized
+    if len(shape) == 1 and len(pcl) == 2 and pcl["num_rows"] > 1 and \
+            pcl["num_rows"] * pcl["num_cols"] == (n if pixels is None else pixels):
+        shape = (pcl["num_rows"], pcl["num_cols"])
     return shape, origin
 
 
@@ -211,6 +270,20 @@ def _unpacked_colour(columns: dict) -> dict:
     return out
 
 
+def _grid_bytes(keep: np.ndarray | None, pixels: int) -> bytes:
+    """The range_grid rows, pixel by pixel: ``1 <vertex index>`` (uchar, int32 little
+    endian) where the pixel has a point, ``0`` where not."""
+    keep = np.ones(pixels, bool) if keep is None else keep
+    length = np.where(keep, 5, 1)
+    start = np.concatenate([[0], np.cumsum(length)[:-1]])[keep]
+    out = np.zeros(int(length.sum()), np.uint8)
+    out[start] = 1
+    index = np.arange(int(keep.sum()), dtype="<i4").view(np.uint8).reshape(-1, 4)
+    for b in range(4):
+        out[start + 1 + b] = index[:, b]
+    return out.tobytes()
+
+
 #: the PLY type each numpy type is written as (Open3D's tensor reader: uchar int float double)
 _WRITTEN = {"i1": "i4", "i2": "i4", "u2": "i4", "u4": "f8", "i8": "f8", "u8": "f8",
             "f2": "f4"}
@@ -222,10 +295,8 @@ def write(path, columns: dict, shape: tuple, origin) -> list[str]:
     from tt3d.io.columns import compact_coordinates
 
     columns, note = compact_coordinates(columns)
-    keep = None
-    if len(shape) == 1:
-        keep = np.isfinite(np.c_[columns["x"], columns["y"], columns["z"]]).all(axis=1)
-        keep = None if keep.all() else keep
+    keep = np.isfinite(np.c_[columns["x"], columns["y"], columns["z"]]).all(axis=1)
+    keep = None if keep.all() else keep
     n = int(np.prod(shape)) if keep is None else int(keep.sum())
     cols = {}
     for name, arr in _unpacked_colour(columns).items():
@@ -243,8 +314,14 @@ def write(path, columns: dict, shape: tuple, origin) -> list[str]:
     lines.append(f"element vertex {n}")
     for name in dtype.names:
         lines.append(f"property {_NAMES[dtype[name].str[1:]]} {name}")
+    organized = len(shape) == 2
+    if organized:
+        lines += [f"element range_grid {int(np.prod(shape))}",
+                  "property list uchar int vertex_indices"]
     lines.append("end_header")
     with open(path, "wb") as f:
         f.write(("\n".join(lines) + "\n").encode("ascii"))
         f.write(table.tobytes())
+        if organized:
+            f.write(_grid_bytes(keep, int(np.prod(shape))))
     return [] if note is None else [note]
