@@ -40,12 +40,13 @@ def test_pcd_compressed_with_back_references_and_packed_rgb(data_dir):
     assert int((~got.valid).sum()) == 12
 
 
-def test_lzf_rejects_corrupt_streams():
+@pytest.mark.parametrize("decompress", [lzf.decompress, lzf.decompress_numba])
+def test_lzf_rejects_corrupt_streams(decompress):
     with pytest.raises(ValueError):
-        lzf.decompress(bytes([0xE0, 0xFF, 0xFF]), 10)  # back reference before the start
+        decompress(bytes([0xE0, 0xFF, 0xFF]), 10)  # back reference before the start
     with pytest.raises(ValueError):
-        lzf.decompress(bytes([5, 1, 2]), 6)  # literal run past the end of input
-    assert lzf.decompress(bytes([2, 7, 8, 9, 0x20, 2]), 6) == bytes([7, 8, 9, 7, 8, 9])
+        decompress(bytes([5, 1, 2]), 6)  # literal run past the end of input
+    assert decompress(bytes([2, 7, 8, 9, 0x20, 2]), 6) == bytes([7, 8, 9, 7, 8, 9])
 
 
 @pytest.mark.parametrize("name", ["tiny_ascii.ply", "tiny_ascii_faces_first.ply",
@@ -201,3 +202,29 @@ def test_a_range_grid_ply_reads_as_its_organized_frame(tmp_path, encoding):
     np.testing.assert_array_equal(c.valid, [[True, False, True], [False, True, False]])
     np.testing.assert_array_equal(c.xyz[c.valid], xyz)
     np.testing.assert_array_equal(c.fields["i"], [[7, 0, 8], [0, 9, 0]])
+
+
+@pytest.mark.parametrize("kind", ["empty", "one", "runs", "floats", "noise"])
+def test_our_lzf_and_liblzf_read_each_others_streams(kind):
+    """The numba fallback and liblzf (python-neo-lzf) are one format: each decodes what the
+    other encodes, byte for byte; the hand-made stream below is the format's definition."""
+    clzf = pytest.importorskip("lzf")
+    rng = np.random.default_rng(0)
+    data = {"empty": b"", "one": b"a", "runs": b"abcabcabd" * 997,
+            "floats": np.round(rng.normal(size=40000), 2).astype(np.float32).tobytes(),
+            "noise": rng.bytes(30000)}[kind]
+    ours = lzf.compress_numba(data)
+    assert lzf.decompress_numba(ours, len(data)) == data
+    if data:
+        assert clzf.decompress(ours, len(data)) == data
+        theirs = clzf.compress(data, len(data) + len(data) // 32 + 16)
+        assert lzf.decompress_numba(theirs, len(data)) == data
+        assert lzf.decompress(theirs, len(data)) == data
+    assert lzf.decompress(lzf.compress(data), len(data)) == data
+
+
+def test_lzf_says_when_a_stream_is_longer_than_its_header():
+    with pytest.raises(ValueError, match="LZF"):
+        lzf.decompress(bytes([2, 7, 8, 9, 0x20, 2]), 5)
+    with pytest.raises(ValueError, match="LZF"):
+        lzf.decompress_numba(bytes([2, 7, 8, 9, 0x20, 2]), 5)

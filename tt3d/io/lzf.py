@@ -1,5 +1,8 @@
-"""LZF (the codec of PCD ``binary_compressed``): a decoder and a greedy encoder, compiled
-with numba on first use (reading or writing other files never imports numba).
+"""LZF (the codec of PCD ``binary_compressed``): liblzf through python-neo-lzf (a C
+extension with wheels: 24 ms for a 13.8 MB frame, where numba's cold start costs 0.5 s),
+else a decoder and a greedy encoder of our own, compiled with numba on first use (reading or
+writing other files never imports either). Both give and take the same format; the tests
+check each against the other.
 
 Format (liblzf's): a control byte ``c < 32`` is followed by ``c + 1`` literal bytes; else
 ``c >> 5`` is the match length - 2 (7: one more length byte follows) and ``(c & 31) << 8``
@@ -16,8 +19,26 @@ MAX_OFFSET = 8192
 MAX_MATCH = 264  # 2 + 7 + 255
 
 
+def _liblzf():
+    try:
+        import lzf
+    except ImportError:
+        return None
+    return lzf
+
+
 def compress(data: bytes) -> bytes:
     """LZF-compress ``data`` (``decompress(compress(d), len(d)) == d``)."""
+    c = _liblzf()
+    if c is not None and data:
+        out = c.compress(data, len(data) + len(data) // 32 + 16)  # never more than that
+        if out is not None:
+            return out
+    return compress_numba(data)
+
+
+def compress_numba(data: bytes) -> bytes:
+    """Our encoder (greedy, liblzf's format)."""
     src = np.frombuffer(data, dtype=np.uint8)
     out = np.empty(len(src) + len(src) // 32 + 16, dtype=np.uint8)
     n = _encoder()(src, out)
@@ -94,6 +115,19 @@ def _compress(src, out):
 
 def decompress(data: bytes, size: int) -> bytes:
     """Decompress LZF ``data`` into exactly ``size`` bytes; ValueError if it is corrupt."""
+    c = _liblzf()
+    if c is not None and size > 0:
+        out = c.decompress(data, size + 1)  # room for one byte more: a longer stream shows
+        if out is None:
+            raise ValueError("corrupt LZF data (or more than the header says)")
+        if len(out) != size:
+            raise ValueError(f"LZF data expands to {len(out)} bytes, header says {size}")
+        return out
+    return decompress_numba(data, size)
+
+
+def decompress_numba(data: bytes, size: int) -> bytes:
+    """Our decoder."""
     src = np.frombuffer(data, dtype=np.uint8)
     out = np.empty(size, dtype=np.uint8)
     n = _kernel()(src, out)
