@@ -56,6 +56,8 @@ def test_open3d_legacy_reads_points_without_phantoms(tmp_path, fmt, shape):
     assert finite.sum() == ok.sum()  # every valid point, and no invalid one as a point
     assert not (pts[finite] == 0).all(axis=1).any()  # nothing at the origin
     np.testing.assert_allclose(pts[finite], cloud.xyz.reshape(-1, 3)[ok], atol=1e-6)
+    normals = np.asarray(pc.normals)[finite]  # PCD: normal_x ...; PLY: nx ...
+    np.testing.assert_allclose(normals, result.normals.reshape(-1, 3)[ok], atol=1e-6)
     colours = np.asarray(pc.colors)[finite] * 255
     want = io.columns.scored_columns(cloud, result)
     np.testing.assert_allclose(colours, np.c_[want["red"], want["green"], want["blue"]][ok],

@@ -136,7 +136,7 @@ def test_every_writer_round_trips(tmp_path, fmt, shape):
         assert {"nx", "tt3d_tau_r0_x", "tt3d_tau_r1_z", "red", "green", "blue"} <= set(
             back.fields)
     else:
-        assert {"nx", "tt3d_tau_r0_x", "tt3d_tau_r1_z", "rgb"} <= set(back.fields)
+        assert {"normal_x", "tt3d_tau_r0_x", "tt3d_tau_r1_z", "rgb"} <= set(back.fields)
 
 
 def test_existing_output_is_kept_without_force(tmp_path):

@@ -7,7 +7,8 @@ Writer: binary (or ``binary_compressed``, LZF, as PCL writes it), little endian,
 from the origin. x, y, z are F 4 unless float32 would round them by more than 0.5 mm (then
 F 8, and a note says so: Open3D's legacy reader reads F 8 coordinates as 0); red, green,
 blue are packed into PCL's ``rgb`` field (F 4 holding 0x00RRGGBB; 16-bit colours, as LAS
-holds them, keep their high byte).
+holds them, keep their high byte); nx, ny, nz are PCL's normal_x, normal_y, normal_z (Open3D
+reads them as normals).
 """
 
 from __future__ import annotations
@@ -181,6 +182,9 @@ def pcl_columns(columns: dict) -> tuple[dict, str | None]:
             rgb = [np.clip(a, 0, 65535).astype(np.uint32) >> 8 for a in rgb]
         r, g, b = (a.astype(np.uint32) & 0xFF for a in rgb)
         cols["rgb"] = (r << 16 | g << 8 | b).view(np.float32)
+    if all(f"n{a}" in cols for a in "xyz") and not any(f"normal_{a}" in cols for a in "xyz"):
+        cols = {(f"normal_{k[1]}" if k in ("nx", "ny", "nz") else k): v  # PCL's PointNormal
+                for k, v in cols.items()}
     return cols, note
 
 
