@@ -13,6 +13,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+import yaml
 
 from tests import sequences
 from tests.cli import tt3d as cli
@@ -678,6 +679,16 @@ def test_every_batch_and_report_option_takes_effect(tmp_path):
     assert (tmp_path / "p.png").exists()
     again = cli("report", str(out), "--csv", str(tmp_path / "c.csv"))
     assert again.returncode == 1 and "exists; use --force" in again.stderr
+    ros = cli("report", str(out), "--fuse-map", str(tmp_path / "w.yaml"))  # for robots
+    assert ros.returncode == 0, ros.stderr
+    side = json.loads((tmp_path / "w.json").read_text())
+    meta = yaml.safe_load((tmp_path / "w.yaml").read_text())
+    rows = side["shape"][0]
+    assert meta["image"] == "w.pgm" and meta["resolution"] == side["cell_m"] == 0.2
+    assert meta["origin"] == pytest.approx([side["corner"][0],
+                                            side["corner"][1] - rows * 0.2, 0.0])
+    head = (tmp_path / "w.pgm").read_bytes().split(b"\n", 4)
+    assert head[0] == b"P5" and head[2] == f"{side['shape'][1]} {rows}".encode()
 
 
 def test_batch_max_memory_fails_each_frame_alone_with_what_it_needs(tmp_path):

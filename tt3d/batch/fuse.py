@@ -49,6 +49,10 @@ def frame_cells(xyz: np.ndarray, score: np.ndarray, pose: np.ndarray, cell: floa
     return cells.astype(np.int32), best.astype(np.float32)
 
 
+#: the map products a fused world map is written as (``--fuse-map``)
+FUSED_MAPS = (".png", ".yaml")
+
+
 @dataclass(frozen=True)
 class FusedMap:
     """score : (rows, cols) float32 max score, NaN where no frame saw the cell.
@@ -87,6 +91,11 @@ class FusedMap:
         out["obstacle_count"] = self.obstacle_count
         out["last_frame"], out["last_time"] = self.last_frame, self.last_time
         return out
+
+    @property
+    def west_north(self) -> tuple[float, float]:
+        """World x of the grid's left edge and y of its top edge, metres (the poses' frame)."""
+        return self.i0 * self.cell, (self.j1 + 1) * self.cell
 
     def caption(self) -> str:
         rows, cols = self.score.shape

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tt3d.batch.fuse import FUSED_MAPS
 from tt3d.batch.results import config_of, damaged_file, finished, open_results
 from tt3d.io.atomic import atomic_path, check_folder
 
@@ -98,9 +99,9 @@ def plan_report(results, csv=None, plot=None, fuse_map=None, maps=None, frames=N
     from tt3d.io.plan import check_plan
 
     outputs = [p for p in (csv, plot) if p is not None]
-    for name, p in (("plot", plot), ("fuse_map", fuse_map)):
-        if p is not None and Path(p).suffix.lower() != ".png":
-            raise ParameterError(name, f"must be a .png path, got {str(p)!r}")
+    for name, p, kinds in (("plot", plot, (".png",)), ("fuse_map", fuse_map, FUSED_MAPS)):
+        if p is not None and Path(p).suffix.lower() not in kinds:
+            raise ParameterError(name, f"must be a {' or '.join(kinds)} path, got {str(p)!r}")
     if fuse_map is not None:
         outputs += list(map_paths(fuse_map))
     if maps is not None:

@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from tt3d.batch import frames as frames_mod
+from tt3d.batch.fuse import FUSED_MAPS
 from tt3d.batch.results import ResultsWriter
 from tt3d.batch.work import Job, PerFrame
 from tt3d.errors import ParameterError
@@ -118,9 +119,11 @@ def _validate(cfg: BatchConfig) -> tuple[BatchConfig, ScoreParams]:
             raise ParameterError("pose_tolerance", f"must be >= 0, got {cfg.pose_tolerance}")
     elif cfg.poses is not None:
         raise ParameterError("poses", "is used by fuse; add fuse", params=("fuse",))
-    for name, path in (("plot", cfg.plot), ("fuse_map", cfg.fuse_map)):
-        if path is not None and Path(path).suffix.lower() != ".png":
-            raise ParameterError(name, f"must be a .png path, got {str(path)!r}")
+    for name, path, kinds in (("plot", cfg.plot, (".png",)),
+                              ("fuse_map", cfg.fuse_map, FUSED_MAPS)):
+        if path is not None and Path(path).suffix.lower() not in kinds:
+            raise ParameterError(name, f"must be a {' or '.join(kinds)} path, got "
+                                       f"{str(path)!r}")
     if cfg.per_frame is not None:
         from tt3d import io
 

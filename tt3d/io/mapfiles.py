@@ -107,12 +107,12 @@ def write_map(path: Path, topdown, force: bool = False) -> list[Path]:
         check_writable(p, force)
     if product == ".png":
         return write_png_map(path, topdown, force)
-    if not hasattr(topdown, "layers"):
-        raise OutputError(path, "this map is written as .png only")
-    if product == ".yaml":
+    if product == ".yaml":  # any map with a label grid, a cell and its west/north edges
         from tt3d.io import rosmap
 
         return rosmap.write(path, topdown, force)
+    if not hasattr(topdown, "layers"):
+        raise OutputError(path, "the fused map is written as .png or .yaml")
     if product == ".tif":
         from tt3d.io import geotiff
 
