@@ -171,3 +171,30 @@ def test_the_map_goes_beside_the_scored_cloud(tile, tmp_path):
     assert run.returncode == 0, run.stderr
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
         "s.las", "tile.tt3d.map.json", "tile.tt3d.map.npy", "tile.tt3d.map.png"]
+
+
+def test_a_spinning_lidar_scan_gives_a_map_server_map(tmp_path):
+    """KITTI's HDL-64E scan, defaults: the map's origin and size hold every scored point,
+    and the cells the PNG grid calls obstacles are the PGM's occupied pixels."""
+    from tests.conftest import shared_file
+
+    scan = shared_file("kitti/kitti_seq00_000000_patchworkpp.bin")
+    run = tt3d("score", scan, "-o", tmp_path / "s.ply", "--map", tmp_path / "m.yaml")
+    assert run.returncode == 0, run.stderr
+    again = tt3d("score", scan, "-o", tmp_path / "s2.ply", "--map", tmp_path / "m.png")
+    assert again.returncode == 0, again.stderr
+    meta = yaml.safe_load((tmp_path / "m.yaml").read_text())
+    raw = (tmp_path / meta["image"]).read_bytes().split(b"\n", 4)
+    cols, rows = map(int, raw[2].split())
+    pixels = np.frombuffer(raw[4], np.uint8).reshape(rows, cols)
+    grid = np.load(tmp_path / "m.npy")
+    side = json.loads((tmp_path / "m.json").read_text())
+    assert grid.shape == (rows, cols) and meta["resolution"] == side["cell_m"]
+    occupied = grid > side["threshold"]
+    np.testing.assert_array_equal(pixels == 0, occupied)
+    np.testing.assert_array_equal(pixels == 205, np.isnan(grid))
+    right = np.array(side["col_axis"])
+    forward = -np.array(side["row_axis"])
+    corner = np.array(side["corner"])
+    assert meta["origin"][0] == pytest.approx(corner @ right)
+    assert meta["origin"][1] == pytest.approx(corner @ forward - rows * side["cell_m"])
