@@ -73,14 +73,7 @@ def _read_options(camera=None, shape=None, depth=None, columns=None, min_amplitu
     from tt3d.io.options import ReadOptions
     from tt3d.tof import ToFCleaning
 
-    hw = None
-    if shape is not None:
-        try:
-            hw = tuple(int(v) for v in shape.lower().split("x"))
-        except ValueError:
-            hw = ()
-        if len(hw) != 2 or min(hw) < 1:
-            raise ParameterError("shape", f"must be HxW (e.g. 204x204), got {shape!r}")
+    hw = None if shape is None else parse_shape(shape, "shape")
     if depth is not None and depth not in ("radial", "z"):
         raise ParameterError("depth", f"must be one of ['radial', 'z'], got {depth!r}")
     cols = None
@@ -219,6 +212,17 @@ MAX_MEMORY = typer.Option(None, "--max-memory", help="GB a cloud may need (estim
 FUSE_RULE = typer.Option("majority", "--fuse-rule", help="World map label: 'majority' "
                          "(obstacle where most frames that saw a cell called it one) or "
                          "'max' (where any frame did).")
+def parse_shape(text: str, param: str, form: str = "HxW (e.g. 204x204)") -> tuple[int, int]:
+    """'AxB' -> (A, B), two positive integers; ParameterError naming ``param`` else."""
+    try:
+        hw = tuple(int(v) for v in text.lower().split("x"))
+    except ValueError:
+        hw = ()
+    if len(hw) != 2 or min(hw) < 1:
+        raise ParameterError(param, f"must be {form}, got {text!r}")
+    return hw
+
+
 AS_JSON = typer.Option(False, "--json", help="Print JSON records to stdout.")
 QUIET = typer.Option(False, "-q", "--quiet", help="Print nothing but errors (and --json's "
                      "record).")

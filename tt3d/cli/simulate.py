@@ -84,3 +84,40 @@ def evaluate_cmd(
             r = rec[key]
             typer.echo(f"  {key.replace('_', ' ')}: {f(r['rate'])} of {r['points']} ground "
                        "points")
+
+
+@app.command("simulate-survey")
+def simulate_survey(
+    outdir: Path = typer.Argument(..., metavar="OUT", help="Folder for the tiles (made if "
+                                  "missing)."),
+    tiles: str = typer.Option("2x2", "--tiles", help="Tiles east x north, e.g. 10x10."),
+    tile_m: float = typer.Option(100.0, "--tile-m", help="Tile side, metres."),
+    density: float = typer.Option(10.0, "--density", help="Points per square metre."),
+    seed: int = typer.Option(0, "--seed", help="Everything random follows from it."),
+    fmt: str = typer.Option("laz", "--to", help="las or laz."),
+    force: bool = typer.Option(False, "--force", help="Overwrite existing tiles."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
+    quiet: bool = QUIET,
+    traceback: bool = TRACEBACK,
+):
+    """Simulated airborne-lidar survey tiles (rolling terrain, buildings, rocks) as LAS/LAZ in
+    UTM 32N, with truth: classification (2 ground, 6 building, 64 rock) and an extra
+    dimension label (1 obstacle). Any tiling of a region gives the same terrain and
+    obstacles; the same seed gives the same files."""
+    from tt3d.survey import SurveySpec
+    from tt3d.tools.survey import simulate_survey_to
+
+    def tool():
+        from tt3d.cli.options import parse_shape
+
+        shape = parse_shape(tiles, "tiles", "NXxNY (e.g. 10x10)")
+        spec = SurveySpec(seed=seed, tile_m=tile_m, density=density)
+        return simulate_survey_to(outdir, spec, (shape[0], shape[1]), fmt, force)
+
+    rec = run(tool, traceback)
+    if as_json:
+        typer.echo(json.dumps(rec))
+    elif not quiet:
+        typer.echo(f"{len(rec['outputs'])} tiles, {rec['points']} points "
+                   f"({rec['density']:g} a square metre), obstacles "
+                   f"{100 * rec['obstacle_fraction']:.1f} %, {rec['seconds']:.1f} s")
