@@ -212,7 +212,12 @@ def _survey_las(path, n=400, point_format=6, crs="wkt"):
     h = laspy.LasHeader(point_format=point_format, version="1.4")
     h.offsets = [512000.0, 5403000.0, 100.0]
     h.scales = [0.01, 0.01, 0.01]
-    h.add_extra_dims([laspy.ExtraBytesParams(name="reflectance", type=np.float32)])
+    h.add_extra_dims([laspy.ExtraBytesParams(name="reflectance", type=np.float32,
+                                             description="Reflectance dB"),
+                      laspy.ExtraBytesParams(name="amplitude", type=np.int16,
+                                             description="Amplitude, 0.01 dB",
+                                             scales=np.array([0.01]),
+                                             offsets=np.array([0.0]))])
     if crs == "wkt":
         h.global_encoding.wkt = True
         h.vlrs.append(laspy.vlrs.known.WktCoordinateSystemVlr(WKT_32632))
@@ -234,6 +239,7 @@ def _survey_las(path, n=400, point_format=6, crs="wkt"):
     las.classification = np.where(box, 6, 2).astype(np.uint8)
     las.gps_time = np.linspace(1e5, 1e5 + 10, n)
     las.reflectance = rng.normal(size=n).astype(np.float32)
+    las.amplitude = np.round(rng.uniform(-50, 50, n), 2)
     las.write(str(path))
     return laspy.read(str(path))
 
@@ -253,6 +259,11 @@ def test_convert_las_to_las_is_lossless_for_laspy(tmp_path, crs):
     np.testing.assert_array_equal(out.header.offsets, src.header.offsets)
     for name in src.point_format.dimension_names:
         np.testing.assert_array_equal(np.asarray(out[name]), np.asarray(src[name]), name)
+    for a, b in zip(src.point_format.extra_dimensions, out.point_format.extra_dimensions):
+        assert (a.name, np.dtype(a.dtype), a.description) == (b.name, np.dtype(b.dtype),
+                                                              b.description)
+        assert np.array_equal(a.scales, b.scales) and np.array_equal(a.offsets, b.offsets)
+    assert out.header.point_format.size == src.header.point_format.size  # no wider records
     assert out.header.global_encoding.value == src.header.global_encoding.value
     kinds = {(v.user_id, v.record_id) for v in out.header.vlrs}
     assert ("LASF_Projection", 2112 if crs == "wkt" else 34735) in kinds

@@ -124,7 +124,15 @@ def _header_record(las) -> tuple[dict, str | None]:
             vlrs.append({"group": group, "user_id": v.user_id, "record_id": v.record_id,
                          "description": v.description,
                          "data": base64.b64encode(_vlr_bytes(v)).decode()})
-    record = {"format": "las", "point_format": int(h.point_format.id),
+    extra = {}
+    for d in las.point_format.extra_dimensions:
+        if d.num_elements == 1:  # scalar extra bytes: type, scale and description kept
+            extra[d.name] = {"type": np.dtype(d.dtype).str, "description": d.description,
+                             "scales": None if d.scales is None else [float(v) for v in
+                                                                      np.ravel(d.scales)],
+                             "offsets": None if d.offsets is None else [float(v) for v in
+                                                                        np.ravel(d.offsets)]}
+    record = {"format": "las", "point_format": int(h.point_format.id), "extra": extra,
               "version": str(h.version), "scales": [float(v) for v in h.scales],
               "offsets": [float(v) for v in h.offsets],
               "global_encoding": int(h.global_encoding.value), "vlrs": vlrs,
@@ -207,8 +215,7 @@ def write(path, columns: dict, shape: tuple, origin, header=None) -> None:
     flat = len(shape) == 1 and valid.all()
     if not flat:
         extras = {"tt3d_index": np.arange(len(valid), dtype=np.uint32)} | extras
-    h.add_extra_dims([laspy.ExtraBytesParams(name=k, type=v.dtype,
-                                             description=_describe(k))
+    h.add_extra_dims([_extra_params(laspy, k, v, (kept or {}).get("extra", {}))
                       for k, v in extras.items()])
     for v in (kept or {}).get("vlrs", []):
         vlr = laspy.VLR(user_id=v["user_id"], record_id=int(v["record_id"]),
@@ -242,6 +249,21 @@ def write(path, columns: dict, shape: tuple, origin, header=None) -> None:
         if "number_of_returns" not in std:
             las.number_of_returns = np.ones(len(pts), np.uint8)
     las.write(str(path))
+
+
+def _extra_params(laspy, name: str, values: np.ndarray, kept: dict):
+    """How an extra dimension is stored: as the input file stored it (type, scale, offset,
+    description) when it came from there, else in the values' own type."""
+    was = kept.get(name)
+    if was is None or (was["scales"] is None and np.dtype(was["type"]) != values.dtype
+                       and not _fits(values, np.dtype(was["type"]))):
+        return laspy.ExtraBytesParams(name=name, type=values.dtype,
+                                      description=_describe(name))
+    scales = None if was["scales"] is None else np.array(was["scales"])
+    offsets = None if was["offsets"] is None else np.array(was["offsets"])
+    return laspy.ExtraBytesParams(name=name, type=np.dtype(was["type"]),
+                                  description=was["description"], scales=scales,
+                                  offsets=offsets)
 
 
 def _describe(name: str) -> str:
