@@ -228,3 +228,15 @@ def test_lzf_says_when_a_stream_is_longer_than_its_header():
         lzf.decompress(bytes([2, 7, 8, 9, 0x20, 2]), 5)
     with pytest.raises(ValueError, match="LZF"):
         lzf.decompress_numba(bytes([2, 7, 8, 9, 0x20, 2]), 5)
+
+
+@pytest.mark.parametrize(("name", "channels"), [("rgb", ("red", "green", "blue")),
+                                                ("rgba", ("red", "green", "blue", "alpha"))])
+def test_pcl_packed_colour_becomes_ply_colour_channels(tmp_path, name, channels):
+    packed = np.array([0x11223344, 0xAABBCCDD, 0x00FF0080], np.uint32)
+    cloud = Cloud.from_xyz(np.eye(3) + 1, {name: packed.view(np.float32)})
+    io.save_cloud(tmp_path / "c.ply", cloud)
+    back = io.load(tmp_path / "c.ply")
+    assert set(back.fields) == set(channels)
+    for c, shift in zip(channels, (16, 8, 0, 24)):
+        np.testing.assert_array_equal(back.fields[c], (packed >> shift) & 0xFF)

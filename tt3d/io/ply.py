@@ -7,8 +7,8 @@ kept in ``Cloud.fields`` (``scalar_tt3d_*``, as tt3d writes its own fields, read
 tt3d shape H W``, restore the organized layout (pixels without a vertex are invalid: NaN, and
 -1 / 0 / NaN in the fields); ``comment tt3d viewpoint X Y Z`` is the sensor origin.
 
-Writer: binary_little_endian, one property per column (PCL's packed ``rgb`` as red green
-blue), in types every client reads:
+Writer: binary_little_endian, one property per column (PCL's packed ``rgb``/``rgba`` as red
+green blue (alpha)), in types every client reads:
 Open3D's tensor reader loads only uchar, int, float and double, so char, short, ushort
 become int and uint, 64-bit integers become double (exact below 2^53). tt3d's own fields are
 named ``scalar_tt3d_*``: CloudCompare's command line loads a property as a scalar field only
@@ -254,19 +254,21 @@ def _organized(path, h: int, w: int, n: int, where: str) -> tuple[int, int]:
 
 
 def _unpacked_colour(columns: dict) -> dict:
-    """PCL's packed ``rgb`` (0x00RRGGBB in a float32 or uint32) as PLY's red green blue."""
-    packed = columns.get("rgb")
-    if packed is None or any(c in columns for c in ("red", "green", "blue")) or \
-            np.asarray(packed).dtype.str[1:] not in ("f4", "u4", "i4"):
+    """PCL's packed ``rgb`` (0x00RRGGBB) or ``rgba`` (0xAARRGGBB), in a float32 or uint32, as
+    PLY's red green blue (and alpha)."""
+    name = next((k for k in ("rgb", "rgba") if k in columns), None)
+    if name is None or any(c in columns for c in ("red", "green", "blue")) or \
+            np.asarray(columns[name]).dtype.str[1:] not in ("f4", "u4", "i4"):
         return columns
-    v = np.asarray(packed).view(np.uint32)
+    v = np.asarray(columns[name]).view(np.uint32)
+    channels = ("red", "green", "blue") + (("alpha",) if name == "rgba" else ())
     out = {}
-    for name, arr in columns.items():
-        if name != "rgb":
-            out[name] = arr
+    for key, arr in columns.items():
+        if key != name:
+            out[key] = arr
             continue
-        for k, c in enumerate(("red", "green", "blue")):
-            out[c] = ((v >> (16 - 8 * k)) & 0xFF).astype(np.uint8)
+        for c, shift in zip(channels, (16, 8, 0, 24)):
+            out[c] = ((v >> shift) & 0xFF).astype(np.uint8)
     return out
 
 
