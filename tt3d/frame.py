@@ -97,10 +97,11 @@ def draw_map(cloud: Cloud, result, options: MapOptions):
     from tt3d.maps import map_up, top_down_map
 
     given = None if options.up is None else np.asarray(options.up, np.float64)
-    up, up_from = map_up(given, result)
     world = in_world_frame(cloud)
-    if world and given is None:
-        up = None  # drawn gravity-aligned, in the file's own x, y
+    if world and given is None:  # drawn gravity-aligned, in the file's own x, y
+        up, up_from = None, ""
+    else:
+        up, up_from = map_up(given, result)
     return top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
                         result.threshold, options.cell, up, up_from, world, cloud.crs)
 

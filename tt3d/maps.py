@@ -62,6 +62,16 @@ class TopDownMap:
     layers: dict = field(default_factory=dict)
     crs: str | None = None
 
+    #: every layer's name, in the order of the map products (GeoTIFF bands, NPZ members)
+    BANDS = ("max_score", "label", "mean_score", "obstacle_fraction", "count", "min_height",
+             "max_height")
+
+    def bands(self) -> dict[str, np.ndarray]:
+        """Every (rows, cols) layer by name, in ``BANDS`` order, in its own dtype."""
+        named = {"max_score": self.score, "label": self.label, "count": self.count,
+                 **self.layers}
+        return {k: named[k] for k in self.BANDS}
+
     @property
     def west_north(self) -> tuple[float, float]:
         """(A, B) map coordinates of the grid's outer top-left corner: A along ``right``, B

@@ -156,8 +156,7 @@ def report(
     rec = run(tool, traceback)
     if as_json:
         typer.echo(json.dumps(rec))
-        return
-    if quiet:
+    if as_json or quiet:
         return
     s = rec["seconds_per_frame"]
     o = rec["obstacle_fraction"]

@@ -37,8 +37,7 @@ def simulate(
     rec = run(tool, traceback)
     if as_json:
         typer.echo(json.dumps(rec))
-        return
-    if quiet:
+    if as_json or quiet:
         return
     if "frames" in rec:
         typer.echo(f"{rec['name']} (seed {rec['seed']}): {rec['frames']} frames of "

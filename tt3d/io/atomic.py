@@ -19,21 +19,30 @@ def check_writable(path: Path, force: bool) -> None:
         raise OutputError(path, "is a directory")
     if path.exists() and not force:
         raise OutputError(path, "exists; use force to overwrite", params=("force",))
-    folder = path.parent.resolve()
-    while not folder.exists():
-        folder = folder.parent
-    if not folder.is_dir():
-        raise OutputError(path, f"{str(folder)!r} is a file, not a folder")
+    _check_makeable(path.parent, path)
 
 
 def check_folder(folder: Path) -> None:
     """Raise OutputError if ``folder`` cannot be an output folder (it, or what would be its
     parent, is a file); a missing folder is made by the first write into it."""
-    probe = Path(folder).resolve()
-    while not probe.exists():
-        probe = probe.parent
-    if not probe.is_dir():
-        raise OutputError(folder, f"{str(probe)!r} is a file, not a folder")
+    _check_makeable(folder, folder)
+
+
+def _missing(folder: Path) -> tuple[list[Path], Path]:
+    """(the missing folders on the way to ``folder``, deepest first; the nearest that
+    exists)."""
+    missing, p = [], Path(folder)
+    while not p.exists():
+        missing.append(p)
+        p = p.parent
+    return missing, p
+
+
+def _check_makeable(folder: Path, name) -> None:
+    """OutputError naming ``name`` if a file stands where ``folder`` or a parent would go."""
+    _, existing = _missing(Path(folder).resolve())
+    if not existing.is_dir():
+        raise OutputError(name, f"{str(existing)!r} is a file, not a folder")
 
 
 @contextmanager
@@ -71,11 +80,7 @@ def atomic_path(path: Path, force: bool = False):
 
 def _make_folders(folder: Path) -> list[Path]:
     """Make ``folder`` and its missing parents; return those made, deepest first."""
-    made = []
-    p = Path(folder)
-    while not p.exists():
-        made.append(p)
-        p = p.parent
+    made, _ = _missing(folder)
     for p in reversed(made):
         try:
             p.mkdir()

@@ -240,14 +240,9 @@ def write(path, columns: dict, shape: tuple, origin, header=None) -> None:
         las[k] = v[valid]
     for k, v in extras.items():
         las[k] = v[valid]
-    if h.point_format.id >= 6:  # return_number 0 is not a LAS 1.4 return
-        for k in ("return_number", "number_of_returns"):
-            if k not in std:
-                las[k] = np.ones(len(pts), np.uint8)
-    elif "return_number" not in std:
-        las.return_number = np.ones(len(pts), np.uint8)
-        if "number_of_returns" not in std:
-            las.number_of_returns = np.ones(len(pts), np.uint8)
+    for k in ("return_number", "number_of_returns"):  # 0 is not a valid return
+        if k not in std:
+            las[k] = np.ones(len(pts), np.uint8)
     las.write(str(path))
 
 

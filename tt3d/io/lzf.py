@@ -13,8 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-_compiled = None
-_compiled_encoder = None
+_compiled: dict = {}
 MAX_OFFSET = 8192
 MAX_MATCH = 264  # 2 + 7 + 255
 
@@ -41,21 +40,12 @@ def compress_numba(data: bytes) -> bytes:
     """Our encoder (greedy, liblzf's format)."""
     src = np.frombuffer(data, dtype=np.uint8)
     out = np.empty(len(src) + len(src) // 32 + 16, dtype=np.uint8)
-    n = _encoder()(src, out)
+    n = _jit(_compress)(src, out)
     return out[:n].tobytes()
 
 
-def _encoder():
-    global _compiled_encoder
-    if _compiled_encoder is None:
-        from numba import njit
-
-        _compiled_encoder = njit(cache=True, nogil=True)(_compress)
-    return _compiled_encoder
-
-
 def _compress(src, out):
-    """The LZF encoder loop (plain Python; ``_encoder`` compiles it): greedy matches of at
+    """The LZF encoder loop (plain Python; ``_jit`` compiles it): greedy matches of at
     least 3 bytes found through a hash of the next 3 bytes; bytes written to ``out``."""
     n = src.shape[0]
     table = np.full(1 << 16, -1, np.int64)
@@ -130,7 +120,7 @@ def decompress_numba(data: bytes, size: int) -> bytes:
     """Our decoder."""
     src = np.frombuffer(data, dtype=np.uint8)
     out = np.empty(size, dtype=np.uint8)
-    n = _kernel()(src, out)
+    n = _jit(_decompress)(src, out)
     if n < 0:
         raise ValueError("corrupt LZF data")
     if n != size:
@@ -138,17 +128,17 @@ def decompress_numba(data: bytes, size: int) -> bytes:
     return out.tobytes()
 
 
-def _kernel():
-    global _compiled
-    if _compiled is None:
+def _jit(fn):
+    """``fn`` compiled by numba, once per process (numba is imported only here)."""
+    if fn not in _compiled:
         from numba import njit
 
-        _compiled = njit(cache=True, nogil=True)(_decompress)
-    return _compiled
+        _compiled[fn] = njit(cache=True, nogil=True)(fn)
+    return _compiled[fn]
 
 
 def _decompress(src, out):
-    """The LZF decoder loop (plain Python; ``_kernel`` compiles it): bytes written, or -1
+    """The LZF decoder loop (plain Python; ``_jit`` compiles it): bytes written, or -1
     if ``src`` is corrupt or would overflow ``out``."""
     ip = 0
     op = 0

@@ -53,11 +53,6 @@ def map_paths(path: Path) -> tuple[Path, ...]:
     return (path,)
 
 
-def check_map_writable(png: Path, force: bool) -> None:
-    for p in map_paths(png):
-        check_writable(p, force)
-
-
 def render_png(topdown) -> np.ndarray:
     """A map (``label`` (rows, cols), ``caption()``) -> uint8 RGB picture with a legend
     strip, as an (h, w, 3) array. Maps: maps.TopDownMap, batch.fuse.FusedMap."""
@@ -121,16 +116,14 @@ def write_map(path: Path, topdown, force: bool = False) -> list[Path]:
 
 
 def write_npz(path: Path, topdown, force: bool = False) -> list[Path]:
-    """Every layer (``geotiff.BANDS``: max_score, label, mean_score, obstacle_fraction,
+    """Every layer (``TopDownMap.BANDS``: max_score, label, mean_score, obstacle_fraction,
     count, min_height, max_height; label int8, count int64, the rest float32) and where
     the grid lies: cell_m, corner (3,), col_axis, row_axis, up (3,), west_north (2,), crs
     (WKT or EPSG:n, '' none), threshold, sidecar (the PNG sidecar's JSON)."""
-    from tt3d.io.geotiff import layers_of
     from tt3d.io.npy import savez
 
-    layers = layers_of(topdown)
-    layers["label"] = topdown.label
-    layers["count"] = topdown.count
+    layers = {k: v if v.dtype.kind in "iu" else v.astype(np.float32)
+              for k, v in topdown.bands().items()}
     with atomic_path(Path(path), force) as tmp:
         savez(tmp, **layers, cell_m=np.float64(topdown.cell), corner=topdown.corner,
               col_axis=topdown.frame.right, row_axis=-topdown.frame.forward,
