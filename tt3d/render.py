@@ -25,7 +25,8 @@ def sweep_taus(cloud: Cloud, scales, normals: str = "scale", normal_k: int = 16,
                min_points: int = 3):
     """tau^c for each scale c: list of (c, radius m, (M, 3) over the valid points)."""
     from tt3d.engine import kdtree
-    from tt3d.engine.score import exact_centre, tau_per_radius
+    from tt3d.engine.score import tau_per_radius
+    from tt3d.engine.whole import exact_centre
     from tt3d.params import ScoreParams
 
     pts = cloud.xyz[cloud.valid]

@@ -189,28 +189,7 @@ class DaskPool:
     alone writes the results file."""
 
     def __init__(self, address: str):
-        try:
-            from distributed import Client
-        except ImportError:
-            raise ParameterError("scheduler", "needs Dask: pip install 'tt3d[cluster]' "
-                                 "(dask[distributed])") from None
-        _reachable(address)
-        try:
-            self.client = Client(address, timeout="15s")
-        except (OSError, TimeoutError, ValueError) as e:
-            raise ParameterError("scheduler", f"{address}: cannot connect ({e})") from None
-        versions = self.client.run(worker_version)
-        mine = worker_version()
-        other = {w: v for w, v in versions.items() if v != mine}
-        if other:
-            self.client.close()
-            w, v = next(iter(other.items()))
-            raise ParameterError("scheduler", f"{address}: worker {w} runs tt3d {v}, this is "
-                                 f"tt3d {mine}; install the same version everywhere")
-        threads = sum(self.client.nthreads().values())
-        if not threads:
-            self.client.close()
-            raise ParameterError("scheduler", f"{address}: the cluster has no workers")
+        self.client, threads = connect(address)
         self.window = 2 * threads
         self.running: dict = {}
 
@@ -250,6 +229,34 @@ class DaskPool:
 
     def close(self) -> None:
         self.client.close()
+
+
+def connect(address: str):
+    """(a Dask Client of the scheduler at ``address``, its worker threads); ParameterError
+    naming the problem if it cannot be reached, runs another tt3d, or has no workers."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ParameterError("scheduler", "needs Dask: pip install 'tt3d[cluster]' "
+                             "(dask[distributed])") from None
+    _reachable(address)
+    try:
+        client = Client(address, timeout="15s")
+    except (OSError, TimeoutError, ValueError) as e:
+        raise ParameterError("scheduler", f"{address}: cannot connect ({e})") from None
+    versions = client.run(worker_version)
+    mine = worker_version()
+    other = {w: v for w, v in versions.items() if v != mine}
+    if other:
+        client.close()
+        w, v = next(iter(other.items()))
+        raise ParameterError("scheduler", f"{address}: worker {w} runs tt3d {v}, this is "
+                             f"tt3d {mine}; install the same version everywhere")
+    threads = sum(client.nthreads().values())
+    if not threads:
+        client.close()
+        raise ParameterError("scheduler", f"{address}: the cluster has no workers")
+    return client, threads
 
 
 def _reachable(address: str) -> None:

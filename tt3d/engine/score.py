@@ -7,10 +7,11 @@ alternative scores measured against it (``ScoreParams.method``).
 4. tau_i = |tau_i^fine - tau_i^coarse| component-wise;
 5. score_i = population std of the 3 components of tau_i.
 
-Coordinates are centred near the mean of the valid points before anything else, so clouds
-far from the origin (map frames, survey offsets) keep their precision; the offset is chosen
-so that the subtraction is exact (``exact_centre``): the engine's differences of points are
-the file's, bit for bit.
+Coordinates are centred near the middle of the valid points' box before anything else, so
+clouds far from the origin (map frames, survey offsets) keep their precision; the offset is
+chosen so that the subtraction is exact (``tt3d.engine.whole.exact_centre``): the engine's
+differences of points are the file's, bit for bit. The offset, the point count of eq. 2 and
+the ground's up are the whole cloud's (``WholeCloud``), also when a tile is scored.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from tt3d.cloud import Cloud
 from tt3d.engine import kdtree
 from tt3d.engine.classify import classify
 from tt3d.engine.normals import knn_normals, radius_normals
+from tt3d.engine.whole import WholeCloud, given_up
 from tt3d.params import ScoreParams
 
 
@@ -94,8 +96,12 @@ class _Stopwatch:
         self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - t0
 
 
-def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams()) -> ScoreResult:
+def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams(),
+                whole: WholeCloud | None = None) -> ScoreResult:
     """Score every point of ``cloud``; the cloud is not modified.
+
+    ``whole`` gives the parameters that depend on the whole cloud (tt3d.engine.whole) when
+    ``cloud`` is a tile of a larger one; by default they are the cloud's own.
 
     >>> rng = np.random.default_rng(0)
     >>> xy = rng.uniform(-1, 1, (400, 2))
@@ -106,18 +112,22 @@ def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams()) -> ScoreResul
     """
     params = params.validate()
     cloud = Cloud.of(cloud)
-    with engine_threads(params.thread_count()):
-        if params.method == "terrain":
-            return _score_terrain(cloud, params)
-        return _score_radii(cloud, params)
-
-
-def _score_radii(cloud: Cloud, params: ScoreParams) -> ScoreResult:
-    """The methods of the paper's radius rule (paper, slope, don, unevenness)."""
     watch = _Stopwatch()
+    with engine_threads(params.thread_count()):
+        if whole is None:
+            with watch.stage("ground"):
+                whole = WholeCloud.of(cloud.xyz[cloud.valid], cloud.origin, cloud.size, params)
+        if params.method == "terrain":
+            return _score_terrain(cloud, params, whole, watch)
+        return _score_radii(cloud, params, whole, watch)
+
+
+def _score_radii(cloud: Cloud, params: ScoreParams, whole: WholeCloud,
+                 watch: _Stopwatch) -> ScoreResult:
+    """The methods of the paper's radius rule (paper, slope, don, unevenness)."""
     shape = cloud.shape
     valid = cloud.valid
-    radii = params.radii_for(cloud.size)
+    radii = params.radii_for(whole.size)
     scales = params.scales if params.radii is None else (None, None)
 
     pts = cloud.xyz[valid]
@@ -126,9 +136,8 @@ def _score_radii(cloud: Cloud, params: ScoreParams) -> ScoreResult:
     flat_normals = np.full((m, 3), np.nan)
     flat_tau = np.full((2 if paper else 0, m, 3), np.nan)  # tau only where eq. 3 is used
     if m:
-        centre = exact_centre(pts)
-        pts = pts - centre
-        origin = cloud.origin - centre
+        pts = pts - whole.centre
+        origin = cloud.origin - whole.centre
         with watch.stage("tree"):
             tree = kdtree.build_tree(pts)
         if params.method == "paper":
@@ -161,12 +170,11 @@ def _score_radii(cloud: Cloud, params: ScoreParams) -> ScoreResult:
                        valid, params, watch.seconds)
 
 
-def _score_terrain(cloud: Cloud, params: ScoreParams) -> ScoreResult:
+def _score_terrain(cloud: Cloud, params: ScoreParams, whole: WholeCloud,
+                   watch: _Stopwatch) -> ScoreResult:
     """Method "terrain" (tt3d.engine.terrain): score, label, normals and parts."""
-    from tt3d.engine.ground import estimate_up
     from tt3d.engine.terrain import terrain_parts
 
-    watch = _Stopwatch()
     shape = cloud.shape
     valid = cloud.valid
     pts = cloud.xyz[valid]
@@ -174,16 +182,11 @@ def _score_terrain(cloud: Cloud, params: ScoreParams) -> ScoreResult:
     flat = {"score": np.full(m, np.nan), "slope": np.full(m, np.nan),
             "step": np.full(m, np.nan), "radius": np.full(m, np.nan),
             "normals": np.full((m, 3), np.nan)}
-    up, up_from = None, None
-    if params.up is not None:
-        up = np.asarray(params.up, np.float64) / np.linalg.norm(params.up)
-        up_from = "given"
+    up, up_from = whole.up, whole.up_from
+    if up is None:
+        up, up_from = given_up(params)
     if m:
-        centre = exact_centre(pts)
-        pts = pts - centre
-        with watch.stage("ground"):
-            if up is None:
-                up, up_from = estimate_up(pts, cloud.origin - centre)
+        pts = pts - whole.centre
         with watch.stage("tree"):
             tree = kdtree.build_tree(pts)
         with watch.stage("support"):
@@ -191,7 +194,7 @@ def _score_terrain(cloud: Cloud, params: ScoreParams) -> ScoreResult:
                                   r_max=params.max_support_radius,
                                   min_count=params.support_points,
                                   slope_limit=params.slope_limit,
-                                  step_limit=params.step_limit)
+                                  step_limit=params.step_limit, anchor=whole.anchor)
         for name in flat:
             flat[name][tree.perm] = getattr(parts, name)
     with watch.stage("classify"):
@@ -206,37 +209,8 @@ def _score_terrain(cloud: Cloud, params: ScoreParams) -> ScoreResult:
                  "support_m": full(flat["radius"])}
     return ScoreResult(full(flat["score"]), full(flat_label, -1), full(flat["normals"]),
                        np.full((0,) + shape + (3,), np.nan), (),
-                       params.radii_for(cloud.size), threshold, valid, params, watch.seconds,
+                       params.radii_for(whole.size), threshold, valid, params, watch.seconds,
                        parts_out, up, up_from)
-
-
-def exact_centre(pts: np.ndarray) -> np.ndarray:
-    """(3,) an offset near the points' mean whose subtraction is exact for every
-    coordinate, so that differences of centred points equal differences of the file's
-    points bit for bit (ball membership as defined, also on lattice data with ties).
-
-    Per axis: the mean rounded to a power of two no finer than the coarsest coordinate's
-    ulp; where that subtraction would round for some point (values of very different
-    magnitudes, e.g. around 0), the offset is 0 (subtracting 0 is exact). Exactness is
-    proved with Knuth's TwoSum: ``x - c`` is exact iff its rounding error is 0.
-    """
-    mean = pts.mean(axis=0)
-    big = np.abs(pts).max(axis=0)
-    quantum = np.exp2(np.ceil(np.log2(np.maximum(np.spacing(big), 1e-300))) + 1)
-    centre = np.round(mean / quantum) * quantum
-    for k in range(pts.shape[1]):
-        if centre[k] != 0 and not _subtraction_exact(pts[:, k], centre[k]):
-            centre[k] = 0.0
-    return centre
-
-
-def _subtraction_exact(x: np.ndarray, c: float) -> bool:
-    """Whether ``x - c`` is exact for every x (TwoSum error term all zero)."""
-    s = x - c
-    bp = s - x
-    ap = s - bp
-    err = (x - ap) + (-c - bp)
-    return bool(np.all(err == 0))
 
 
 def _stage_name(scales, radii, k):

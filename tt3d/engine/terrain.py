@@ -159,23 +159,24 @@ def slope_degrees(normals: np.ndarray, up: np.ndarray) -> np.ndarray:
 
 
 def step_height(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
-                rise: float) -> np.ndarray:
+                rise: float, anchor: np.ndarray | None = None) -> np.ndarray:
     """Height (M,) in metres of each point above the slope-limited lower envelope.
 
     points : (M, 3) float64. up : (3,) unit vector. The plane normal to ``up`` is cut into
-    square cells of ``cell`` metres (axes ``ground_axes(up)``, corner at the points' smallest
-    coordinates along them); each occupied cell holds its
+    square cells of ``cell`` metres (axes ``ground_axes(up)``, corner at ``anchor`` (2,) along
+    them, default the points' smallest coordinates: a tile passes the whole cloud's, so its
+    cells are the whole cloud's); each occupied cell holds its
     lowest height. The envelope at a cell is the minimum, over occupied cells whose centres
     lie within ``reach`` metres of its centre, of that cell's lowest height plus ``rise`` x
     the centre distance; a point's step is its height minus its own cell's envelope (>= 0).
     """
     up = np.asarray(up, np.float64)
     e1, e2 = ground_axes(up)
-    h = points @ up
-    u = points @ e1
-    v = points @ e2
-    iu = np.floor((u - u.min()) / cell).astype(np.int64)  # anchored at the points: the
-    iv = np.floor((v - v.min()) / cell).astype(np.int64)  # grid moves with a translation
+    h, u, v = (along(points, axis) for axis in (up, e1, e2))
+    if anchor is None:  # anchored at the points: the grid moves with a translation
+        anchor = (u.min(), v.min())
+    iu = np.floor((u - anchor[0]) / cell).astype(np.int64)
+    iv = np.floor((v - anchor[1]) / cell).astype(np.int64)
     key = iu * (int(iv.max()) + 1) + iv
     cells, inverse = np.unique(key, return_inverse=True)
     low = np.full(len(cells), np.inf)
@@ -188,6 +189,13 @@ def step_height(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
     env = _envelope(cells, low, span, du[sel].ravel(), dv[sel].ravel(),
                     rise * dist[sel].ravel())
     return h - env[inverse.ravel()]
+
+
+def along(points: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """(M,) coordinates of (M, 3) points along ``axis`` (3,), each from the same three
+    products in the same order (a BLAS product may round a row differently by its place in
+    memory: a tile and the whole cloud must agree bit for bit)."""
+    return points[:, 0] * axis[0] + points[:, 1] * axis[1] + points[:, 2] * axis[2]
 
 
 def ground_axes(up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -245,14 +253,16 @@ class TerrainParts(NamedTuple):
 def terrain_parts(tree: kdtree.KDTree, up: np.ndarray, *, r0: float, r_max: float,
                   min_count: int, slope_limit: float, step_limit: float,
                   spread: float = SPREAD, cell: float = CELL, reach: float = REACH,
-                  ground_slope: float = GROUND_SLOPE) -> TerrainParts:
+                  ground_slope: float = GROUND_SLOPE,
+                  anchor: np.ndarray | None = None) -> TerrainParts:
     """The terrain score's parts for every tree point (see the module doc); ``up`` (3,) is
-    a unit vector."""
+    a unit vector, ``anchor`` the step cells' corner (``step_height``)."""
     support, wider = grown_support(tree, r0, r_max, min_count, spread)
     normals = support_normals(tree, support, up)
     slope = np.fmin(slope_degrees(normals, up),
                     slope_degrees(support_normals(tree, wider, up), up))
-    step = step_height(tree.points, up, cell, reach, math.tan(math.radians(ground_slope)))
+    step = step_height(tree.points, up, cell, reach, math.tan(math.radians(ground_slope)),
+                       anchor)
     score = np.fmax(slope / slope_limit, step / step_limit)
     score[~np.isfinite(slope)] = np.nan  # no surface: unknown, never an obstacle
     return TerrainParts(score, slope, step, normals, support.radius)

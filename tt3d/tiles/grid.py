@@ -1,0 +1,109 @@
+"""How far the score looks, and the lattice of tiles on the ground plane."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from tt3d.engine import terrain
+from tt3d.errors import ParameterError
+from tt3d.params import ScoreParams
+
+#: relative and absolute slack on a halo (float rounding of coordinates never drops a point)
+_SLACK = (1e-9, 1e-6)
+
+
+def reach(params: ScoreParams, size: int) -> float:
+    """Metres: every point that can change a point's score lies within this distance of it
+    (in 3D, hence also on the ground plane), for a cloud of ``size`` points.
+
+    terrain: the largest support ball, or the step envelope's reach plus a cell's diagonal
+    (the cells within reach hold points up to a diagonal farther). paper: a point's ball of
+    the coarse radius, whose points each take their normal from a ball of that radius
+    (twice the radius); slope and don: the point's own balls. Base normals from k nearest
+    neighbours have no bounded reach: a tiled run needs ``normal_radius`` with them.
+    """
+    p = params.validate()
+    if p.method == "terrain":
+        far = max(p.max_support_radius, terrain.REACH + terrain.CELL * math.sqrt(2.0))
+    else:
+        fine, coarse = p.radii_for(size)
+        if p.method in ("slope", "don"):
+            far = coarse
+        elif p.normals == "scale" and p.method == "paper":
+            far = 2.0 * coarse
+        elif p.normal_radius is None:
+            raise ParameterError("normal_radius", "a tiled run needs a bounded neighbourhood: "
+                                 "with base normals (--normals base, method unevenness) give "
+                                 "--normal-radius (k nearest neighbours can be any distance "
+                                 "away)")
+        else:
+            far = (coarse if p.method == "paper" else fine) + p.normal_radius
+    return far * (1 + _SLACK[0]) + _SLACK[1]
+
+
+def tile_axes(up: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The two ground axes (3,) tiles are cut along: those of the step envelope (method
+    terrain, ``up`` known), else x and y (balls are 3D: any two axes serve)."""
+    if up is None:
+        return np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    return terrain.ground_axes(up)
+
+
+@dataclass(frozen=True)
+class TileGrid:
+    """Square tiles of ``side`` metres on the ground axes ``axes`` ((3,), (3,)) from
+    ``corner`` (2,) (ground coordinates of the cloud's centred points), with ``halo`` metres
+    of neighbours' points around each."""
+
+    axes: tuple
+    corner: np.ndarray
+    side: float
+    halo: float
+
+    def __post_init__(self):
+        if not (math.isfinite(self.side) and self.side > 0):
+            raise ParameterError("tile_m", f"must be positive metres, got {self.side}")
+        if self.side < 2 * self.halo:
+            raise ParameterError("tile_m", f"{self.side:g} m is less than twice the halo "
+                                 f"({self.halo:.3g} m): tiles would be mostly halo")
+
+    def ground(self, centred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(K,), (K,) ground coordinates of (K, 3) centred points."""
+        return (terrain.along(centred, self.axes[0]), terrain.along(centred, self.axes[1]))
+
+    def keys(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """(K, 2) int64 tile index of ground coordinates ``a``, ``b`` (K,)."""
+        return np.c_[np.floor((a - self.corner[0]) / self.side),
+                     np.floor((b - self.corner[1]) / self.side)].astype(np.int64)
+
+    def near(self, a: np.ndarray, b: np.ndarray, key) -> np.ndarray:
+        """(K,) bool: the points within the halo of tile ``key`` (its box grown by it)."""
+        a0 = self.corner[0] + key[0] * self.side
+        b0 = self.corner[1] + key[1] * self.side
+        h = self.halo
+        return (a >= a0 - h) & (a <= a0 + self.side + h) & (b >= b0 - h) & (
+            b <= b0 + self.side + h)
+
+    def halo_keys(self, a: np.ndarray, b: np.ndarray, own: np.ndarray) -> list:
+        """For each of the 8 neighbour offsets, (offset, mask): points of tiles ``own``
+        ((K, 2)) that lie in the halo of the tile at ``own + offset``."""
+        fa = (a - self.corner[0]) / self.side - own[:, 0]  # 0..1 inside the own tile
+        fb = (b - self.corner[1]) / self.side - own[:, 1]
+        h = self.halo / self.side
+        lo_a, hi_a, lo_b, hi_b = fa <= h, fa >= 1 - h, fb <= h, fb >= 1 - h
+        side = {-1: (lo_a, lo_b), 1: (hi_a, hi_b)}
+        out = []
+        for da in (-1, 0, 1):
+            for db in (-1, 0, 1):
+                if da == db == 0:
+                    continue
+                m = np.ones(len(a), bool)
+                if da:
+                    m &= side[da][0]
+                if db:
+                    m &= side[db][1]
+                out.append(((da, db), m))
+        return out

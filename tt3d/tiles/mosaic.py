@@ -1,0 +1,75 @@
+"""The map of a whole tile set, gathered input by input: every layer of ``TopDownMap``
+(max and mean score, obstacle fraction, count, min and max height, label) on one grid of
+the world's x (east) and y (north), its lines on whole multiples of the cell."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from tt3d.errors import ParameterError
+from tt3d.maps import MAX_CELLS, WORLD, GroundFrame, TopDownMap
+
+
+class Mosaic:
+    """Cells of ``cell`` metres over the box ``lo``..``hi`` ((3,) metres); ``add`` the scored
+    points of each input, then ``topdown``. Memory: 44 bytes a cell."""
+
+    def __init__(self, lo: np.ndarray, hi: np.ndarray, cell: float, crs: str | None):
+        if not (math.isfinite(cell) and cell > 0):
+            raise ParameterError("map_cell", f"must be positive metres, got {cell}")
+        self.cell, self.crs = float(cell), crs
+        self.west = math.floor(lo[0] / cell) * cell
+        self.north = math.ceil(hi[1] / cell) * cell
+        self.cols = int(math.floor((hi[0] - self.west) / cell)) + 1
+        self.rows = int(math.floor((self.north - lo[1]) / cell)) + 1
+        if self.rows * self.cols > MAX_CELLS:
+            raise ParameterError("map_cell", f"{cell:g} m gives a {self.rows} x {self.cols} "
+                                 f"map (over {MAX_CELLS} cells); use a larger cell")
+        n = self.rows * self.cols
+        self.high_score = np.full(n, -np.inf)
+        self.total = np.zeros(n)
+        self.scored = np.zeros(n, np.int64)
+        self.obstacles = np.zeros(n, np.int64)
+        self.count = np.zeros(n, np.int64)
+        self.low = np.full(n, np.inf)
+        self.high = np.full(n, -np.inf)
+
+    def add(self, xyz: np.ndarray, score: np.ndarray, threshold: float) -> None:
+        """(K, 3) valid points and their (K,) scores (NaN unscored)."""
+        c = np.minimum(((xyz[:, 0] - self.west) / self.cell).astype(np.int64), self.cols - 1)
+        r = np.minimum(((self.north - xyz[:, 1]) / self.cell).astype(np.int64), self.rows - 1)
+        flat = r * self.cols + c
+        n = len(self.count)
+        self.count += np.bincount(flat, minlength=n)
+        np.minimum.at(self.low, flat, xyz[:, 2])
+        np.maximum.at(self.high, flat, xyz[:, 2])
+        ok = np.isfinite(score)
+        cells, s = flat[ok], score[ok]
+        np.maximum.at(self.high_score, cells, s)
+        self.total += np.bincount(cells, weights=s, minlength=n)
+        self.scored += np.bincount(cells, minlength=n)
+        self.obstacles += np.bincount(cells, weights=(s > threshold), minlength=n).astype(
+            np.int64)
+
+    def topdown(self, threshold: float) -> TopDownMap:
+        shape = (self.rows, self.cols)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = self.total / self.scored
+            fraction = self.obstacles / self.scored
+
+        def known(a):
+            return np.where(np.isfinite(a), a, np.nan).reshape(shape)
+
+        score = known(self.high_score)
+        label = np.full(shape, -1, np.int8)
+        seen = np.isfinite(score)
+        label[seen] = (score[seen] > threshold).astype(np.int8)
+        low = known(self.low)
+        corner = np.array([self.west, self.north, np.nanmin(low) if np.isfinite(low).any() else 0.0])
+        x, y, z = np.eye(3)
+        layers = {"mean_score": mean.reshape(shape), "obstacle_fraction": fraction.reshape(
+            shape), "min_height": low, "max_height": known(self.high)}
+        return TopDownMap(score, label, self.count.reshape(shape), corner, self.cell,
+                          GroundFrame(z, y, x, WORLD), float(threshold), layers, self.crs)

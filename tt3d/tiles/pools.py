@@ -1,0 +1,80 @@
+"""Where tiles are scored when not in this process: a local process pool or a Dask cluster.
+Both run ``score_tile`` on a TileJob and hand back the TileScore; the client writes."""
+
+from __future__ import annotations
+
+import multiprocessing
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+from tt3d.errors import TT3DError
+from tt3d.tiles.score import score_tile
+
+
+class TileFailed(TT3DError):
+    """A tile's worker failed; the run stops (``--resume`` reruns the tile)."""
+
+    def __init__(self, key, why: str):
+        super().__init__(f"tile {key[0]},{key[1]}: {why} (rerun with --resume)")
+
+
+class LocalTiles:
+    """``workers`` spawned processes sharing ``cores`` (each scores with cores // workers
+    engine threads); at most 2 tiles per worker in flight."""
+
+    def __init__(self, workers: int, cores: int):
+        self.threads = max(1, cores // workers)
+        self.window = 2 * workers
+        self.ex = ProcessPoolExecutor(workers, multiprocessing.get_context("spawn"))
+
+    def submit(self, job):
+        return self.ex.submit(score_tile, job)
+
+    def finished(self, futures) -> list:
+        done, _ = wait(futures, return_when=FIRST_COMPLETED)
+        return list(done)
+
+    def result(self, fut, key):
+        try:
+            return fut.result()
+        except TT3DError:
+            raise
+        except Exception as e:  # a dead worker (BrokenProcessPool), pickling, ...
+            raise TileFailed(key, f"{type(e).__name__}: {e}") from None
+
+    def close(self) -> None:
+        self.ex.shutdown(wait=True, cancel_futures=True)
+
+
+class DaskTiles:
+    """Tiles sent to an existing Dask scheduler (``tt3d.batch.pools.connect``: version
+    check, a clear error when unreachable); one engine thread a task, two tasks a worker
+    thread in flight."""
+
+    threads = 1
+
+    def __init__(self, address: str):
+        from tt3d.batch.pools import connect
+
+        self.client, workers = connect(address)
+        self.window = 2 * workers
+
+    def submit(self, job):
+        return self.client.submit(score_tile, job, pure=False)
+
+    def finished(self, futures) -> list:
+        from distributed import wait as dask_wait
+
+        done, _ = dask_wait(futures, return_when="FIRST_COMPLETED")
+        return list(done)
+
+    def result(self, fut, key):
+        try:
+            if fut.status != "finished":
+                e = fut.exception()
+                raise TileFailed(key, f"the cluster lost it: {type(e).__name__}: {e}")
+            return fut.result()
+        finally:
+            fut.release()
+
+    def close(self) -> None:
+        self.client.close()

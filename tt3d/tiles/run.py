@@ -1,0 +1,388 @@
+"""``tt3d tiles``: a survey-size cloud (one file or many) scored tile by tile, out of core.
+
+Passes, each bounded in memory by a chunk or a tile, never by the cloud:
+
+1. **stats**: every input read in chunks for the box, count and mean (and a sample for the
+   up direction when it must be estimated): the whole cloud's parameters (``WholeCloud``);
+2. **index**: every input read again, each point appended to its tile's bucket and to the
+   halo bucket of each neighbour tile within reach (the work folder, ``tiles.work``);
+3. **score**: each tile (core + halo) scored in this process, a local process pool, or on a
+   Dask cluster (``scheduler``); the client alone writes the results, and journals each
+   tile once its results are on disk (a killed run resumes where it stopped);
+4. **write**: each input written once with its points' results (its own format and layout,
+   the LAS header kept), and the map mosaic of all of them.
+
+Memory: pass 4 holds one input at a time (an input tile, as survey tiles are), passes 1-3 a
+chunk or a tile; the mosaic 44 bytes a cell.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from tt3d.engine.classify import auto_threshold
+from tt3d.engine.whole import CloudStats, WholeCloud, given_up
+from tt3d.errors import InputError, ParameterError
+from tt3d.params import ScoreParams
+from tt3d.tiles.grid import TileGrid, reach, tile_axes
+from tt3d.tiles.score import TileJob, score_tile
+from tt3d.tiles.sources import CHUNK, Source, open_source
+from tt3d.tiles.work import NAME, RECORD, WorkFolder, result_dtype
+
+SAMPLE = 200_000  # points gathered to estimate up, when it must be estimated
+_PARTS = ("slope_deg", "step_m", "support_m")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TilesConfig:
+    """inputs : files (LAS/LAZ, NPY, any tt3d format). out_dir : folder of the outputs
+    (``<stem>.tt3d<suffix>`` each) and of the work folder. tile_m : tile side, metres.
+    halo_m : metres of neighbours around a tile (default: the score's reach). map_path : the
+    mosaic (any map product suffix), or None. map_cell : its cell, metres (None: fitted to
+    the first input). to : output suffix (default: a LAS/LAZ input's own, else .ply).
+    workers : local processes (1: this process). scheduler : a Dask scheduler address."""
+
+    inputs: tuple
+    out_dir: Path
+    params: ScoreParams = ScoreParams()
+    tile_m: float = 100.0
+    halo_m: float | None = None
+    map_path: Path | None = None
+    map_cell: float | None = None
+    to: str | None = None
+    workers: int = 1
+    scheduler: str | None = None
+    resume: bool = False
+    force: bool = False
+    keep_work: bool = False
+    chunk: int = CHUNK
+
+
+def output_path(cfg: TilesConfig, src: Source) -> Path:
+    suffix = cfg.to or (src.path.suffix.lower() if src.kind == "las" else ".ply")
+    suffix = suffix if suffix.startswith(".") else "." + suffix
+    return Path(cfg.out_dir) / f"{src.path.stem}.tt3d{suffix}"
+
+
+def plan(cfg: TilesConfig) -> tuple[list[Source], list[Path]]:
+    """Open every input and check every output before any work (``check_plan``)."""
+    from tt3d import io
+    from tt3d.io.mapfiles import map_paths
+    from tt3d.io.plan import check_plan
+
+    if not cfg.inputs:
+        raise ParameterError("inputs", "give at least one file")
+    if not (math.isfinite(cfg.tile_m) and cfg.tile_m > 0):
+        raise ParameterError("tile_m", f"must be positive metres, got {cfg.tile_m}")
+    if cfg.workers < 1:
+        raise ParameterError("workers", f"must be >= 1, got {cfg.workers}")
+    sources = [open_source(Path(p)) for p in cfg.inputs]
+    crs = {s.crs for s in sources}
+    if len(crs) > 1:
+        raise InputError(sources[0].path, "the inputs are in different coordinate systems: "
+                                          "one tiled run takes one")
+    origins = {s.origin for s in sources}
+    if len(origins) > 1:
+        raise InputError(sources[0].path, "the inputs state different sensor origins: "
+                                          "one tiled run takes one cloud")
+    outputs = [output_path(cfg, s) for s in sources]
+    for p in outputs:
+        io.format_of(p, io.WRITERS)
+    maps = [] if cfg.map_path is None else list(map_paths(Path(cfg.map_path)))
+    check_plan(outputs + maps, [s.path for s in sources], cfg.force,
+               replaceable=outputs + maps if cfg.resume else ())
+    return sources, outputs
+
+
+def fingerprint(cfg: TilesConfig, params: ScoreParams, sources) -> dict:
+    rec = params.to_dict()
+    rec.pop("threads")
+    return {"inputs": [s.fingerprint() for s in sources], "params": rec,
+            "tile_m": cfg.tile_m, "halo_m": cfg.halo_m, "chunk": cfg.chunk}
+
+
+def run_tiles(cfg: TilesConfig, progress=None) -> dict:
+    """Run every pass (module doc); return the run's record (counts, seconds, outputs).
+    ``progress(stage, done, total)`` is told of each tile and input."""
+    params = cfg.params.validate()
+    sources, outputs = plan(cfg)
+    work = WorkFolder(Path(cfg.out_dir) / NAME)
+    seconds = {}
+    resumed = work.open(fingerprint(cfg, params, sources), cfg.resume)
+    ok = False
+    try:
+        t0 = time.perf_counter()
+        if not work.indexed:
+            stats, sample = gather_stats(sources, params, cfg.chunk)
+            whole = whole_cloud(stats, sample, sources[0].origin, params)
+            grid = plan_tiles(stats, whole, params, cfg)
+            seconds["stats"] = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            whole = index_tiles(work, sources, whole, grid, cfg.chunk)
+            work.finish_index({"whole": whole.record(), "grid": _grid_record(grid),
+                               "lo": stats.lo.tolist(), "hi": stats.hi.tolist()})
+            seconds["index"] = time.perf_counter() - t1
+        info = work.index_info()
+        whole = _whole_from(info["whole"])
+        t2 = time.perf_counter()
+        keys, done = work.tile_keys(), work.done()
+        dtype = result_dtype(2 if params.method == "paper" else 0,
+                             _PARTS if params.method == "terrain" else ())
+        results = [work.result_map(k, s.count, dtype) for k, s in enumerate(sources)]
+        todo = [k for k in keys if k not in done]
+        scored = score_tiles(work, todo, results, whole, params, sources[0].origin, cfg,
+                             lambda n: progress and progress("score", len(done) + n,
+                                                             len(keys)))
+        seconds["score"] = time.perf_counter() - t2
+        t3 = time.perf_counter()
+        threshold = _threshold(params, results)
+        written = write_outputs(cfg, sources, outputs, results, whole, params, threshold,
+                                info, progress)
+        seconds["write"] = time.perf_counter() - t3
+        ok = True
+    finally:
+        work.close(remove=ok and not cfg.keep_work)
+    labels = np.concatenate([_labels(r["score"], threshold) for r in results])
+    scored_n = int((labels >= 0).sum())
+    return {"inputs": len(sources), "points": int(sum(s.count for s in sources)),
+            "tiles": len(keys), "tiles_scored_now": scored["tiles"],
+            "tile_points": scored["points"], "resumed": resumed,
+            "halo_m": info["grid"]["halo"], "tile_m": cfg.tile_m,
+            "threshold": float(threshold) if np.isfinite(threshold) else None,
+            "obstacle_fraction": float((labels == 1).sum() / scored_n) if scored_n else None,
+            "whole": whole.record(), "seconds": seconds, "written": written}
+
+
+# --- pass 1: the whole cloud's parameters ------------------------------------------------
+def gather_stats(sources, params: ScoreParams, chunk: int) -> tuple[CloudStats, np.ndarray]:
+    """The box, count and mean of all inputs; and, if up must be estimated, every k-th
+    valid point (about SAMPLE of them)."""
+    stats = CloudStats()
+    need_sample = params.method == "terrain" and params.up is None
+    total = sum(s.count for s in sources)
+    stride = max(1, total // SAMPLE)
+    sample, seen = [], 0
+    for src in sources:
+        for _, xyz in src.chunks(chunk):
+            stats.add(xyz)
+            if need_sample:
+                pts = xyz[np.isfinite(xyz).all(axis=1)]
+                first = (-seen) % stride
+                sample.append(pts[first::stride])
+                seen += len(pts)
+    return stats, (np.concatenate(sample) if sample else np.zeros((0, 3)))
+
+
+def whole_cloud(stats: CloudStats, sample: np.ndarray, origin, params: ScoreParams
+                ) -> WholeCloud:
+    """The whole cloud's parameters from its stats (anchor: filled in by the index pass).
+    Up: given; +z for a georeferenced cloud (``estimate_up``'s rule on the whole cloud's
+    mean); else estimated from the sample (an untiled run fits all points: close, not
+    bit-equal)."""
+    from tt3d.engine.ground import GEO_OFFSET, estimate_up
+
+    centre = stats.centre
+    if params.method != "terrain" or not stats.valid:
+        return WholeCloud(centre, stats.size)
+    up, up_from = given_up(params)
+    origin = np.asarray(origin, np.float64)
+    if up is None and np.linalg.norm(stats.mean - origin) > GEO_OFFSET:
+        up, up_from = np.array([0.0, 0.0, 1.0]), "+z (georeferenced, sensor position unknown)"
+    if up is None:
+        up, up_from = estimate_up(sample - centre, origin - centre)
+        up_from += f", from {len(sample)} sampled points"
+    return WholeCloud(centre, stats.size, up, up_from, None)
+
+
+def plan_tiles(stats: CloudStats, whole: WholeCloud, params: ScoreParams,
+               cfg: TilesConfig) -> TileGrid:
+    """The lattice from the box's lowest ground coordinates (its 8 corners projected)."""
+    axes = tile_axes(whole.up)
+    corners = np.array([[x, y, z] for x in (stats.lo[0], stats.hi[0])
+                        for y in (stats.lo[1], stats.hi[1])
+                        for z in (stats.lo[2], stats.hi[2])]) - whole.centre
+    corner = np.array([(corners @ axes[0]).min(), (corners @ axes[1]).min()])
+    halo = reach(params, whole.size) if cfg.halo_m is None else float(cfg.halo_m)
+    return TileGrid(axes, corner, float(cfg.tile_m), halo)
+
+
+def _grid_record(grid: TileGrid) -> dict:
+    return {"axes": [list(map(float, a)) for a in grid.axes], "corner": grid.corner.tolist(),
+            "side": grid.side, "halo": grid.halo}
+
+
+def _whole_from(rec: dict) -> WholeCloud:
+    def arr(v):
+        return None if v is None else np.array(v, np.float64)
+
+    return WholeCloud(arr(rec["centre"]), int(rec["size"]), arr(rec["up"]), rec["up_from"],
+                      arr(rec["anchor"]))
+
+
+# --- pass 2: buckets -----------------------------------------------------------------------
+def index_tiles(work: WorkFolder, sources, whole: WholeCloud, grid: TileGrid,
+                chunk: int) -> WholeCloud:
+    """Append every valid point to its tile's core bucket and to the halo bucket of each
+    neighbour tile whose grown box holds it; return ``whole`` with the step anchor (the
+    smallest ground coordinates of all points, method terrain)."""
+    work.start_index()
+    low = np.full(2, np.inf)
+    for k, src in enumerate(sources):
+        for start, xyz in src.chunks(chunk):
+            ok = np.flatnonzero(np.isfinite(xyz).all(axis=1))
+            if not len(ok):
+                continue
+            rec = np.empty(len(ok), RECORD)
+            rec["xyz"], rec["src"], rec["idx"] = xyz[ok], k, start + ok
+            a, b = grid.ground(rec["xyz"] - whole.centre)
+            low = np.minimum(low, [a.min(), b.min()])
+            own = grid.keys(a, b)
+            _append_grouped(work, "core", own, rec)
+            for offset, mask in grid.halo_keys(a, b, own):
+                if mask.any():
+                    _append_grouped(work, "halo", own[mask] + np.asarray(offset), rec[mask])
+    if whole.up is not None:
+        whole = replace(whole, anchor=low)
+    return whole
+
+
+def _append_grouped(work: WorkFolder, part: str, keys: np.ndarray, rec: np.ndarray) -> None:
+    order = np.lexsort((keys[:, 1], keys[:, 0]))
+    keys, rec = keys[order], rec[order]
+    starts = np.flatnonzero(np.r_[True, np.any(keys[1:] != keys[:-1], axis=1)])
+    for s, e in zip(starts, np.r_[starts[1:], len(keys)]):
+        work.append((int(keys[s, 0]), int(keys[s, 1])), part, rec[s:e])
+
+
+# --- pass 3: scores ------------------------------------------------------------------------
+def score_tiles(work: WorkFolder, todo, results, whole: WholeCloud, params: ScoreParams,
+                origin, cfg: TilesConfig, progress) -> dict:
+    """Score each tile of ``todo`` (local or on Dask); the results go to ``results`` (one
+    memory map per input), each tile journaled once they are flushed."""
+    pool = _pool(cfg, params)
+    if pool is not None:  # this process uses every core; pool workers share them
+        params = replace(params, threads=pool.threads)
+    pending = {}
+    n_done = points = 0
+    queue = list(todo)
+    try:
+        while queue or pending:
+            while queue and len(pending) < (1 if pool is None else pool.window):
+                key = queue.pop(0)
+                rec, core = work.tile_points(key)
+                job = TileJob(key, rec["xyz"], core, np.asarray(origin, np.float64), params,
+                              whole)
+                ids = (rec["src"][:core], rec["idx"][:core])
+                if pool is None:
+                    _store(work, results, ids, score_tile(job))
+                    n_done += 1
+                    points += len(rec)
+                    progress(n_done)
+                else:
+                    pending[pool.submit(job)] = (key, ids, len(rec))
+            if pool is not None and pending:
+                for fut in pool.finished(list(pending)):
+                    key, ids, n = pending.pop(fut)
+                    _store(work, results, ids, pool.result(fut, key))
+                    n_done += 1
+                    points += n
+                    progress(n_done)
+    finally:
+        if pool is not None:
+            pool.close()
+    return {"tiles": n_done, "points": points}
+
+
+def _store(work: WorkFolder, results, ids, r) -> None:
+    src, idx = ids
+    touched = np.unique(src)
+    for k in touched:
+        sel = src == k
+        res = results[int(k)]
+        rows = idx[sel]
+        res["score"][rows] = r.score[sel]
+        res["normal"][rows] = r.normals[sel]
+        if "tau" in res.dtype.names:
+            res["tau"][rows] = np.moveaxis(r.tau[:, sel], 0, 1)
+        for name in _PARTS:
+            if name in res.dtype.names:
+                res[name][rows] = r.parts[name][sel]
+    work.mark_done([r.key], [int(k) for k in touched])
+
+
+def _pool(cfg: TilesConfig, params: ScoreParams):
+    from tt3d.tiles.pools import DaskTiles, LocalTiles
+
+    if cfg.scheduler:
+        return DaskTiles(cfg.scheduler)
+    if cfg.workers > 1:
+        return LocalTiles(cfg.workers, params.thread_count())
+    return None
+
+
+# --- pass 4: outputs -----------------------------------------------------------------------
+def _labels(score: np.ndarray, threshold: float) -> np.ndarray:
+    label = np.full(score.shape, -1, np.int8)
+    ok = np.isfinite(score)
+    label[ok] = (score[ok] > threshold).astype(np.int8)
+    return label
+
+
+def _threshold(params: ScoreParams, results) -> float:
+    """The method's fixed threshold, or the automatic one over every point of every input
+    (what the untiled run computes: one median over the whole cloud)."""
+    if params.threshold != "auto":
+        return float(params.threshold)
+    scores = np.concatenate([np.asarray(r["score"]) for r in results])
+    return auto_threshold(scores, params.auto_mads)
+
+
+def write_outputs(cfg: TilesConfig, sources, outputs, results, whole: WholeCloud,
+                  params: ScoreParams, threshold: float, info: dict, progress) -> list[str]:
+    """Each input with its results, in its own format and layout; then the mosaic."""
+    import tt3d
+    from tt3d import io
+    from tt3d.engine.score import ScoreResult
+    from tt3d.io import mapfiles
+    from tt3d.maps import auto_cell
+    from tt3d.tiles.mosaic import Mosaic
+
+    written, mosaic = [], None
+    for k, (src, out) in enumerate(zip(sources, outputs)):
+        cloud = tt3d.read(src.path)
+        if cloud.size != src.count:
+            raise InputError(src.path, f"changed during the run ({src.count} points, now "
+                                       f"{cloud.size})")
+        res = results[k]
+        shape = cloud.shape
+        score = np.asarray(res["score"]).reshape(shape)
+        tau = (np.moveaxis(np.asarray(res["tau"], np.float64), 1, 0).reshape(
+            (2,) + shape + (3,)) if "tau" in res.dtype.names else np.full((0,) + shape + (3,),
+                                                                          np.nan))
+        parts = {p: np.asarray(res[p], np.float64).reshape(shape) for p in _PARTS
+                 if p in res.dtype.names}
+        result = ScoreResult(score, _labels(score, threshold),
+                             np.asarray(res["normal"], np.float64).reshape(shape + (3,)),
+                             tau, () if params.method == "terrain" else tuple(params.scales),
+                             params.radii_for(whole.size), threshold, cloud.valid, params,
+                             {}, parts, whole.up, whole.up_from)
+        io.save(out, cloud, result, None, True)
+        written.append(str(out))
+        if cfg.map_path is not None:
+            valid = cloud.valid.reshape(-1)
+            xyz = cloud.xyz.reshape(-1, 3)[valid]
+            if mosaic is None:
+                cell = cfg.map_cell or auto_cell(xyz[:, 0], xyz[:, 1])
+                mosaic = Mosaic(np.array(info["lo"]), np.array(info["hi"]), cell, src.crs)
+            mosaic.add(xyz, score.reshape(-1)[valid], threshold)
+        if progress:
+            progress("write", k + 1, len(sources))
+    if mosaic is not None:
+        written += [str(p) for p in mapfiles.write_map(Path(cfg.map_path),
+                                                       mosaic.topdown(threshold), True)]
+    return written

@@ -1,0 +1,116 @@
+"""The inputs of a tiled run, read in chunks: LAS/LAZ through laspy's chunk reader, NPY
+memory-mapped, any other format whole (one chunk). A chunk is (first flat index, (K, 3)
+float64 points, NaN rows invalid), in the order ``tt3d.read`` gives the points, so a
+point's flat index in its file is the same in every pass and in the written output."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tt3d.errors import InputError
+
+CHUNK = 1_000_000  # points per chunk read
+_LAS = {".las", ".laz"}
+
+
+@dataclass(frozen=True)
+class Source:
+    """One input file: its path, kind ("las", "npy" or "whole"), point count (flat, invalid
+    points included), coordinate system and sensor origin (3,)."""
+
+    path: Path
+    kind: str
+    count: int
+    crs: str | None
+    origin: tuple
+
+    def chunks(self, size: int = CHUNK) -> Iterator[tuple[int, np.ndarray]]:
+        """(start, (K, 3) float64) for consecutive chunks of at most ``size`` points."""
+        if self.kind == "las":
+            yield from _las_chunks(self.path, size)
+        elif self.kind == "npy":
+            arr = np.load(self.path, mmap_mode="r")
+            flat = arr.reshape(-1, 3)
+            for s in range(0, len(flat), size):
+                yield s, np.asarray(flat[s:s + size], np.float64)
+        else:
+            import tt3d
+
+            yield 0, tt3d.read(self.path).xyz.reshape(-1, 3)
+
+    def fingerprint(self) -> dict:
+        """What identifies the file's content for a resumed run: path, size, mtime."""
+        st = self.path.stat()
+        return {"path": str(self.path.resolve()), "bytes": st.st_size,
+                "mtime_ns": st.st_mtime_ns, "points": self.count}
+
+
+def open_source(path: Path) -> Source:
+    """The Source of ``path``; InputError naming the file if it cannot be tiled."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "no such file")
+    suffix = path.suffix.lower()
+    if suffix in _LAS:
+        return _las_source(path)
+    if suffix == ".npy":
+        try:
+            arr = np.load(path, mmap_mode="r")
+        except (ValueError, OSError) as e:
+            raise InputError(path, f"not a readable NPY file: {e}") from None
+        if arr.ndim not in (2, 3) or arr.shape[-1] != 3 or arr.dtype.kind != "f":
+            raise InputError(path, f"a tiled NPY input holds (N, 3) or (H, W, 3) floats, "
+                                   f"not {arr.shape} {arr.dtype}")
+        return Source(path, "npy", int(np.prod(arr.shape[:-1])), None, (0.0, 0.0, 0.0))
+    import tt3d
+
+    cloud = tt3d.read(path)
+    return Source(path, "whole", cloud.size, cloud.crs, tuple(float(v) for v in cloud.origin))
+
+
+def _las_source(path: Path) -> Source:
+    import laspy
+
+    from tt3d.io import las as las_io
+
+    try:
+        with laspy.open(path) as r:
+            h = r.header
+            vlrs = list(h.vlrs) + list(getattr(h, "evlrs", None) or [])
+            count = int(h.point_count)
+            extra = set(h.point_format.extra_dimension_names)
+    except (laspy.errors.LaspyException, ValueError, OSError) as e:
+        raise InputError(path, f"not a readable LAS/LAZ file: {str(e).splitlines()[0]}") \
+            from None
+    if "tt3d_index" in extra:
+        raise InputError(path, "holds an organized or partly invalid cloud written by tt3d "
+                               "(tt3d_index): a tiled run takes flat point sets")
+    origin = (0.0, 0.0, 0.0)
+    own = next((v for v in vlrs if (v.user_id, v.record_id) == las_io._OWN_VLR), None)
+    if own is not None:
+        import json
+
+        origin = tuple(float(v) for v in json.loads(bytes(own.record_data)).get(
+            "origin", origin))
+    return Source(path, "las", count, las_io._crs_of(h.vlrs), origin)
+
+
+def _las_chunks(path: Path, size: int):
+    import laspy
+
+    from tt3d.io.las import _lazrs_errors
+
+    start = 0
+    try:
+        with laspy.open(path) as r:
+            for ch in r.chunk_iterator(size):
+                xyz = np.c_[np.asarray(ch.x), np.asarray(ch.y), np.asarray(ch.z)]
+                yield start, xyz.astype(np.float64)
+                start += len(xyz)
+    except (laspy.errors.LaspyException, ValueError, *_lazrs_errors()) as e:
+        raise InputError(path, f"not a readable LAS/LAZ file: {str(e).splitlines()[0]}") \
+            from None

@@ -1,0 +1,166 @@
+"""A tiled run's work folder (``OUT/.tt3d-tiles``): what survives a killed run.
+
+- ``run.json``: the run's fingerprint (inputs, parameters, the whole cloud's parameters,
+  the tile grid); a resumed run must match it;
+- ``buckets/``: each tile's core and halo points as raw records (``RECORD``), written by the
+  index pass; ``indexed`` marks that pass complete;
+- ``results/<k>.npy``: per input k, one ``RESULT`` row per point (memory-mapped), filled
+  tile by tile;
+- ``done``: the journal, one tile key a line, appended (and synced) only after that tile's
+  results are flushed to disk: a tile in the journal is complete, one not in it is redone
+  (writing the same values again);
+- ``lock``: held (flock) while a run uses the folder.
+
+Everything but the final outputs lives here; the folder is removed when the run ends.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from tt3d.errors import OutputError
+
+RECORD = np.dtype([("xyz", "<f8", (3,)), ("src", "<i4"), ("idx", "<i8")])
+NAME = ".tt3d-tiles"
+
+
+def result_dtype(tau: int, parts: tuple) -> np.dtype:
+    """One point's results: score (float64: labels come from it), normal, tau (``tau``
+    scales, method paper) and the terrain parts (float32, as every writer stores them)."""
+    fields = [("score", "<f8"), ("normal", "<f4", (3,))]
+    if tau:
+        fields.append(("tau", "<f4", (tau, 3)))
+    return np.dtype(fields + [(p, "<f4") for p in parts])
+
+
+class WorkFolder:
+    """The work folder at ``root``; ``open`` takes its lock."""
+
+    def __init__(self, root: Path):
+        self.root = Path(root)
+        self.buckets = self.root / "buckets"
+        self.results = self.root / "results"
+        self._lock = None
+        self._journal = None
+        self._maps: dict = {}
+
+    def open(self, fingerprint: dict, resume: bool) -> bool:
+        """Lock the folder and bind it to this run; True if it holds an earlier run's
+        work (``resume``), which must have the same fingerprint. Without ``resume`` an
+        existing folder is an error (it would be lost)."""
+        existed = (self.root / "run.json").exists()
+        if existed and not resume:
+            raise OutputError(self.root, "holds the work of an unfinished tiled run: "
+                                         "--resume to finish it, or remove the folder")
+        self.root.mkdir(parents=True, exist_ok=True)
+        self._lock = open(self.root / "lock", "a")
+        try:
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise OutputError(self.root, "another tiled run is using this folder") from None
+        if existed:
+            before = json.loads((self.root / "run.json").read_text())
+            if before != json.loads(json.dumps(fingerprint)):
+                changed = sorted(k for k in set(before) | set(fingerprint)
+                                 if before.get(k) != json.loads(json.dumps(fingerprint.get(k))))
+                raise OutputError(self.root, f"--resume: this run differs from the one "
+                                             f"that made the folder ({', '.join(changed)})")
+        else:
+            tmp = self.root / "run.json.tmp"
+            tmp.write_text(json.dumps(fingerprint, indent=1))
+            os.replace(tmp, self.root / "run.json")
+        return existed
+
+    # --- the index pass -------------------------------------------------------------
+    @property
+    def indexed(self) -> bool:
+        return (self.root / "indexed").exists()
+
+    def start_index(self) -> None:
+        shutil.rmtree(self.buckets, ignore_errors=True)
+        self.buckets.mkdir(parents=True)
+
+    def bucket(self, key, part: str) -> Path:
+        return self.buckets / f"{key[0]}_{key[1]}.{part}"
+
+    def append(self, key, part: str, records: np.ndarray) -> None:
+        with open(self.bucket(key, part), "ab") as f:
+            records.tofile(f)
+
+    def finish_index(self, info: dict) -> None:
+        """Mark the index pass complete (the buckets are synced first)."""
+        for p in self.buckets.iterdir():
+            with open(p, "rb") as f:
+                os.fsync(f.fileno())
+        tmp = self.root / "indexed.tmp"
+        tmp.write_text(json.dumps(info))
+        os.replace(tmp, self.root / "indexed")
+
+    def index_info(self) -> dict:
+        return json.loads((self.root / "indexed").read_text())
+
+    def tile_keys(self) -> list[tuple]:
+        keys = {tuple(int(v) for v in p.stem.split("_")) for p in self.buckets.glob("*.core")}
+        return sorted(keys)
+
+    def tile_points(self, key) -> tuple[np.ndarray, int]:
+        """(records of the core then the halo, core count)."""
+        core = np.fromfile(self.bucket(key, "core"), RECORD)
+        halo_path = self.bucket(key, "halo")
+        halo = np.fromfile(halo_path, RECORD) if halo_path.exists() else core[:0]
+        return np.concatenate([core, halo]), len(core)
+
+    # --- results --------------------------------------------------------------------
+    def result_map(self, k: int, count: int, dtype: np.dtype) -> np.memmap:
+        """Input k's results (count,), made (score NaN) on first use."""
+        if k not in self._maps:
+            self.results.mkdir(exist_ok=True)
+            path = self.results / f"{k}.npy"
+            if path.exists():
+                arr = np.load(path, mmap_mode="r+")
+            else:
+                tmp = self.results / f"{k}.tmp.npy"
+                arr = np.lib.format.open_memmap(tmp, "w+", dtype, (count,))
+                for name in dtype.names:
+                    arr[name] = np.nan
+                arr.flush()
+                os.replace(tmp, path)
+            self._maps[k] = arr
+        return self._maps[k]
+
+    def done(self) -> set:
+        path = self.root / "done"
+        if not path.exists():
+            return set()
+        keys = set()
+        for line in path.read_text().split("\n")[:-1]:  # a line cut by a kill: not done
+            a, b = line.split()
+            keys.add((int(a), int(b)))
+        return keys
+
+    def mark_done(self, keys, touched) -> None:
+        """Flush the results of inputs ``touched``, then journal ``keys``."""
+        for k in touched:
+            self._maps[k].flush()
+        if self._journal is None:
+            self._journal = open(self.root / "done", "a")
+        self._journal.write("".join(f"{a} {b}\n" for a, b in keys))
+        self._journal.flush()
+        os.fsync(self._journal.fileno())
+
+    def close(self, remove: bool) -> None:
+        self._maps.clear()
+        if self._journal is not None:
+            self._journal.close()
+            self._journal = None
+        if remove:
+            shutil.rmtree(self.root, ignore_errors=True)
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
