@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 from tests import bruteforce as bf
 from tt3d.cloud import Cloud
 from tt3d.engine import kdtree
-from tt3d.engine.score import exact_centre, score_cloud
+from tt3d.engine.score import score_cloud
+from tt3d.engine.whole import exact_centre
 from tt3d.params import ScoreParams
 
 #: (offset, scale): a UTM tile in a LAS file, a local map in cm, sensor frames in cm and mm

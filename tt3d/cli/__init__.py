@@ -5,7 +5,7 @@ One module per command family; the options shared by several commands are declar
 in ``tt3d.cli.options``.
 """
 
-from tt3d.cli import batch, figures, files, score, simulate  # noqa: F401  (registers)
+from tt3d.cli import batch, figures, files, score, simulate, tiles  # noqa: F401  (registers)
 from tt3d.cli.app import app
 
 

@@ -66,9 +66,9 @@ class TileGrid:
     def __post_init__(self):
         if not (math.isfinite(self.side) and self.side > 0):
             raise ParameterError("tile_m", f"must be positive metres, got {self.side}")
-        if self.side < 2 * self.halo:
-            raise ParameterError("tile_m", f"{self.side:g} m is less than twice the halo "
-                                 f"({self.halo:.3g} m): tiles would be mostly halo")
+        if self.side < self.halo:  # a halo reaches the 8 neighbour tiles, no farther
+            raise ParameterError("tile_m", f"{self.side:g} m is less than the halo "
+                                 f"({self.halo:.3g} m): use larger tiles")
 
     def ground(self, centred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(K,), (K,) ground coordinates of (K, 3) centred points."""

@@ -67,7 +67,8 @@ class Mosaic:
         seen = np.isfinite(score)
         label[seen] = (score[seen] > threshold).astype(np.int8)
         low = known(self.low)
-        corner = np.array([self.west, self.north, np.nanmin(low) if np.isfinite(low).any() else 0.0])
+        bottom = np.nanmin(low) if np.isfinite(low).any() else 0.0
+        corner = np.array([self.west, self.north, bottom])
         x, y, z = np.eye(3)
         layers = {"mean_score": mean.reshape(shape), "obstacle_fraction": fraction.reshape(
             shape), "min_height": low, "max_height": known(self.high)}

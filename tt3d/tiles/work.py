@@ -63,7 +63,16 @@ class WorkFolder:
         try:
             fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
+            self.close(remove=False)
             raise OutputError(self.root, "another tiled run is using this folder") from None
+        try:
+            self._bind(fingerprint, existed)
+        except BaseException:
+            self.close(remove=False)
+            raise
+        return existed
+
+    def _bind(self, fingerprint: dict, existed: bool) -> None:
         if existed:
             before = json.loads((self.root / "run.json").read_text())
             if before != json.loads(json.dumps(fingerprint)):
@@ -75,7 +84,6 @@ class WorkFolder:
             tmp = self.root / "run.json.tmp"
             tmp.write_text(json.dumps(fingerprint, indent=1))
             os.replace(tmp, self.root / "run.json")
-        return existed
 
     # --- the index pass -------------------------------------------------------------
     @property

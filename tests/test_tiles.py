@@ -1,0 +1,283 @@
+"""Tiles with a halo (issue 14): a cloud scored tile by tile, in memory or out of core,
+locally or on Dask, gives the untiled run's results; a killed run resumes to them."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import tt3d
+from tests.cli import tt3d as tt3d_cli
+from tests.scenes import box_on_ground
+from tt3d.cloud import Cloud
+from tt3d.engine.score import score_cloud
+from tt3d.engine.whole import CloudStats, exact_centre, exact_centre_of_bounds
+from tt3d.errors import InputError, OutputError, ParameterError
+from tt3d.params import ScoreParams
+from tt3d.survey import SurveySpec, tile
+from tt3d.tiles.run import TilesConfig, run_tiles
+from tt3d.tiles.score import score_tiled
+from tt3d.tools.survey import simulate_survey_to
+
+SPEC = SurveySpec(seed=5, tile_m=40.0, density=3.0, buildings=2.0, rocks=8.0)
+
+
+@pytest.fixture(scope="module")
+def survey_cloud():
+    """Two simulated survey tiles (40 m x 80 m, buildings and rocks) in UTM coordinates."""
+    xyz = np.concatenate([tile(SPEC, 0, j)[0] for j in (0, 1)]) + np.array(SPEC.offset)
+    return Cloud.from_xyz(xyz)
+
+
+def assert_same_result(got, want, exact_parts=("step_m", "support_m")):
+    """Labels equal; scores equal to float rounding of the ball sums (docs/cluster.md);
+    the parts that involve no sum (step, support radius) bit for bit."""
+    np.testing.assert_array_equal(got.label, want.label)
+    np.testing.assert_array_equal(np.isnan(got.score), np.isnan(want.score))
+    np.testing.assert_allclose(got.score, want.score, rtol=0, atol=1e-9)
+    for name in exact_parts:
+        np.testing.assert_array_equal(got.parts[name], want.parts[name])
+    assert got.threshold == pytest.approx(want.threshold, rel=0, abs=1e-9)
+
+
+def test_terrain_tiled_equals_untiled(survey_cloud):
+    want = tt3d.score(survey_cloud)
+    got = score_tiled(survey_cloud, tile_m=10.0)
+    assert got.timings["tiles"] >= 8
+    assert (want.label == 1).sum() > 50  # buildings and rocks are found
+    assert_same_result(got, want)
+
+
+def test_a_halo_too_small_changes_the_result(survey_cloud):
+    """The equality above is the halo's doing: without it, border points lose neighbours."""
+    want = tt3d.score(survey_cloud)
+    got = score_tiled(survey_cloud, tile_m=10.0, halo_m=0.3)
+    assert not np.allclose(np.nan_to_num(got.score), np.nan_to_num(want.score), atol=1e-6)
+
+
+def test_a_sensor_cloud_with_estimated_up_tiles_the_same():
+    pts, _ = box_on_ground(3000, 600, size=8.0, box=0.6)
+    tilt = np.deg2rad(6.0)
+    rot = np.array([[1, 0, 0], [0, np.cos(tilt), -np.sin(tilt)], [0, np.sin(tilt), np.cos(tilt)]])
+    cloud = Cloud.from_xyz(pts @ rot.T + [0.3, -0.2, 0.0], origin=[0, 0, 1.5])
+    want = tt3d.score(cloud, support_radius=0.1, max_support_radius=0.8)
+    got = score_tiled(cloud, ScoreParams(support_radius=0.1, max_support_radius=0.8),
+                      tile_m=2.5)
+    assert want.up_from.startswith("ground plane")
+    np.testing.assert_array_equal(got.up, want.up)
+    assert_same_result(got, want)
+
+
+@pytest.mark.parametrize("method", ["paper", "slope"])
+def test_radius_methods_tile_the_same(method):
+    pts, _ = box_on_ground(2500, 500, size=4.0, box=0.5)
+    cloud = Cloud.from_xyz(pts, origin=[0, 0, 2.0])
+    params = ScoreParams(method=method, radii=(0.1, 0.3))
+    want = score_cloud(cloud, params)
+    got = score_tiled(cloud, params, tile_m=1.3)
+    assert_same_result(got, want, exact_parts=())
+    if method == "paper":  # the automatic threshold is the whole cloud's median + MADs
+        np.testing.assert_allclose(got.tau, want.tau, rtol=0, atol=1e-9)
+
+
+def test_knn_base_normals_need_a_bounded_neighbourhood():
+    cloud = Cloud.from_xyz(box_on_ground(300, 100)[0])
+    with pytest.raises(ParameterError, match="normal-radius|normal_radius"):
+        score_tiled(cloud, ScoreParams(method="paper", normals="base"), tile_m=1.0)
+
+
+def test_tiles_narrower_than_the_halo_are_refused(survey_cloud):
+    with pytest.raises(ParameterError, match="less than the halo"):
+        score_tiled(survey_cloud, tile_m=2.0)
+
+
+# --- the whole cloud's parameters -------------------------------------------------------
+@settings(max_examples=80, deadline=None)
+@given(st.floats(-1e7, 1e7), st.floats(1e-3, 1e5), st.integers(0, 2**32 - 1))
+def test_the_centre_of_a_box_subtracts_exactly_from_every_point_in_it(lo, span, seed):
+    rng = np.random.default_rng(seed)
+    x = np.r_[lo, lo + span, rng.uniform(lo, lo + span, 200)]
+    c = exact_centre_of_bounds(np.array([x.min()]), np.array([x.max()]))[0]
+    np.testing.assert_array_equal((x - c) + c, x)  # nothing rounded away
+    s = x - c  # TwoSum's error term: zero iff the subtraction is exact
+    assert np.all((x - (s - (s - x))) + (-c - (s - x)) == 0)
+
+
+def test_survey_coordinates_are_centred():
+    x = np.array([[500000.123, 5400000.5, 101.25], [500400.0, 5400400.0, 99.0]])
+    c = exact_centre(x)
+    assert np.all(np.abs(c - x.mean(axis=0)) < 1.0)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(1, 400), st.integers(0, 2**32 - 1))
+def test_stats_of_chunks_are_the_stats_of_the_cloud(chunk, seed):
+    rng = np.random.default_rng(seed)
+    xyz = rng.normal(1000.0, 50.0, (701, 3))
+    xyz[rng.random(701) < 0.05] = np.nan
+    stats = CloudStats()
+    for s in range(0, len(xyz), chunk):
+        stats.add(xyz[s:s + chunk])
+    ok = np.isfinite(xyz).all(axis=1)
+    np.testing.assert_array_equal(stats.centre, exact_centre(xyz[ok]))
+    assert stats.size == 701 and stats.valid == ok.sum()
+
+
+# --- out of core ----------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def survey_files(tmp_path_factory):
+    """2 x 2 simulated LAZ tiles of 40 m in UTM 32N, and their untiled score."""
+    folder = tmp_path_factory.mktemp("survey")
+    simulate_survey_to(folder, SPEC, (2, 2), "laz")
+    paths = sorted(folder.glob("*.laz"))
+    clouds = [tt3d.read(p) for p in paths]
+    merged = Cloud.from_xyz(np.concatenate([c.xyz for c in clouds]))
+    return paths, tt3d.score(merged)
+
+
+def _scored(written):
+    clouds = [tt3d.read(p) for p in written if p.endswith(".laz")]
+    return {k: np.concatenate([c.fields[k] for c in clouds]) for k in clouds[0].fields}
+
+
+def _assert_files_match(written, want):
+    got = _scored(written)
+    np.testing.assert_array_equal(got["tt3d_label"], want.label)
+    np.testing.assert_allclose(got["tt3d_score"], want.score.astype(np.float32), rtol=1e-6,
+                               atol=1e-7)
+    np.testing.assert_array_equal(got["tt3d_step_m"], want.parts["step_m"].astype(np.float32))
+    return got
+
+
+def test_out_of_core_run_equals_the_untiled_run(survey_files, tmp_path):
+    paths, want = survey_files
+    rec = run_tiles(TilesConfig(inputs=tuple(paths), out_dir=tmp_path / "out", tile_m=15.0,
+                                map_path=tmp_path / "out" / "survey.tif", chunk=3000))
+    assert rec["tiles"] >= 25 and rec["inputs"] == 4
+    got = _assert_files_match(rec["written"], want)
+    truth = np.concatenate([tt3d.read(p).fields["classification"] for p in paths])
+    np.testing.assert_array_equal(got["classification"], truth)  # the input's fields kept
+    assert not (tmp_path / "out" / ".tt3d-tiles").exists()  # the work folder is gone
+    rasterio = pytest.importorskip("rasterio")
+    with rasterio.open(tmp_path / "out" / "survey.tif") as ds:
+        assert ds.crs.to_epsg() == 32632 and ds.count == 7
+        west, south, east, north = ds.bounds
+        label = ds.read(2)
+    assert west <= SPEC.offset[0] and east >= SPEC.offset[0] + 80
+    assert south <= SPEC.offset[1] and north >= SPEC.offset[1] + 80
+    assert np.nansum(label == 1) > 10  # obstacles are on the map
+
+
+def test_chunk_size_changes_nothing(survey_files, tmp_path):
+    paths, _ = survey_files
+    runs = []
+    for chunk in (777, 1_000_000):
+        rec = run_tiles(TilesConfig(inputs=tuple(paths[:2]), out_dir=tmp_path / str(chunk),
+                                    tile_m=15.0, chunk=chunk))
+        runs.append(_scored(rec["written"]))
+    for k in runs[0]:
+        np.testing.assert_array_equal(runs[0][k], runs[1][k])
+
+
+class _Kill(Exception):
+    pass
+
+
+def test_a_killed_run_resumes_to_the_same_results(survey_files, tmp_path):
+    paths, want = survey_files
+    cfg = TilesConfig(inputs=tuple(paths), out_dir=tmp_path / "out", tile_m=15.0)
+    calls = []
+
+    def kill_after_5(stage, done, total):
+        calls.append(stage)
+        if stage == "score" and done == 5:
+            raise _Kill
+
+    with pytest.raises(_Kill):
+        run_tiles(cfg, kill_after_5)
+    work = tmp_path / "out" / ".tt3d-tiles"
+    assert len((work / "done").read_text().splitlines()) == 5
+    with open(work / "done", "a") as f:
+        f.write("12 3")  # a journal line cut by the kill: that tile is redone
+    with pytest.raises(OutputError, match="--resume"):
+        run_tiles(cfg)
+    rec = run_tiles(replace(cfg, resume=True))
+    assert rec["resumed"] and rec["tiles_scored_now"] == rec["tiles"] - 5
+    _assert_files_match(rec["written"], want)
+
+
+def test_a_resumed_run_must_be_the_same_run(survey_files, tmp_path):
+    paths, _ = survey_files
+    cfg = TilesConfig(inputs=tuple(paths[:1]), out_dir=tmp_path / "out", tile_m=15.0)
+
+    def stop(stage, done, total):
+        raise _Kill
+
+    with pytest.raises(_Kill):
+        run_tiles(cfg, stop)
+    with pytest.raises(OutputError, match="differs.*tile_m"):
+        run_tiles(replace(cfg, tile_m=20.0, resume=True))
+
+
+def test_local_workers_give_the_same_files(survey_files, tmp_path):
+    paths, want = survey_files
+    rec = run_tiles(TilesConfig(inputs=tuple(paths[:2]), out_dir=tmp_path / "w2",
+                                tile_m=15.0, workers=2))
+    one = run_tiles(TilesConfig(inputs=tuple(paths[:2]), out_dir=tmp_path / "w1",
+                                tile_m=15.0))
+    a, b = _scored(rec["written"]), _scored(one["written"])
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_a_dask_cluster_gives_the_local_results(survey_files, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    paths, _ = survey_files
+    local = run_tiles(TilesConfig(inputs=tuple(paths[:2]), out_dir=tmp_path / "local",
+                                  tile_m=15.0))
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        rec = run_tiles(TilesConfig(inputs=tuple(paths[:2]), out_dir=tmp_path / "dask",
+                                    tile_m=15.0, scheduler=cluster.scheduler_address))
+    a, b = _scored(rec["written"]), _scored(local["written"])
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_inputs_in_two_coordinate_systems_are_refused(survey_files, tmp_path):
+    paths, _ = survey_files
+    other = tmp_path / "other.npy"
+    np.save(other, np.random.default_rng(0).normal(size=(100, 3)))
+    with pytest.raises(InputError, match="coordinate systems"):
+        run_tiles(TilesConfig(inputs=(paths[0], other), out_dir=tmp_path / "o"))
+
+
+def test_an_npy_cloud_tiles_from_its_memory_map(tmp_path):
+    pts, _ = box_on_ground(3000, 600, size=8.0, box=0.6)
+    pts[::97] = np.nan  # invalid rows stay invalid
+    np.save(tmp_path / "cloud.npy", pts)
+    params = ScoreParams(up=(0.0, 0.0, 1.0), support_radius=0.1, max_support_radius=0.8)
+    want = score_cloud(Cloud.from_xyz(pts), params)
+    rec = run_tiles(TilesConfig(inputs=(tmp_path / "cloud.npy",), out_dir=tmp_path / "o",
+                                params=params, tile_m=2.5, to=".npz"))
+    got = tt3d.read(Path(rec["written"][0]))
+    np.testing.assert_array_equal(got.fields["tt3d_label"], want.label)
+    np.testing.assert_allclose(got.fields["tt3d_score"], want.score.astype(np.float32),
+                               rtol=1e-6, atol=1e-7)
+
+
+def test_cli_scores_a_folder_and_refuses_to_overwrite(survey_files, tmp_path):
+    paths, want = survey_files
+    folder = paths[0].parent
+    r = tt3d_cli("tiles", str(folder), "-o", str(tmp_path / "o"), "--tile-m", "20", "-q",
+                 "--map", str(tmp_path / "o" / "m.tif"))
+    assert r.returncode == 0, r.stderr
+    assert len(list((tmp_path / "o").glob("*.tt3d.laz"))) == 4
+    again = tt3d_cli("tiles", str(folder), "-o", str(tmp_path / "o"), "--tile-m", "20")
+    assert again.returncode == 1 and "exists; use --force" in again.stderr
+    assert len(again.stderr.strip().splitlines()) == 1
