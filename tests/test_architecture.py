@@ -17,7 +17,7 @@ LAYERS = {
     "tt3d.colors": 0, "tt3d.sim": 0, "tt3d.survey": 0, "tt3d.evaluate": 0, "tt3d.memory": 0,
     "tt3d.engine": 1, "tt3d.maps": 1, "tt3d.io": 1,
     "tt3d.frame": 2, "tt3d.render": 2,
-    "tt3d.api": 3, "tt3d.tools": 3, "tt3d.batch": 3,
+    "tt3d.api": 3, "tt3d.tools": 3, "tt3d.batch": 3, "tt3d.tiles": 3,
     "tt3d.cli": 4, "tt3d.__main__": 4,
 }
 #: same-layer imports that are not allowed: (importer prefix, imported prefix)

@@ -55,16 +55,19 @@ def atomic_path(path: Path, force: bool = False):
     check_writable(path, force)
     made = _make_folders(path.parent)
     _remove_orphans(path)
+    tmp = None
     try:
-        # the temporary name ends in the target's suffix: some writers (LAZ) go by it, and
-        # holds the writer's pid: a killed writer's leftover is known as one
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.{os.getpid()}.",
-                                   suffix=f".part{path.suffix}", dir=path.parent)
-    except OSError as e:
-        _remove_folders(made)
-        raise OutputError(path, f"cannot write: {e.strerror}") from e
-    os.close(fd)
-    try:
+        # a signal (Ctrl-C, SIGTERM) between the file's creation and this ``try`` taking
+        # charge of it would leave it behind: held back until ``tmp`` is known
+        with _signals_deferred():
+            # the temporary name ends in the target's suffix: some writers (LAZ) go by it,
+            # and holds the writer's pid: a killed writer's leftover is known as one
+            try:
+                fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.{os.getpid()}.",
+                                           suffix=f".part{path.suffix}", dir=path.parent)
+            except OSError as e:
+                raise OutputError(path, f"cannot write: {e.strerror}") from e
+            os.close(fd)
         yield Path(tmp)
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
@@ -76,6 +79,30 @@ def atomic_path(path: Path, force: bool = False):
         _unlink(tmp)
         _remove_folders(made)
         raise
+
+
+@contextmanager
+def _signals_deferred():
+    """SIGINT, SIGTERM and SIGHUP received inside are delivered at its end (to the handlers
+    in place before), not in the middle. Only the main thread handles signals."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got, old = [], {}
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        before = signal.getsignal(sig)
+        if before is not None:  # None: a handler not set from Python, left alone
+            old[sig] = signal.signal(sig, lambda signum, frame: got.append(signum))
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        for sig in got:
+            signal.raise_signal(sig)
 
 
 def _make_folders(folder: Path) -> list[Path]:
@@ -127,6 +154,8 @@ def _alive(pid: int) -> bool:
 
 
 def _unlink(p) -> None:
+    if p is None:
+        return
     try:
         os.unlink(p)
     except FileNotFoundError:

@@ -345,7 +345,6 @@ def _threshold(params: ScoreParams, results) -> float:
 def write_outputs(cfg: TilesConfig, sources, outputs, results, whole: WholeCloud,
                   params: ScoreParams, threshold: float, info: dict, progress) -> list[str]:
     """Each input with its results, in its own format and layout; then the mosaic."""
-    import tt3d
     from tt3d import io
     from tt3d.engine.score import ScoreResult
     from tt3d.io import mapfiles
@@ -354,7 +353,7 @@ def write_outputs(cfg: TilesConfig, sources, outputs, results, whole: WholeCloud
 
     written, mosaic = [], None
     for k, (src, out) in enumerate(zip(sources, outputs)):
-        cloud = tt3d.read(src.path)
+        cloud = io.load(src.path)
         if cloud.size != src.count:
             raise InputError(src.path, f"changed during the run ({src.count} points, now "
                                        f"{cloud.size})")

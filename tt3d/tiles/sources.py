@@ -38,9 +38,9 @@ class Source:
             for s in range(0, len(flat), size):
                 yield s, np.asarray(flat[s:s + size], np.float64)
         else:
-            import tt3d
+            from tt3d import io
 
-            yield 0, tt3d.read(self.path).xyz.reshape(-1, 3)
+            yield 0, io.load(self.path).xyz.reshape(-1, 3)
 
     def fingerprint(self) -> dict:
         """What identifies the file's content for a resumed run: path, size, mtime."""
@@ -66,9 +66,9 @@ def open_source(path: Path) -> Source:
             raise InputError(path, f"a tiled NPY input holds (N, 3) or (H, W, 3) floats, "
                                    f"not {arr.shape} {arr.dtype}")
         return Source(path, "npy", int(np.prod(arr.shape[:-1])), None, (0.0, 0.0, 0.0))
-    import tt3d
+    from tt3d import io
 
-    cloud = tt3d.read(path)
+    cloud = io.load(path)
     return Source(path, "whole", cloud.size, cloud.crs, tuple(float(v) for v in cloud.origin))
 
 
