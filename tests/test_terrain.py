@@ -62,8 +62,14 @@ def test_slope_is_the_smaller_of_two_balls_folded_to_90(name):
     assert np.nanmax(parts.slope) <= 90.0 and np.nanmin(parts.slope) >= 0.0
 
 
+@pytest.mark.parametrize("grid", ["dense", "sorted"])
 @pytest.mark.parametrize("name", ["box", "lattice", "sparse"])
-def test_step_height_matches_brute_force(name):
+def test_step_height_matches_brute_force(name, grid, monkeypatch):
+    """Both envelope kernels: a dense grid of cells, and sorted cell keys (a survey's)."""
+    from tt3d.engine import terrain
+
+    if grid == "sorted":
+        monkeypatch.setattr(terrain, "DENSE_CELLS_PER_POINT", -(2**40))
     pts = _clouds()[name]
     up = np.array([0.1, -0.2, 1.0]) / np.linalg.norm([0.1, -0.2, 1.0])
     e1, e2 = ground_axes(up)

@@ -38,6 +38,8 @@ SPREAD = 0.05  # a ball qualifies when its middle eigenvalue >= SPREAD x the lar
 CELL = 0.2  # metres: cells of the lower envelope
 REACH = 1.0  # metres: how far the envelope looks for lower ground
 GROUND_SLOPE = 10.0  # degrees: ground this steep gives no step
+#: the step envelope uses a dense grid of cells while it has at most this many per point
+DENSE_CELLS_PER_POINT = 16
 
 
 class Support(NamedTuple):
@@ -177,18 +179,57 @@ def step_height(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
         anchor = (u.min(), v.min())
     iu = np.floor((u - anchor[0]) / cell).astype(np.int64)
     iv = np.floor((v - anchor[1]) / cell).astype(np.int64)
-    key = iu * (int(iv.max()) + 1) + iv
-    cells, inverse = np.unique(key, return_inverse=True)
-    low = np.full(len(cells), np.inf)
-    np.minimum.at(low, inverse, h)
-    span = int(iv.max()) + 1
+    iu -= iu.min()  # the cells' numbering, not their place: the same cells
+    iv -= iv.min()
     k = int(math.floor(reach / cell))
     du, dv = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1), indexing="ij")
     dist = cell * np.hypot(du, dv)
     sel = dist <= reach * (1 + 1e-12)
-    env = _envelope(cells, low, span, du[sel].ravel(), dv[sel].ravel(),
-                    rise * dist[sel].ravel())
+    du, dv, raise_by = du[sel].ravel(), dv[sel].ravel(), rise * dist[sel].ravel()
+    nu, nv = int(iu.max()) + 1, int(iv.max()) + 1
+    if nu * nv <= DENSE_CELLS_PER_POINT * len(h) + 2**20:  # a grid of every cell: direct
+        low = _lowest_dense(iu, iv, h, nu, nv)
+        env = _envelope_dense(low, du, dv, raise_by)
+        return h - env[iu, iv]
+    key = iu * nv + iv  # a survey's sparse cells: sorted keys, binary searches
+    cells, inverse = np.unique(key, return_inverse=True)
+    low = np.full(len(cells), np.inf)
+    np.minimum.at(low, inverse, h)
+    env = _envelope(cells, low, nv, du, dv, raise_by)
     return h - env[inverse.ravel()]
+
+
+@njit(cache=True, nogil=True)
+def _lowest_dense(iu, iv, h, nu, nv):
+    """(nu, nv) the lowest height in each cell, inf where empty."""
+    low = np.full((nu, nv), np.inf)
+    for i in range(h.shape[0]):
+        if h[i] < low[iu[i], iv[i]]:
+            low[iu[i], iv[i]] = h[i]
+    return low
+
+
+@njit(cache=True, parallel=True)
+def _envelope_dense(low, du, dv, raise_by):
+    """(nu, nv) the envelope of each occupied cell (``_envelope`` on a dense grid: the same
+    candidates, so the same minimum); empty cells stay inf."""
+    nu, nv = low.shape
+    out = np.full((nu, nv), np.inf)
+    for a in prange(nu):
+        for b in range(nv):
+            best = low[a, b]
+            if best == np.inf:
+                continue
+            for s in range(du.shape[0]):
+                u = a + du[s]
+                v = b + dv[s]
+                if u < 0 or v < 0 or u >= nu or v >= nv:
+                    continue
+                cand = low[u, v] + raise_by[s]
+                if cand < best:
+                    best = cand
+            out[a, b] = best
+    return out
 
 
 def along(points: np.ndarray, axis: np.ndarray) -> np.ndarray:
