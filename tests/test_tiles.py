@@ -200,14 +200,15 @@ def test_a_killed_run_resumes_to_the_same_results(survey_files, tmp_path):
 
     with pytest.raises(_Kill):
         run_tiles(cfg, kill_after_5)
-    work = tmp_path / "out" / ".tt3d-tiles"
-    assert len((work / "done").read_text().splitlines()) == 5
-    with open(work / "done", "a") as f:
-        f.write("12 3")  # a journal line cut by the kill: that tile is redone
+    results = tmp_path / "out" / ".tt3d-tiles" / "results"
+    assert len(list(results.glob("*.npy"))) == 5  # the tiles done before the kill
+    done = sorted(results.glob("*.npy"))[0]
+    (results / (done.stem + ".tmp")).write_bytes(done.read_bytes()[:100])  # a cut write
+    done.unlink()  # ... of a tile that then is not done: it is scored again
     with pytest.raises(OutputError, match="--resume"):
         run_tiles(cfg)
     rec = run_tiles(replace(cfg, resume=True))
-    assert rec["resumed"] and rec["tiles_scored_now"] == rec["tiles"] - 5
+    assert rec["resumed"] and rec["tiles_scored_now"] == rec["tiles"] - 4
     _assert_files_match(rec["written"], want)
 
 

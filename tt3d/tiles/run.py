@@ -123,9 +123,10 @@ def run_tiles(cfg: TilesConfig, progress=None) -> dict:
             grid = plan_tiles(stats, whole, params, cfg)
             seconds["stats"] = time.perf_counter() - t0
             t1 = time.perf_counter()
-            whole = index_tiles(work, sources, whole, grid, cfg.chunk)
+            whole, tiles_of = index_tiles(work, sources, whole, grid, cfg.chunk)
             work.finish_index({"whole": whole.record(), "grid": _grid_record(grid),
-                               "lo": stats.lo.tolist(), "hi": stats.hi.tolist()})
+                               "lo": stats.lo.tolist(), "hi": stats.hi.tolist(),
+                               "tiles_of": [sorted(map(list, t)) for t in tiles_of]})
             seconds["index"] = time.perf_counter() - t1
         info = work.index_info()
         whole = _whole_from(info["whole"])
@@ -133,29 +134,26 @@ def run_tiles(cfg: TilesConfig, progress=None) -> dict:
         keys, done = work.tile_keys(), work.done()
         dtype = result_dtype(2 if params.method == "paper" else 0,
                              _PARTS if params.method == "terrain" else ())
-        results = [work.result_map(k, s.count, dtype) for k, s in enumerate(sources)]
         todo = [k for k in keys if k not in done]
-        scored = score_tiles(work, todo, results, whole, params, sources[0].origin, cfg,
+        scored = score_tiles(work, todo, dtype, whole, params, sources[0].origin, cfg,
                              lambda n: progress and progress("score", len(done) + n,
                                                              len(keys)))
         seconds["score"] = time.perf_counter() - t2
         t3 = time.perf_counter()
-        threshold = _threshold(params, results)
-        written = write_outputs(cfg, sources, outputs, results, whole, params, threshold,
-                                info, progress)
+        threshold = _threshold(params, work, keys)
+        written, counts = write_outputs(cfg, sources, outputs, work, info, whole, params,
+                                        threshold, progress)
         seconds["write"] = time.perf_counter() - t3
         ok = True
     finally:
         work.close(remove=ok and not cfg.keep_work)
-    labels = np.concatenate([_labels(r["score"], threshold) for r in results])
-    scored_n = int((labels >= 0).sum())
     return {"inputs": len(sources), "points": int(sum(s.count for s in sources)),
             "tiles": len(keys), "tiles_scored_now": scored["tiles"],
             "tile_points": scored["points"], "resumed": resumed,
             "halo_m": info["grid"]["halo"], "tile_m": cfg.tile_m,
             "threshold": float(threshold) if np.isfinite(threshold) else None,
-            "obstacle_fraction": float((labels == 1).sum() / scored_n) if scored_n else None,
-            "whole": whole.record(), "seconds": seconds, "written": written}
+            "obstacle_fraction": counts["obstacles"] / counts["scored"] if counts["scored"]
+            else None, "whole": whole.record(), "seconds": seconds, "written": written}
 
 
 # --- pass 1: the whole cloud's parameters ------------------------------------------------
@@ -226,12 +224,14 @@ def _whole_from(rec: dict) -> WholeCloud:
 
 # --- pass 2: buckets -----------------------------------------------------------------------
 def index_tiles(work: WorkFolder, sources, whole: WholeCloud, grid: TileGrid,
-                chunk: int) -> WholeCloud:
+                chunk: int) -> tuple[WholeCloud, list[set]]:
     """Append every valid point to its tile's core bucket and to the halo bucket of each
     neighbour tile whose grown box holds it; return ``whole`` with the step anchor (the
-    smallest ground coordinates of all points, method terrain)."""
+    smallest ground coordinates of all points, method terrain) and, per input, the tiles
+    that hold its points."""
     work.start_index()
     low = np.full(2, np.inf)
+    tiles_of = [set() for _ in sources]
     for k, src in enumerate(sources):
         for start, xyz in src.chunks(chunk):
             ok = np.flatnonzero(np.isfinite(xyz).all(axis=1))
@@ -242,13 +242,14 @@ def index_tiles(work: WorkFolder, sources, whole: WholeCloud, grid: TileGrid,
             a, b = grid.ground(rec["xyz"] - whole.centre)
             low = np.minimum(low, [a.min(), b.min()])
             own = grid.keys(a, b)
+            tiles_of[k].update(map(tuple, np.unique(own, axis=0).tolist()))
             _append_grouped(work, "core", own, rec)
             for offset, mask in grid.halo_keys(a, b, own):
                 if mask.any():
                     _append_grouped(work, "halo", own[mask] + np.asarray(offset), rec[mask])
     if whole.up is not None:
         whole = replace(whole, anchor=low)
-    return whole
+    return whole, tiles_of
 
 
 def _append_grouped(work: WorkFolder, part: str, keys: np.ndarray, rec: np.ndarray) -> None:
@@ -260,10 +261,10 @@ def _append_grouped(work: WorkFolder, part: str, keys: np.ndarray, rec: np.ndarr
 
 
 # --- pass 3: scores ------------------------------------------------------------------------
-def score_tiles(work: WorkFolder, todo, results, whole: WholeCloud, params: ScoreParams,
-                origin, cfg: TilesConfig, progress) -> dict:
-    """Score each tile of ``todo`` (local or on Dask); the results go to ``results`` (one
-    memory map per input), each tile journaled once they are flushed."""
+def score_tiles(work: WorkFolder, todo, dtype: np.dtype, whole: WholeCloud,
+                params: ScoreParams, origin, cfg: TilesConfig, progress) -> dict:
+    """Score each tile of ``todo`` (here, in local processes or on Dask); this process
+    saves each tile's results (``WorkFolder.save_result``) as they come."""
     pool = _pool(cfg, params)
     if pool is not None:  # this process uses every core; pool workers share them
         params = replace(params, threads=pool.threads)
@@ -279,7 +280,7 @@ def score_tiles(work: WorkFolder, todo, results, whole: WholeCloud, params: Scor
                               whole)
                 ids = (rec["src"][:core], rec["idx"][:core])
                 if pool is None:
-                    _store(work, results, ids, score_tile(job))
+                    _store(work, dtype, ids, score_tile(job))
                     n_done += 1
                     points += len(rec)
                     progress(n_done)
@@ -288,7 +289,7 @@ def score_tiles(work: WorkFolder, todo, results, whole: WholeCloud, params: Scor
             if pool is not None and pending:
                 for fut in pool.finished(list(pending)):
                     key, ids, n = pending.pop(fut)
-                    _store(work, results, ids, pool.result(fut, key))
+                    _store(work, dtype, ids, pool.result(fut, key))
                     n_done += 1
                     points += n
                     progress(n_done)
@@ -298,21 +299,16 @@ def score_tiles(work: WorkFolder, todo, results, whole: WholeCloud, params: Scor
     return {"tiles": n_done, "points": points}
 
 
-def _store(work: WorkFolder, results, ids, r) -> None:
-    src, idx = ids
-    touched = np.unique(src)
-    for k in touched:
-        sel = src == k
-        res = results[int(k)]
-        rows = idx[sel]
-        res["score"][rows] = r.score[sel]
-        res["normal"][rows] = r.normals[sel]
-        if "tau" in res.dtype.names:
-            res["tau"][rows] = np.moveaxis(r.tau[:, sel], 0, 1)
-        for name in _PARTS:
-            if name in res.dtype.names:
-                res[name][rows] = r.parts[name][sel]
-    work.mark_done([r.key], [int(k) for k in touched])
+def _store(work: WorkFolder, dtype: np.dtype, ids, r) -> None:
+    rows = np.empty(len(r.score), dtype)
+    rows["src"], rows["idx"] = ids
+    rows["score"], rows["normal"] = r.score, r.normals
+    if "tau" in dtype.names:
+        rows["tau"] = np.moveaxis(r.tau, 0, 1)
+    for name in _PARTS:
+        if name in dtype.names:
+            rows[name] = r.parts[name]
+    work.save_result(r.key, rows)
 
 
 def _pool(cfg: TilesConfig, params: ScoreParams):
@@ -333,55 +329,78 @@ def _labels(score: np.ndarray, threshold: float) -> np.ndarray:
     return label
 
 
-def _threshold(params: ScoreParams, results) -> float:
-    """The method's fixed threshold, or the automatic one over every point of every input
-    (what the untiled run computes: one median over the whole cloud)."""
+def _threshold(params: ScoreParams, work: WorkFolder, keys) -> float:
+    """The method's fixed threshold, or the automatic one over every point of every tile
+    (what the untiled run computes: one median over the whole cloud; 8 bytes a point)."""
     if params.threshold != "auto":
         return float(params.threshold)
-    scores = np.concatenate([np.asarray(r["score"]) for r in results])
+    scores = np.concatenate([work.load_result(k)["score"] for k in keys])
     return auto_threshold(scores, params.auto_mads)
 
 
-def write_outputs(cfg: TilesConfig, sources, outputs, results, whole: WholeCloud,
-                  params: ScoreParams, threshold: float, info: dict, progress) -> list[str]:
-    """Each input with its results, in its own format and layout; then the mosaic."""
+def write_outputs(cfg: TilesConfig, sources, outputs, work: WorkFolder, info: dict,
+                  whole: WholeCloud, params: ScoreParams, threshold: float, progress
+                  ) -> tuple[list[str], dict]:
+    """Each input with its results gathered from its tiles, in its own format and layout;
+    then the mosaic. Returns the paths written and the scored and obstacle counts."""
+    from functools import lru_cache
+
     from tt3d import io
-    from tt3d.engine.score import ScoreResult
     from tt3d.io import mapfiles
     from tt3d.maps import auto_cell
     from tt3d.tiles.mosaic import Mosaic
 
+    tile_rows = lru_cache(maxsize=16)(work.load_result)  # a tile serves up to 4 inputs
     written, mosaic = [], None
+    counts = {"scored": 0, "obstacles": 0}
     for k, (src, out) in enumerate(zip(sources, outputs)):
         cloud = io.load(src.path)
         if cloud.size != src.count:
             raise InputError(src.path, f"changed during the run ({src.count} points, now "
                                        f"{cloud.size})")
-        res = results[k]
-        shape = cloud.shape
-        score = np.asarray(res["score"]).reshape(shape)
-        tau = (np.moveaxis(np.asarray(res["tau"], np.float64), 1, 0).reshape(
-            (2,) + shape + (3,)) if "tau" in res.dtype.names else np.full((0,) + shape + (3,),
-                                                                          np.nan))
-        parts = {p: np.asarray(res[p], np.float64).reshape(shape) for p in _PARTS
-                 if p in res.dtype.names}
-        result = ScoreResult(score, _labels(score, threshold),
-                             np.asarray(res["normal"], np.float64).reshape(shape + (3,)),
-                             tau, () if params.method == "terrain" else tuple(params.scales),
-                             params.radii_for(whole.size), threshold, cloud.valid, params,
-                             {}, parts, whole.up, whole.up_from)
+        result = _gathered(cloud, k, [tuple(t) for t in info["tiles_of"][k]], tile_rows,
+                           whole, params, threshold)
         io.save(out, cloud, result, None, True)
         written.append(str(out))
+        counts["scored"] += int((result.label >= 0).sum())
+        counts["obstacles"] += int((result.label == 1).sum())
         if cfg.map_path is not None:
             valid = cloud.valid.reshape(-1)
             xyz = cloud.xyz.reshape(-1, 3)[valid]
             if mosaic is None:
                 cell = cfg.map_cell or auto_cell(xyz[:, 0], xyz[:, 1])
                 mosaic = Mosaic(np.array(info["lo"]), np.array(info["hi"]), cell, src.crs)
-            mosaic.add(xyz, score.reshape(-1)[valid], threshold)
+            mosaic.add(xyz, result.score.reshape(-1)[valid], threshold)
         if progress:
             progress("write", k + 1, len(sources))
     if mosaic is not None:
         written += [str(p) for p in mapfiles.write_map(Path(cfg.map_path),
                                                        mosaic.topdown(threshold), True)]
-    return written
+    return written, counts
+
+
+def _gathered(cloud, k: int, keys, tile_rows, whole: WholeCloud, params: ScoreParams,
+              threshold: float):
+    """Input k's ScoreResult (arrays of the cloud's shape) from the tiles that hold it."""
+    from tt3d.engine.score import ScoreResult
+
+    n, shape = cloud.size, cloud.shape
+    score, normals = np.full(n, np.nan), np.full((n, 3), np.nan)
+    tau = np.full((2 if params.method == "paper" else 0, n, 3), np.nan)
+    parts = {p: np.full(n, np.nan) for p in _PARTS} if params.method == "terrain" else {}
+    for key in keys:
+        rows = tile_rows(key)
+        rows = rows[rows["src"] == k]
+        idx = rows["idx"]
+        score[idx], normals[idx] = rows["score"], rows["normal"]
+        if len(tau):
+            tau[:, idx] = np.moveaxis(rows["tau"], 1, 0)
+        for p in parts:
+            parts[p][idx] = rows[p]
+    score = score.reshape(shape)
+    return ScoreResult(score, _labels(score, threshold), normals.reshape(shape + (3,)),
+                       tau.reshape(tau.shape[:1] + shape + (3,)),
+                       () if params.method == "terrain" else tuple(params.scales),
+                       params.radii_for(whole.size), threshold, cloud.valid, params, {},
+                       {p: v.reshape(shape) for p, v in parts.items()}, whole.up,
+                       whole.up_from)

@@ -4,12 +4,14 @@
   the tile grid); a resumed run must match it;
 - ``buckets/``: each tile's core and halo points as raw records (``RECORD``), written by the
   index pass; ``indexed`` marks that pass complete;
-- ``results/<k>.npy``: per input k, one ``RESULT`` row per point (memory-mapped), filled
-  tile by tile;
-- ``done``: the journal, one tile key a line, appended (and synced) only after that tile's
-  results are flushed to disk: a tile in the journal is complete, one not in it is redone
-  (writing the same values again);
+- ``results/<i>_<j>.npy``: a tile's results, one row per core point (its input, its index
+  there, its results; ``result_dtype``), written to a temporary file, synced, then renamed:
+  a tile whose file exists is complete, any other is scored again (a killed run leaves at
+  most a temporary file, which is ignored);
 - ``lock``: held (flock) while a run uses the folder.
+
+Results are kept by tile, not by input: the writer gathers an input's points from the tiles
+that hold them (``tiles_of`` from the index pass), so no file or map grows with the cloud.
 
 Everything but the final outputs lives here; the folder is removed when the run ends.
 """
@@ -31,9 +33,10 @@ NAME = ".tt3d-tiles"
 
 
 def result_dtype(tau: int, parts: tuple) -> np.dtype:
-    """One point's results: score (float64: labels come from it), normal, tau (``tau``
-    scales, method paper) and the terrain parts (float32, as every writer stores them)."""
-    fields = [("score", "<f8"), ("normal", "<f4", (3,))]
+    """One core point's row: its input and index there, score (float64: labels come from
+    it), normal, tau (``tau`` scales, method paper) and the terrain parts (float32, as every
+    writer stores them)."""
+    fields = [("src", "<i4"), ("idx", "<i8"), ("score", "<f8"), ("normal", "<f4", (3,))]
     if tau:
         fields.append(("tau", "<f4", (tau, 3)))
     return np.dtype(fields + [(p, "<f4") for p in parts])
@@ -47,8 +50,6 @@ class WorkFolder:
         self.buckets = self.root / "buckets"
         self.results = self.root / "results"
         self._lock = None
-        self._journal = None
-        self._maps: dict = {}
 
     def open(self, fingerprint: dict, resume: bool) -> bool:
         """Lock the folder and bind it to this run; True if it holds an earlier run's
@@ -125,48 +126,29 @@ class WorkFolder:
         return np.concatenate([core, halo]), len(core)
 
     # --- results --------------------------------------------------------------------
-    def result_map(self, k: int, count: int, dtype: np.dtype) -> np.memmap:
-        """Input k's results (count,), made (score NaN) on first use."""
-        if k not in self._maps:
-            self.results.mkdir(exist_ok=True)
-            path = self.results / f"{k}.npy"
-            if path.exists():
-                arr = np.load(path, mmap_mode="r+")
-            else:
-                tmp = self.results / f"{k}.tmp.npy"
-                arr = np.lib.format.open_memmap(tmp, "w+", dtype, (count,))
-                for name in dtype.names:
-                    arr[name] = np.nan
-                arr.flush()
-                os.replace(tmp, path)
-            self._maps[k] = arr
-        return self._maps[k]
+    def result_path(self, key) -> Path:
+        return self.results / f"{key[0]}_{key[1]}.npy"
+
+    def save_result(self, key, rows: np.ndarray) -> None:
+        """A tile's result rows, atomically (temporary file, sync, rename)."""
+        self.results.mkdir(exist_ok=True)
+        tmp = self.results / f"{key[0]}_{key[1]}.tmp"
+        with open(tmp, "wb") as f:
+            np.save(f, rows)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.result_path(key))
+
+    def load_result(self, key) -> np.ndarray:
+        return np.load(self.result_path(key))
 
     def done(self) -> set:
-        path = self.root / "done"
-        if not path.exists():
+        """The tiles whose results are on disk."""
+        if not self.results.exists():
             return set()
-        keys = set()
-        for line in path.read_text().split("\n")[:-1]:  # a line cut by a kill: not done
-            a, b = line.split()
-            keys.add((int(a), int(b)))
-        return keys
-
-    def mark_done(self, keys, touched) -> None:
-        """Flush the results of inputs ``touched``, then journal ``keys``."""
-        for k in touched:
-            self._maps[k].flush()
-        if self._journal is None:
-            self._journal = open(self.root / "done", "a")
-        self._journal.write("".join(f"{a} {b}\n" for a, b in keys))
-        self._journal.flush()
-        os.fsync(self._journal.fileno())
+        return {tuple(int(v) for v in p.stem.split("_")) for p in self.results.glob("*.npy")}
 
     def close(self, remove: bool) -> None:
-        self._maps.clear()
-        if self._journal is not None:
-            self._journal.close()
-            self._journal = None
         if remove:
             shutil.rmtree(self.root, ignore_errors=True)
         if self._lock is not None:
