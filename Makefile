@@ -46,11 +46,15 @@ demo: $(STAMP) syslibs
 test: $(STAMP) syslibs pcltools
 	$(PY) -m pytest -q
 
+# the largest simulated survey bench/survey.py scores end to end (1e6, 1e7 or 1e8 points; the
+# 1e8 set takes about 15 minutes and 12 GB of disk in bench/data, made once and kept)
+SURVEY_POINTS ?= 1e8
 bench: $(STAMP) syslibs
 	$(PY) -m pip install --quiet -e '.[bench]'
 	$(PY) bench/accuracy.py --out bench/accuracy.json
 	$(PY) bench/run.py --out bench/results.json
 	$(PY) bench/sequence.py --out bench/sequence.json
+	$(PY) bench/survey.py --out bench/survey.json --max-points $(SURVEY_POINTS)
 
 # Coverage-guided fuzzing of every loader (atheris, libFuzzer) for FUZZ_SECONDS; findings are
 # saved as fuzz/findings/crash-* (inputs that raise anything but a one-line InputError).

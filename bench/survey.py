@@ -50,23 +50,33 @@ def make_tiles(folder: Path, layout: tuple[int, int]) -> float:
     return time.perf_counter() - t0
 
 
+#: runs ``tt3d`` and prints its own peak RSS (and its children's) as JSON on stderr at exit
+_MEASURED = ("import atexit, json, resource, sys\n"
+             "def peak():\n"
+             "    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+             "    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss\n"
+             "    print(json.dumps({'peak_kb': own, 'children_kb': kids}), file=sys.stderr)\n"
+             "atexit.register(peak)\n"
+             "sys.argv = ['tt3d'] + sys.argv[1:]\n"
+             "from tt3d.cli import main\n"
+             "main()\n")
+
+
 def tiles_run(folder: Path, out: Path, extra=()) -> dict:
     """``tt3d tiles`` over the folder in a child process: wall seconds, the child's peak
-    RSS (the largest child so far: sets are run smallest first), its JSON record."""
-    import resource
-
+    RSS (the largest of the process and its own children), its JSON record."""
     shutil.rmtree(out, ignore_errors=True)
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    cmd = TT3D + ["tiles", str(folder), "-o", str(out), "--map", str(out / "mosaic.tif"),
-                  "--map-cell", "1", "--json", "-q", *extra]
+    cmd = [sys.executable, "-c", _MEASURED, "tiles", str(folder), "-o", str(out), "--map",
+           str(out / "mosaic.tif"), "--map-cell", "1", "--json", "-q", *extra]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     if proc.returncode:
-        raise SystemExit(f"{' '.join(cmd)} failed:\n{proc.stderr}")
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        raise SystemExit(f"tt3d tiles {folder} failed:\n{proc.stderr}")
+    peak = json.loads(proc.stderr.strip().splitlines()[-1])
     rec = json.loads(proc.stdout.strip().splitlines()[-1])
-    return {"wall_s": wall, "peak_rss_bytes": peak * 1024 if peak > before else None,
+    return {"wall_s": wall, "peak_rss_bytes": 1024 * max(peak["peak_kb"],
+                                                         peak["children_kb"]),
             "record": rec}
 
 

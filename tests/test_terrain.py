@@ -225,3 +225,17 @@ def test_cli_limits_and_up_take_effect(tmp_path):
                               "0.2,5"])
     assert bad.exit_code == 2 and "radius rule" in bad.stderr
     assert bad.stderr.count("\n") == 1 and not (tmp_path / "r.npz").exists()
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([None, 0.5, 0.01]))
+def test_the_ground_fit_samples_points_in_lexicographic_order(seed, lattice):
+    """Its one-key shortcut gives np.lexsort's order, with ties in x (lattice) and without."""
+    from tt3d.engine.ground import _coordinate_order
+
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-3, 3, (500, 3))
+    if lattice is not None:
+        pts = np.round(pts / lattice) * lattice
+    np.testing.assert_array_equal(pts[_coordinate_order(pts)],
+                                  pts[np.lexsort((pts[:, 2], pts[:, 1], pts[:, 0]))])

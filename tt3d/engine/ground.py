@@ -40,6 +40,16 @@ def prior_up(points: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, str]:
     return np.array([0.0, 0.0, 1.0]), "+z"
 
 
+def _coordinate_order(points: np.ndarray) -> np.ndarray:
+    """The order of (M, 3) points by x, then y, then z (``np.lexsort``); one sort by x when
+    no two x are equal (the same order, a quarter of the time)."""
+    order = np.argsort(points[:, 0], kind="stable")
+    x = points[order, 0]
+    if len(x) < 2 or np.all(x[1:] != x[:-1]):
+        return order
+    return np.lexsort((points[:, 2], points[:, 1], points[:, 0]))
+
+
 def estimate_up(points: np.ndarray, origin: np.ndarray, tol: float | None = None,
                 seed: int = 0) -> tuple[np.ndarray, str]:
     """Unit up vector (3,) of the ground of (M, 3) ``points`` (metres, any frame) seen from
@@ -54,7 +64,7 @@ def estimate_up(points: np.ndarray, origin: np.ndarray, tol: float | None = None
     rng = np.random.default_rng(seed)
     # sampled in coordinate order, not input order: the same points are drawn whatever the
     # order of the cloud, and after any translation (which keeps the order)
-    points = points[np.lexsort((points[:, 2], points[:, 1], points[:, 0]))]
+    points = points[_coordinate_order(points)]
     sample = points if len(points) <= _SAMPLE else points[np.sort(
         rng.choice(len(points), _SAMPLE, replace=False))]
     if tol is None:

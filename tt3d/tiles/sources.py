@@ -105,8 +105,10 @@ def _las_chunks(path: Path, size: int):
     from tt3d.io.las import _lazrs_errors
 
     start = 0
+    # LAZ 1.4 (point formats 6-10) decompresses only the layers asked for: coordinates
+    only = laspy.DecompressionSelection.XY_RETURNS_CHANNEL | laspy.DecompressionSelection.Z
     try:
-        with laspy.open(path) as r:
+        with laspy.open(path, decompression_selection=only) as r:
             for ch in r.chunk_iterator(size):
                 xyz = np.c_[np.asarray(ch.x), np.asarray(ch.y), np.asarray(ch.z)]
                 yield start, xyz.astype(np.float64)
