@@ -157,7 +157,8 @@ def _assert_files_match(written, want):
 def test_out_of_core_run_equals_the_untiled_run(survey_files, tmp_path):
     paths, want = survey_files
     rec = run_tiles(TilesConfig(inputs=tuple(paths), out_dir=tmp_path / "out", tile_m=15.0,
-                                map_path=tmp_path / "out" / "survey.tif", chunk=3000))
+                                map_path=tmp_path / "out" / "survey.tif", chunk=3000,
+                                workers=1))
     assert rec["tiles"] >= 25 and rec["inputs"] == 4
     got = _assert_files_match(rec["written"], want)
     truth = np.concatenate([tt3d.read(p).fields["classification"] for p in paths])
@@ -178,7 +179,7 @@ def test_chunk_size_changes_nothing(survey_files, tmp_path):
     runs = []
     for chunk in (777, 1_000_000):
         rec = run_tiles(TilesConfig(inputs=tuple(paths[:2]), out_dir=tmp_path / str(chunk),
-                                    tile_m=15.0, chunk=chunk))
+                                    tile_m=15.0, chunk=chunk, workers=1))
         runs.append(_scored(rec["written"]))
     for k in runs[0]:
         np.testing.assert_array_equal(runs[0][k], runs[1][k])
@@ -190,7 +191,7 @@ class _Kill(Exception):
 
 def test_a_killed_run_resumes_to_the_same_results(survey_files, tmp_path):
     paths, want = survey_files
-    cfg = TilesConfig(inputs=tuple(paths), out_dir=tmp_path / "out", tile_m=15.0)
+    cfg = TilesConfig(inputs=tuple(paths), out_dir=tmp_path / "out", tile_m=15.0, workers=1)
     calls = []
 
     def kill_after_5(stage, done, total):
@@ -214,7 +215,8 @@ def test_a_killed_run_resumes_to_the_same_results(survey_files, tmp_path):
 
 def test_a_resumed_run_must_be_the_same_run(survey_files, tmp_path):
     paths, _ = survey_files
-    cfg = TilesConfig(inputs=tuple(paths[:1]), out_dir=tmp_path / "out", tile_m=15.0)
+    cfg = TilesConfig(inputs=tuple(paths[:1]), out_dir=tmp_path / "out", tile_m=15.0,
+                      workers=1)
 
     def stop(stage, done, total):
         raise _Kill
@@ -230,7 +232,7 @@ def test_local_workers_give_the_same_files(survey_files, tmp_path):
     rec = run_tiles(TilesConfig(inputs=tuple(paths[:2]), out_dir=tmp_path / "w2",
                                 tile_m=15.0, workers=2))
     one = run_tiles(TilesConfig(inputs=tuple(paths[:2]), out_dir=tmp_path / "w1",
-                                tile_m=15.0))
+                                tile_m=15.0, workers=1))
     a, b = _scored(rec["written"]), _scored(one["written"])
     for k in a:
         np.testing.assert_array_equal(a[k], b[k])
@@ -240,7 +242,7 @@ def test_a_dask_cluster_gives_the_local_results(survey_files, tmp_path):
     distributed = pytest.importorskip("distributed")
     paths, _ = survey_files
     local = run_tiles(TilesConfig(inputs=tuple(paths[:2]), out_dir=tmp_path / "local",
-                                  tile_m=15.0))
+                                  tile_m=15.0, workers=1))
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
         rec = run_tiles(TilesConfig(inputs=tuple(paths[:2]), out_dir=tmp_path / "dask",
@@ -265,7 +267,7 @@ def test_an_npy_cloud_tiles_from_its_memory_map(tmp_path):
     params = ScoreParams(up=(0.0, 0.0, 1.0), support_radius=0.1, max_support_radius=0.8)
     want = score_cloud(Cloud.from_xyz(pts), params)
     rec = run_tiles(TilesConfig(inputs=(tmp_path / "cloud.npy",), out_dir=tmp_path / "o",
-                                params=params, tile_m=2.5, to=".npz"))
+                                params=params, tile_m=2.5, to=".npz", workers=1))
     got = tt3d.read(Path(rec["written"][0]))
     np.testing.assert_array_equal(got.fields["tt3d_label"], want.label)
     np.testing.assert_allclose(got.fields["tt3d_score"], want.score.astype(np.float32),

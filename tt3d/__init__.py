@@ -17,6 +17,8 @@ _PUBLIC = {
     "read": "tt3d.api", "score": "tt3d.api", "write": "tt3d.api",
     "top_down_map": "tt3d.api", "as_cloud": "tt3d.api",
     "process_frame": "tt3d.frame", "FrameProducts": "tt3d.frame",
+    "score_tiled": "tt3d.tiles.score", "run_tiles": "tt3d.tiles.run",
+    "TilesConfig": "tt3d.tiles.run",
     "Cloud": "tt3d.cloud", "ScoreResult": "tt3d.engine.score",
     "TopDownMap": "tt3d.maps",
     "ScoreParams": "tt3d.params", "MapOptions": "tt3d.params",

@@ -68,8 +68,8 @@ def tiles(
                                              "default fitted to the first input."),
     to: str | None = typer.Option(None, "--to", help="Output suffix (.laz .las .ply .pcd "
                                      ".npz); default a LAS/LAZ input's own, else .ply."),
-    workers: int = typer.Option(1, help="Local worker processes (1: this process, every "
-                                "core)."),
+    workers: int = typer.Option(0, help="Local worker processes; 0 = one per core, 1 = "
+                                "this process (every core)."),
     scheduler: str | None = typer.Option(None, help="Dask scheduler address "
                                             "(tcp://HOST:PORT): score the tiles there."),
     resume: bool = typer.Option(False, "--resume", help="Finish a run that was stopped: "

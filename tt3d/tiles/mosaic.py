@@ -40,18 +40,16 @@ class Mosaic:
         """(K, 3) valid points and their (K,) scores (NaN unscored)."""
         c = np.minimum(((xyz[:, 0] - self.west) / self.cell).astype(np.int64), self.cols - 1)
         r = np.minimum(((self.north - xyz[:, 1]) / self.cell).astype(np.int64), self.rows - 1)
-        flat = r * self.cols + c
-        n = len(self.count)
-        self.count += np.bincount(flat, minlength=n)
+        flat = r * self.cols + c  # each update is O(points), not O(cells): one input at
+        np.add.at(self.count, flat, 1)  # a time into a mosaic of millions of cells
         np.minimum.at(self.low, flat, xyz[:, 2])
         np.maximum.at(self.high, flat, xyz[:, 2])
         ok = np.isfinite(score)
         cells, s = flat[ok], score[ok]
         np.maximum.at(self.high_score, cells, s)
-        self.total += np.bincount(cells, weights=s, minlength=n)
-        self.scored += np.bincount(cells, minlength=n)
-        self.obstacles += np.bincount(cells, weights=(s > threshold), minlength=n).astype(
-            np.int64)
+        np.add.at(self.total, cells, s)
+        np.add.at(self.scored, cells, 1)
+        np.add.at(self.obstacles, cells, (s > threshold).astype(np.int64))
 
     def topdown(self, threshold: float) -> TopDownMap:
         shape = (self.rows, self.cols)

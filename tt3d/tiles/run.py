@@ -45,7 +45,8 @@ class TilesConfig:
     halo_m : metres of neighbours around a tile (default: the score's reach). map_path : the
     mosaic (any map product suffix), or None. map_cell : its cell, metres (None: fitted to
     the first input). to : output suffix (default: a LAS/LAZ input's own, else .ply).
-    workers : local processes (1: this process). scheduler : a Dask scheduler address."""
+    workers : local processes (0: one per core; 1: this process, every core). scheduler :
+    a Dask scheduler address."""
 
     inputs: tuple
     out_dir: Path
@@ -55,7 +56,7 @@ class TilesConfig:
     map_path: Path | None = None
     map_cell: float | None = None
     to: str | None = None
-    workers: int = 1
+    workers: int = 0
     scheduler: str | None = None
     resume: bool = False
     force: bool = False
@@ -79,8 +80,8 @@ def plan(cfg: TilesConfig) -> tuple[list[Source], list[Path]]:
         raise ParameterError("inputs", "give at least one file")
     if not (math.isfinite(cfg.tile_m) and cfg.tile_m > 0):
         raise ParameterError("tile_m", f"must be positive metres, got {cfg.tile_m}")
-    if cfg.workers < 1:
-        raise ParameterError("workers", f"must be >= 1, got {cfg.workers}")
+    if cfg.workers < 0:
+        raise ParameterError("workers", f"must be >= 0 (0 = one per core), got {cfg.workers}")
     sources = [open_source(Path(p)) for p in cfg.inputs]
     crs = {s.crs for s in sources}
     if len(crs) > 1:
@@ -242,8 +243,7 @@ def index_tiles(work: WorkFolder, sources, whole: WholeCloud, grid: TileGrid,
             a, b = grid.ground(rec["xyz"] - whole.centre)
             low = np.minimum(low, [a.min(), b.min()])
             own = grid.keys(a, b)
-            tiles_of[k].update(map(tuple, np.unique(own, axis=0).tolist()))
-            _append_grouped(work, "core", own, rec)
+            tiles_of[k].update(_append_grouped(work, "core", own, rec))
             for offset, mask in grid.halo_keys(a, b, own):
                 if mask.any():
                     _append_grouped(work, "halo", own[mask] + np.asarray(offset), rec[mask])
@@ -252,12 +252,19 @@ def index_tiles(work: WorkFolder, sources, whole: WholeCloud, grid: TileGrid,
     return whole, tiles_of
 
 
-def _append_grouped(work: WorkFolder, part: str, keys: np.ndarray, rec: np.ndarray) -> None:
+def _append_grouped(work: WorkFolder, part: str, keys: np.ndarray, rec: np.ndarray
+                    ) -> list[tuple]:
+    """Append each record to its key's bucket (records of one key keep their order);
+    return the keys."""
     order = np.lexsort((keys[:, 1], keys[:, 0]))
     keys, rec = keys[order], rec[order]
     starts = np.flatnonzero(np.r_[True, np.any(keys[1:] != keys[:-1], axis=1)])
+    out = []
     for s, e in zip(starts, np.r_[starts[1:], len(keys)]):
-        work.append((int(keys[s, 0]), int(keys[s, 1])), part, rec[s:e])
+        key = (int(keys[s, 0]), int(keys[s, 1]))
+        work.append(key, part, rec[s:e])
+        out.append(key)
+    return out
 
 
 # --- pass 3: scores ------------------------------------------------------------------------
@@ -316,8 +323,10 @@ def _pool(cfg: TilesConfig, params: ScoreParams):
 
     if cfg.scheduler:
         return DaskTiles(cfg.scheduler)
-    if cfg.workers > 1:
-        return LocalTiles(cfg.workers, params.thread_count())
+    cores = params.thread_count()
+    workers = cfg.workers or cores  # measured: 2 processes of 1 thread score 10^7 points'
+    if workers > 1:  # tiles 28 % faster than 1 process of 2 threads (docs/performance.md)
+        return LocalTiles(workers, cores)
     return None
 
 
