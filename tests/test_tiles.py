@@ -284,3 +284,12 @@ def test_cli_scores_a_folder_and_refuses_to_overwrite(survey_files, tmp_path):
     again = tt3d_cli("tiles", str(folder), "-o", str(tmp_path / "o"), "--tile-m", "20")
     assert again.returncode == 1 and "exists; use --force" in again.stderr
     assert len(again.stderr.strip().splitlines()) == 1
+
+
+def test_inputs_without_a_valid_point_are_refused_and_leave_nothing(tmp_path):
+    np.save(tmp_path / "empty.npy", np.full((50, 3), np.nan))
+    with pytest.raises(InputError, match="no valid point"):
+        run_tiles(TilesConfig(inputs=(tmp_path / "empty.npy",), out_dir=tmp_path / "o",
+                              workers=1))
+    assert not list((tmp_path / "o").glob("*.ply"))
+    assert not (tmp_path / "o" / ".tt3d-tiles").exists()  # nothing a resume could keep

@@ -120,6 +120,8 @@ def run_tiles(cfg: TilesConfig, progress=None) -> dict:
         t0 = time.perf_counter()
         if not work.indexed:
             stats, sample = gather_stats(sources, params, cfg.chunk)
+            if not stats.valid:
+                raise InputError(sources[0].path, "the inputs hold no valid point")
             whole = whole_cloud(stats, sample, sources[0].origin, params)
             grid = plan_tiles(stats, whole, params, cfg)
             seconds["stats"] = time.perf_counter() - t0
@@ -146,8 +148,8 @@ def run_tiles(cfg: TilesConfig, progress=None) -> dict:
                                         threshold, progress)
         seconds["write"] = time.perf_counter() - t3
         ok = True
-    finally:
-        work.close(remove=ok and not cfg.keep_work)
+    finally:  # before the index pass completes there is no work a resume could keep
+        work.close(remove=(ok and not cfg.keep_work) or not work.indexed)
     return {"inputs": len(sources), "points": int(sum(s.count for s in sources)),
             "tiles": len(keys), "tiles_scored_now": scored["tiles"],
             "tile_points": scored["points"], "resumed": resumed,
