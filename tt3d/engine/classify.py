@@ -27,7 +27,12 @@ def auto_threshold(score: np.ndarray, mads: float = 2.0) -> float:
 def classify(score: np.ndarray, threshold, mads: float = 2.0) -> tuple[float, np.ndarray]:
     """Labels (int8: 1 obstacle, 0 traversable, -1 unscored) and the threshold used."""
     t = auto_threshold(score, mads) if threshold == "auto" else float(threshold)
+    return t, labels_at(score, t)
+
+
+def labels_at(score: np.ndarray, threshold: float) -> np.ndarray:
+    """int8 labels of ``score`` (any shape): 1 above ``threshold``, 0 at or below, -1 NaN."""
     label = np.full(score.shape, -1, np.int8)
     ok = np.isfinite(score)
-    label[ok] = (score[ok] > t).astype(np.int8)
-    return t, label
+    label[ok] = (score[ok] > threshold).astype(np.int8)
+    return label

@@ -24,9 +24,9 @@ import numpy as np
 
 from tt3d.cloud import Cloud
 from tt3d.engine import kdtree
-from tt3d.engine.classify import classify
+from tt3d.engine.classify import classify, labels_at
 from tt3d.engine.normals import knn_normals, radius_normals
-from tt3d.engine.whole import WholeCloud, given_up
+from tt3d.engine.whole import WholeCloud
 from tt3d.params import ScoreParams
 
 
@@ -125,7 +125,6 @@ def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams(),
 def _score_radii(cloud: Cloud, params: ScoreParams, whole: WholeCloud,
                  watch: _Stopwatch) -> ScoreResult:
     """The methods of the paper's radius rule (paper, slope, don, unevenness)."""
-    shape = cloud.shape
     valid = cloud.valid
     radii = params.radii_for(whole.size)
     scales = params.scales if params.radii is None else (None, None)
@@ -156,18 +155,9 @@ def _score_radii(cloud: Cloud, params: ScoreParams, whole: WholeCloud,
             if m:
                 flat_score[tree.perm] = score_t
     with watch.stage("classify"):
-        threshold, flat_label = classify(flat_score, params.threshold, params.auto_mads)
-
-    score = np.full(shape, np.nan)
-    score[valid] = flat_score
-    label = np.full(shape, -1, np.int8)
-    label[valid] = flat_label
-    normals = np.full(shape + (3,), np.nan)
-    normals[valid] = flat_normals
-    tau = np.full(flat_tau.shape[:1] + shape + (3,), np.nan)
-    tau[:, valid] = flat_tau
-    return ScoreResult(score, label, normals, tau, tuple(params.scales), radii, threshold,
-                       valid, params, watch.seconds)
+        threshold, _ = classify(flat_score, params.threshold, params.auto_mads)
+    return assemble(valid, params, whole, threshold, flat_score, flat_normals, flat_tau,
+                    timings=watch.seconds)
 
 
 def _score_terrain(cloud: Cloud, params: ScoreParams, whole: WholeCloud,
@@ -175,22 +165,18 @@ def _score_terrain(cloud: Cloud, params: ScoreParams, whole: WholeCloud,
     """Method "terrain" (tt3d.engine.terrain): score, label, normals and parts."""
     from tt3d.engine.terrain import terrain_parts
 
-    shape = cloud.shape
     valid = cloud.valid
     pts = cloud.xyz[valid]
     m = pts.shape[0]
     flat = {"score": np.full(m, np.nan), "slope": np.full(m, np.nan),
             "step": np.full(m, np.nan), "radius": np.full(m, np.nan),
             "normals": np.full((m, 3), np.nan)}
-    up, up_from = whole.up, whole.up_from
-    if up is None:
-        up, up_from = given_up(params)
     if m:
         pts = pts - whole.centre
         with watch.stage("tree"):
             tree = kdtree.build_tree(pts)
         with watch.stage("support"):
-            parts = terrain_parts(tree, up, r0=params.support_radius,
+            parts = terrain_parts(tree, whole.up, r0=params.support_radius,
                                   r_max=params.max_support_radius,
                                   min_count=params.support_points,
                                   slope_limit=params.slope_limit,
@@ -198,19 +184,35 @@ def _score_terrain(cloud: Cloud, params: ScoreParams, whole: WholeCloud,
         for name in flat:
             flat[name][tree.perm] = getattr(parts, name)
     with watch.stage("classify"):
-        threshold, flat_label = classify(flat["score"], params.threshold, params.auto_mads)
+        threshold, _ = classify(flat["score"], params.threshold, params.auto_mads)
+    parts_out = {"slope_deg": flat["slope"], "step_m": flat["step"],
+                 "support_m": flat["radius"]}
+    return assemble(valid, params, whole, threshold, flat["score"], flat["normals"],
+                    parts=parts_out, timings=watch.seconds)
 
-    def full(a, fill=np.nan):
+
+def assemble(valid: np.ndarray, params: ScoreParams, whole: WholeCloud, threshold: float,
+             score: np.ndarray, normals: np.ndarray, tau: np.ndarray | None = None,
+             parts: dict | None = None, timings: dict | None = None) -> ScoreResult:
+    """The ScoreResult of a cloud whose valid points (``valid``, shape S) have the results
+    ``score`` (M,), ``normals`` (M, 3), ``tau`` (T, M, 3) and ``parts`` ({name: (M,)}):
+    every array placed in shape S (NaN, label -1 elsewhere), labels at ``threshold``."""
+    shape = valid.shape
+
+    def placed(a, fill=np.nan):
         out = np.full(shape + a.shape[1:], fill, a.dtype)
         out[valid] = a
         return out
 
-    parts_out = {"slope_deg": full(flat["slope"]), "step_m": full(flat["step"]),
-                 "support_m": full(flat["radius"])}
-    return ScoreResult(full(flat["score"]), full(flat_label, -1), full(flat["normals"]),
-                       np.full((0,) + shape + (3,), np.nan), (),
-                       params.radii_for(whole.size), threshold, valid, params, watch.seconds,
-                       parts_out, up, up_from)
+    tau = np.zeros((0, len(score), 3)) if tau is None else tau
+    full_tau = np.full(tau.shape[:1] + shape + (3,), np.nan)
+    full_tau[:, valid] = tau
+    terrain = params.method == "terrain"
+    return ScoreResult(placed(score), placed(labels_at(score, threshold), -1),
+                       placed(normals), full_tau, () if terrain else tuple(params.scales),
+                       params.radii_for(whole.size), threshold, valid, params,
+                       timings or {}, {k: placed(v) for k, v in (parts or {}).items()},
+                       whole.up, whole.up_from)
 
 
 def _stage_name(scales, radii, k):

@@ -75,13 +75,24 @@ class WholeCloud:
         from tt3d.engine.ground import estimate_up
 
         centre = exact_centre(points)
-        if params.method != "terrain" or not len(points):
+        if params.method != "terrain":
             return cls(centre, size)
-        pts = points - centre
         up, up_from = given_up(params)
+        if not len(points):
+            return cls(centre, size, up, up_from)
+        pts = points - centre
         if up is None:
             up, up_from = estimate_up(pts, np.asarray(origin, np.float64) - centre)
         return cls(centre, size, up, up_from, ground_anchor(pts, up))
+
+    @classmethod
+    def from_record(cls, rec: dict) -> WholeCloud:
+        """The inverse of ``record``."""
+        def arr(v):
+            return None if v is None else np.array(v, np.float64)
+
+        return cls(arr(rec["centre"]), int(rec["size"]), arr(rec["up"]), rec["up_from"],
+                   arr(rec["anchor"]))
 
     def record(self) -> dict:
         """JSON-ready, for a run's record (and to check a resumed run's)."""
@@ -117,11 +128,11 @@ class CloudStats:
         self.size = 0
         self.total = np.zeros(3)
 
-    def add(self, xyz: np.ndarray, size: int | None = None) -> None:
-        """A chunk's points (K, 3) (NaN rows invalid); ``size`` counts its invalid too."""
+    def add(self, xyz: np.ndarray) -> None:
+        """A chunk's points (K, 3), NaN rows invalid (counted in ``size``, not ``valid``)."""
         ok = np.isfinite(xyz).all(axis=1)
         pts = xyz[ok]
-        self.size += len(xyz) if size is None else size
+        self.size += len(xyz)
         if len(pts):
             self.lo = np.minimum(self.lo, pts.min(axis=0))
             self.hi = np.maximum(self.hi, pts.max(axis=0))

@@ -62,7 +62,7 @@ def read(path, opts=None) -> Cloud:
     try:
         _check_count(path, laspy)
         las = laspy.read(path)
-    except (laspy.errors.LaspyException, ArithmeticError, ValueError, *_lazrs_errors()) as e:
+    except (laspy.errors.LaspyException, ArithmeticError, ValueError, *lazrs_errors()) as e:
         raise InputError(path, f"not a readable LAS/LAZ file: {str(e).splitlines()[0]}") \
             from None
     finally:
@@ -77,13 +77,11 @@ def read(path, opts=None) -> Cloud:
             continue
         fields[name] = np.asarray(las[name])
     header, crs = _header_record(las)
-    layout = next((v for v in las.vlrs if (getattr(v, "user_id", ""), getattr(
-        v, "record_id", None)) == _OWN_VLR), None)
-    info = {} if layout is None else json.loads(bytes(layout.record_data).decode())
+    info = own_record(las.vlrs)
     for name, was in info.get("renamed", {}).items():  # see write()
         if name in fields:
             fields[was] = fields.pop(name)
-    if layout is None or "tt3d_index" not in fields:
+    if not info or "tt3d_index" not in fields:
         return Cloud.from_xyz(xyz, fields, info.get("origin"), str(path), crs=crs,
                               header=header)
     shape = tuple(info["shape"])
@@ -138,10 +136,18 @@ def _header_record(las) -> tuple[dict, str | None]:
               "global_encoding": int(h.global_encoding.value), "vlrs": vlrs,
               "system_identifier": h.system_identifier,
               "generating_software": h.generating_software}
-    return record, _crs_of(h.vlrs)
+    return record, crs_of(h.vlrs)
 
 
-def _crs_of(vlrs) -> str | None:
+def own_record(vlrs) -> dict:
+    """tt3d's layout record (shape, origin, renamed fields; see ``write``) among ``vlrs``,
+    or {} where there is none."""
+    own = next((v for v in vlrs if (getattr(v, "user_id", ""), getattr(
+        v, "record_id", None)) == _OWN_VLR), None)
+    return {} if own is None else json.loads(bytes(own.record_data).decode())
+
+
+def crs_of(vlrs) -> str | None:
     """WKT from the WKT VLR, else ``EPSG:n`` from the GeoTIFF keys (projected, else
     geographic), else None."""
     for v in vlrs:
@@ -284,7 +290,7 @@ def _check_range(path, pts: np.ndarray, h) -> None:
                                 "offset can store")
 
 
-def _lazrs_errors() -> tuple:
+def lazrs_errors() -> tuple:
     """The error type of the LAZ decoder (lazrs), if it is installed."""
     try:
         import lazrs

@@ -79,15 +79,21 @@ class TileGrid:
         return np.c_[np.floor((a - self.corner[0]) / self.side),
                      np.floor((b - self.corner[1]) / self.side)].astype(np.int64)
 
-    def near(self, a: np.ndarray, b: np.ndarray, key) -> np.ndarray:
-        """(K,) bool: the points within the halo of tile ``key`` (its box grown by it)."""
-        a0 = self.corner[0] + key[0] * self.side
-        b0 = self.corner[1] + key[1] * self.side
-        h = self.halo
-        return (a >= a0 - h) & (a <= a0 + self.side + h) & (b >= b0 - h) & (
-            b <= b0 + self.side + h)
+    def assign(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                              np.ndarray]:
+        """Every (tile, point) pair of ground coordinates ``a``, ``b`` (K,): each point is
+        core in its own tile and halo in each neighbour tile whose grown box holds it.
+        Returns keys (P, 2) int64, rows (P,) into the K points, core (P,) bool: the core
+        pairs first (rows 0..K-1), then the halo pairs neighbour by neighbour."""
+        own = self.keys(a, b)
+        keys, rows, core = [own], [np.arange(len(a))], [np.ones(len(a), bool)]
+        for offset, mask in self._halo_masks(a, b, own):
+            keys.append(own[mask] + np.asarray(offset))
+            rows.append(np.flatnonzero(mask))
+            core.append(np.zeros(len(rows[-1]), bool))
+        return np.concatenate(keys), np.concatenate(rows), np.concatenate(core)
 
-    def halo_keys(self, a: np.ndarray, b: np.ndarray, own: np.ndarray) -> list:
+    def _halo_masks(self, a: np.ndarray, b: np.ndarray, own: np.ndarray) -> list:
         """For each of the 8 neighbour offsets, (offset, mask): points of tiles ``own``
         ((K, 2)) that lie in the halo of the tile at ``own + offset``."""
         fa = (a - self.corner[0]) / self.side - own[:, 0]  # 0..1 inside the own tile
@@ -105,5 +111,28 @@ class TileGrid:
                     m &= side[da][0]
                 if db:
                     m &= side[db][1]
-                out.append(((da, db), m))
+                if m.any():
+                    out.append(((da, db), m))
         return out
+
+
+def grouped(keys: np.ndarray) -> list[tuple[tuple, np.ndarray]]:
+    """(key, positions) for each distinct row of ``keys`` (P, 2), in key order; positions
+    keep their order within a key (a stable sort)."""
+    order = np.lexsort((keys[:, 1], keys[:, 0]))
+    sorted_keys = keys[order]
+    starts = np.flatnonzero(np.r_[True, np.any(sorted_keys[1:] != sorted_keys[:-1], axis=1)])
+    ends = np.r_[starts[1:], len(order)]
+    return [((int(sorted_keys[s, 0]), int(sorted_keys[s, 1])), order[s:e])
+            for s, e in zip(starts, ends)]
+
+
+def lattice(whole_up, params: ScoreParams, size: int, centred: np.ndarray, side: float,
+            halo: float | None = None) -> TileGrid:
+    """The tile lattice from the smallest ground coordinates of (K, 3) centred points (the
+    cloud's, or its box's corners), ``halo`` (default ``reach``) around each tile."""
+    axes = tile_axes(whole_up)
+    a, b = (terrain.along(centred, axes[0]), terrain.along(centred, axes[1]))
+    corner = np.array([a.min(), b.min()]) if len(a) else np.zeros(2)
+    return TileGrid(axes, corner, float(side),
+                    reach(params, size) if halo is None else float(halo))

@@ -1,5 +1,5 @@
-"""Where tiles are scored when not in this process: a local process pool or a Dask cluster.
-Both run ``score_tile`` on a TileJob and hand back the TileScore; the client writes."""
+"""Where tiles are scored: in this process, a local process pool or a Dask cluster. Each
+runs ``score_tile`` on a TileJob and hands back the TileScore; the client writes."""
 
 from __future__ import annotations
 
@@ -15,6 +15,33 @@ class TileFailed(TT3DError):
 
     def __init__(self, key, why: str):
         super().__init__(f"tile {key[0]},{key[1]}: {why} (rerun with --resume)")
+
+
+class InProcess:
+    """Tiles scored here, one at a time, as they are submitted (``threads`` engine threads,
+    0 = every core): the pools' interface over a plain call."""
+
+    window = 1
+
+    def __init__(self, threads: int):
+        self.threads = threads
+
+    def submit(self, job):
+        return _Done(score_tile(job))
+
+    def finished(self, futures) -> list:
+        return list(futures)
+
+    def result(self, fut, key):
+        return fut.value
+
+    def close(self) -> None:
+        pass
+
+
+class _Done:
+    def __init__(self, value):
+        self.value = value
 
 
 class LocalTiles:

@@ -29,8 +29,8 @@ from tt3d.engine.classify import auto_threshold
 from tt3d.engine.whole import CloudStats, WholeCloud, given_up
 from tt3d.errors import InputError, ParameterError
 from tt3d.params import ScoreParams
-from tt3d.tiles.grid import TileGrid, reach, tile_axes
-from tt3d.tiles.score import TileJob, score_tile
+from tt3d.tiles.grid import TileGrid, grouped, lattice
+from tt3d.tiles.score import TileJob
 from tt3d.tiles.sources import CHUNK, Source, open_source
 from tt3d.tiles.work import NAME, RECORD, WorkFolder, result_dtype
 
@@ -132,7 +132,7 @@ def run_tiles(cfg: TilesConfig, progress=None) -> dict:
                                "tiles_of": [sorted(map(list, t)) for t in tiles_of]})
             seconds["index"] = time.perf_counter() - t1
         info = work.index_info()
-        whole = _whole_from(info["whole"])
+        whole = WholeCloud.from_record(info["whole"])
         t2 = time.perf_counter()
         keys, done = work.tile_keys(), work.done()
         dtype = result_dtype(2 if params.method == "paper" else 0,
@@ -203,26 +203,15 @@ def whole_cloud(stats: CloudStats, sample: np.ndarray, origin, params: ScorePara
 def plan_tiles(stats: CloudStats, whole: WholeCloud, params: ScoreParams,
                cfg: TilesConfig) -> TileGrid:
     """The lattice from the box's lowest ground coordinates (its 8 corners projected)."""
-    axes = tile_axes(whole.up)
     corners = np.array([[x, y, z] for x in (stats.lo[0], stats.hi[0])
                         for y in (stats.lo[1], stats.hi[1])
                         for z in (stats.lo[2], stats.hi[2])]) - whole.centre
-    corner = np.array([(corners @ axes[0]).min(), (corners @ axes[1]).min()])
-    halo = reach(params, whole.size) if cfg.halo_m is None else float(cfg.halo_m)
-    return TileGrid(axes, corner, float(cfg.tile_m), halo)
+    return lattice(whole.up, params, whole.size, corners, cfg.tile_m, cfg.halo_m)
 
 
 def _grid_record(grid: TileGrid) -> dict:
     return {"axes": [list(map(float, a)) for a in grid.axes], "corner": grid.corner.tolist(),
             "side": grid.side, "halo": grid.halo}
-
-
-def _whole_from(rec: dict) -> WholeCloud:
-    def arr(v):
-        return None if v is None else np.array(v, np.float64)
-
-    return WholeCloud(arr(rec["centre"]), int(rec["size"]), arr(rec["up"]), rec["up_from"],
-                      arr(rec["anchor"]))
 
 
 # --- pass 2: buckets -----------------------------------------------------------------------
@@ -244,29 +233,15 @@ def index_tiles(work: WorkFolder, sources, whole: WholeCloud, grid: TileGrid,
             rec["xyz"], rec["src"], rec["idx"] = xyz[ok], k, start + ok
             a, b = grid.ground(rec["xyz"] - whole.centre)
             low = np.minimum(low, [a.min(), b.min()])
-            own = grid.keys(a, b)
-            tiles_of[k].update(_append_grouped(work, "core", own, rec))
-            for offset, mask in grid.halo_keys(a, b, own):
-                if mask.any():
-                    _append_grouped(work, "halo", own[mask] + np.asarray(offset), rec[mask])
+            keys, rows, core = grid.assign(a, b)
+            for part, sel in (("core", core), ("halo", ~core)):
+                for key, pos in grouped(keys[sel]):
+                    work.append(key, part, rec[rows[sel][pos]])
+                    if part == "core":
+                        tiles_of[k].add(key)
     if whole.up is not None:
         whole = replace(whole, anchor=low)
     return whole, tiles_of
-
-
-def _append_grouped(work: WorkFolder, part: str, keys: np.ndarray, rec: np.ndarray
-                    ) -> list[tuple]:
-    """Append each record to its key's bucket (records of one key keep their order);
-    return the keys."""
-    order = np.lexsort((keys[:, 1], keys[:, 0]))
-    keys, rec = keys[order], rec[order]
-    starts = np.flatnonzero(np.r_[True, np.any(keys[1:] != keys[:-1], axis=1)])
-    out = []
-    for s, e in zip(starts, np.r_[starts[1:], len(keys)]):
-        key = (int(keys[s, 0]), int(keys[s, 1]))
-        work.append(key, part, rec[s:e])
-        out.append(key)
-    return out
 
 
 # --- pass 3: scores ------------------------------------------------------------------------
@@ -275,36 +250,27 @@ def score_tiles(work: WorkFolder, todo, dtype: np.dtype, whole: WholeCloud,
     """Score each tile of ``todo`` (here, in local processes or on Dask); this process
     saves each tile's results (``WorkFolder.save_result``) as they come."""
     pool = _pool(cfg, params)
-    if pool is not None:  # this process uses every core; pool workers share them
-        params = replace(params, threads=pool.threads)
+    params = replace(params, threads=pool.threads)
     pending = {}
     n_done = points = 0
     queue = list(todo)
     try:
         while queue or pending:
-            while queue and len(pending) < (1 if pool is None else pool.window):
+            while queue and len(pending) < pool.window:
                 key = queue.pop(0)
                 rec, core = work.tile_points(key)
                 job = TileJob(key, rec["xyz"], core, np.asarray(origin, np.float64), params,
                               whole)
-                ids = (rec["src"][:core], rec["idx"][:core])
-                if pool is None:
-                    _store(work, dtype, ids, score_tile(job))
-                    n_done += 1
-                    points += len(rec)
-                    progress(n_done)
-                else:
-                    pending[pool.submit(job)] = (key, ids, len(rec))
-            if pool is not None and pending:
-                for fut in pool.finished(list(pending)):
-                    key, ids, n = pending.pop(fut)
-                    _store(work, dtype, ids, pool.result(fut, key))
-                    n_done += 1
-                    points += n
-                    progress(n_done)
+                pending[pool.submit(job)] = (key, (rec["src"][:core], rec["idx"][:core]))
+            for fut in pool.finished(list(pending)):
+                key, ids = pending.pop(fut)
+                r = pool.result(fut, key)
+                _store(work, dtype, ids, r)
+                n_done += 1
+                points += r.points
+                progress(n_done)
     finally:
-        if pool is not None:
-            pool.close()
+        pool.close()
     return {"tiles": n_done, "points": points}
 
 
@@ -321,7 +287,7 @@ def _store(work: WorkFolder, dtype: np.dtype, ids, r) -> None:
 
 
 def _pool(cfg: TilesConfig, params: ScoreParams):
-    from tt3d.tiles.pools import DaskTiles, LocalTiles
+    from tt3d.tiles.pools import DaskTiles, InProcess, LocalTiles
 
     if cfg.scheduler:
         return DaskTiles(cfg.scheduler)
@@ -329,17 +295,10 @@ def _pool(cfg: TilesConfig, params: ScoreParams):
     workers = cfg.workers or cores  # measured: 2 processes of 1 thread score 10^7 points'
     if workers > 1:  # tiles 28 % faster than 1 process of 2 threads (docs/performance.md)
         return LocalTiles(workers, cores)
-    return None
+    return InProcess(params.threads)
 
 
 # --- pass 4: outputs -----------------------------------------------------------------------
-def _labels(score: np.ndarray, threshold: float) -> np.ndarray:
-    label = np.full(score.shape, -1, np.int8)
-    ok = np.isfinite(score)
-    label[ok] = (score[ok] > threshold).astype(np.int8)
-    return label
-
-
 def _threshold(params: ScoreParams, work: WorkFolder, keys) -> float:
     """The method's fixed threshold, or the automatic one over every point of every tile
     (what the untiled run computes: one median over the whole cloud; 8 bytes a point)."""
@@ -393,25 +352,21 @@ def write_outputs(cfg: TilesConfig, sources, outputs, work: WorkFolder, info: di
 def _gathered(cloud, k: int, keys, tile_rows, whole: WholeCloud, params: ScoreParams,
               threshold: float):
     """Input k's ScoreResult (arrays of the cloud's shape) from the tiles that hold it."""
-    from tt3d.engine.score import ScoreResult
+    from tt3d.engine.score import assemble
 
-    n, shape = cloud.size, cloud.shape
-    score, normals = np.full(n, np.nan), np.full((n, 3), np.nan)
-    tau = np.full((2 if params.method == "paper" else 0, n, 3), np.nan)
-    parts = {p: np.full(n, np.nan) for p in _PARTS} if params.method == "terrain" else {}
+    m = int(cloud.valid.sum())
+    flat = np.full(cloud.size, -1)  # a flat index's row among the valid points
+    flat[cloud.valid.reshape(-1)] = np.arange(m)
+    score, normals = np.full(m, np.nan), np.full((m, 3), np.nan)
+    tau = np.full((2 if params.method == "paper" else 0, m, 3), np.nan)
+    parts = {p: np.full(m, np.nan) for p in _PARTS} if params.method == "terrain" else {}
     for key in keys:
         rows = tile_rows(key)
         rows = rows[rows["src"] == k]
-        idx = rows["idx"]
-        score[idx], normals[idx] = rows["score"], rows["normal"]
+        at = flat[rows["idx"]]
+        score[at], normals[at] = rows["score"], rows["normal"]
         if len(tau):
-            tau[:, idx] = np.moveaxis(rows["tau"], 1, 0)
+            tau[:, at] = np.moveaxis(rows["tau"], 1, 0)
         for p in parts:
-            parts[p][idx] = rows[p]
-    score = score.reshape(shape)
-    return ScoreResult(score, _labels(score, threshold), normals.reshape(shape + (3,)),
-                       tau.reshape(tau.shape[:1] + shape + (3,)),
-                       () if params.method == "terrain" else tuple(params.scales),
-                       params.radii_for(whole.size), threshold, cloud.valid, params, {},
-                       {p: v.reshape(shape) for p, v in parts.items()}, whole.up,
-                       whole.up_from)
+            parts[p][at] = rows[p]
+    return assemble(cloud.valid, params, whole, threshold, score, normals, tau, parts)

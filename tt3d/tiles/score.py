@@ -10,10 +10,10 @@ import numpy as np
 
 from tt3d.cloud import Cloud
 from tt3d.engine.classify import classify
-from tt3d.engine.score import ScoreResult, score_cloud
+from tt3d.engine.score import ScoreResult, assemble, score_cloud
 from tt3d.engine.whole import WholeCloud
 from tt3d.params import ScoreParams
-from tt3d.tiles.grid import TileGrid, reach, tile_axes
+from tt3d.tiles.grid import TileGrid, grouped, lattice
 
 
 @dataclass(frozen=True)
@@ -56,36 +56,12 @@ def score_tile(job: TileJob) -> TileScore:
 
 
 def tile_members(grid: TileGrid, centred: np.ndarray) -> dict:
-    """{key: (core indices, halo indices)} of (K, 3) centred points on ``grid``: each point
-    is core in its own tile and halo in every neighbour tile whose grown box holds it."""
-    a, b = grid.ground(centred)
-    own = grid.keys(a, b)
-    targets, index, is_core = [own], [np.arange(len(a))], [np.ones(len(a), bool)]
-    for offset, mask in grid.halo_keys(a, b, own):
-        targets.append(own[mask] + np.asarray(offset))
-        index.append(np.flatnonzero(mask))
-        is_core.append(np.zeros(int(mask.sum()), bool))
-    targets, index, is_core = (np.concatenate(x) for x in (targets, index, is_core))
-    order = np.lexsort((index, ~is_core, targets[:, 1], targets[:, 0]))
-    targets, index, is_core = targets[order], index[order], is_core[order]
-    starts = np.flatnonzero(np.r_[True, np.any(targets[1:] != targets[:-1], axis=1)])
-    out = {}
-    for s, e in zip(starts, np.r_[starts[1:], len(targets)]):
-        core = index[s:e][is_core[s:e]]
-        if len(core):  # a tile of halo points only scores nothing
-            out[tuple(int(v) for v in targets[s])] = (core, index[s:e][~is_core[s:e]])
-    return out
-
-
-def plan_grid(whole: WholeCloud, params: ScoreParams, centred: np.ndarray, side: float,
-              halo: float | None = None) -> TileGrid:
-    """The tile lattice of a cloud's (K, 3) centred valid points: from the smallest ground
-    coordinates, ``halo`` (default ``reach``) around each tile."""
-    axes = tile_axes(whole.up)
-    a, b = (centred @ axes[0], centred @ axes[1])
-    corner = np.array([a.min(), b.min()]) if len(a) else np.zeros(2)
-    return TileGrid(axes, corner, float(side), reach(params, whole.size) if halo is None
-                    else float(halo))
+    """{key: (core indices, halo indices)} of (K, 3) centred points on ``grid``
+    (``TileGrid.assign``); tiles of halo points only score nothing and are left out."""
+    keys, rows, core = grid.assign(*grid.ground(centred))
+    halos = {key: np.sort(rows[~core][pos]) for key, pos in grouped(keys[~core])}
+    return {key: (rows[core][pos], halos.get(key, rows[:0]))
+            for key, pos in grouped(keys[core])}
 
 
 def score_tiled(cloud: Cloud, params: ScoreParams = ScoreParams(), *, tile_m: float,
@@ -98,7 +74,7 @@ def score_tiled(cloud: Cloud, params: ScoreParams = ScoreParams(), *, tile_m: fl
     valid = cloud.valid
     pts = cloud.xyz[valid]
     whole = WholeCloud.of(pts, cloud.origin, cloud.size, params)
-    grid = plan_grid(whole, params, pts - whole.centre, tile_m, halo_m)
+    grid = lattice(whole.up, params, whole.size, pts - whole.centre, tile_m, halo_m)
     m = len(pts)
     flat_score, flat_normals = np.full(m, np.nan), np.full((m, 3), np.nan)
     n_tau = 2 if params.method == "paper" else 0
@@ -112,24 +88,11 @@ def score_tiled(cloud: Cloud, params: ScoreParams = ScoreParams(), *, tile_m: fl
         flat_score[core], flat_normals[core], flat_tau[:, core] = r.score, r.normals, r.tau
         for k, v in r.parts.items():
             flat_parts.setdefault(k, np.full(m, np.nan))[core] = v
-        seen += len(idx)
+        seen += r.points
         if progress is not None:
             progress(key)
-    threshold, flat_label = classify(flat_score, params.threshold, params.auto_mads)
-
-    def full(a, fill=np.nan):
-        if a.ndim == 3:  # tau: (T, M, 3)
-            out = np.full(a.shape[:1] + cloud.shape + a.shape[2:], fill, a.dtype)
-            out[:, valid] = a
-            return out
-        out = np.full(cloud.shape + a.shape[1:], fill, a.dtype)
-        out[valid] = a
-        return out
-
-    scales = () if params.method == "terrain" else tuple(params.scales)
+    threshold, _ = classify(flat_score, params.threshold, params.auto_mads)
     if params.method == "terrain" and not flat_parts:
         flat_parts = {k: np.full(m, np.nan) for k in ("slope_deg", "step_m", "support_m")}
-    return ScoreResult(full(flat_score), full(flat_label, -1), full(flat_normals),
-                       full(flat_tau), scales, params.radii_for(whole.size), threshold,
-                       valid, params, {"tiles": len(members), "tile_points": seen},
-                       {k: full(v) for k, v in flat_parts.items()}, whole.up, whole.up_from)
+    return assemble(valid, params, whole, threshold, flat_score, flat_normals, flat_tau,
+                    flat_parts, {"tiles": len(members), "tile_points": seen})

@@ -80,7 +80,6 @@ def _las_source(path: Path) -> Source:
     try:
         with laspy.open(path) as r:
             h = r.header
-            vlrs = list(h.vlrs) + list(getattr(h, "evlrs", None) or [])
             count = int(h.point_count)
             extra = set(h.point_format.extra_dimension_names)
     except (laspy.errors.LaspyException, ValueError, OSError) as e:
@@ -89,20 +88,14 @@ def _las_source(path: Path) -> Source:
     if "tt3d_index" in extra:
         raise InputError(path, "holds an organized or partly invalid cloud written by tt3d "
                                "(tt3d_index): a tiled run takes flat point sets")
-    origin = (0.0, 0.0, 0.0)
-    own = next((v for v in vlrs if (v.user_id, v.record_id) == las_io._OWN_VLR), None)
-    if own is not None:
-        import json
-
-        origin = tuple(float(v) for v in json.loads(bytes(own.record_data)).get(
-            "origin", origin))
-    return Source(path, "las", count, las_io._crs_of(h.vlrs), origin)
+    origin = tuple(float(v) for v in las_io.own_record(h.vlrs).get("origin", (0, 0, 0)))
+    return Source(path, "las", count, las_io.crs_of(h.vlrs), origin)
 
 
 def _las_chunks(path: Path, size: int):
     import laspy
 
-    from tt3d.io.las import _lazrs_errors
+    from tt3d.io.las import lazrs_errors
 
     start = 0
     # LAZ 1.4 (point formats 6-10) decompresses only the layers asked for: coordinates
@@ -113,6 +106,6 @@ def _las_chunks(path: Path, size: int):
                 xyz = np.c_[np.asarray(ch.x), np.asarray(ch.y), np.asarray(ch.z)]
                 yield start, xyz.astype(np.float64)
                 start += len(xyz)
-    except (laspy.errors.LaspyException, ValueError, *_lazrs_errors()) as e:
+    except (laspy.errors.LaspyException, ValueError, *lazrs_errors()) as e:
         raise InputError(path, f"not a readable LAS/LAZ file: {str(e).splitlines()[0]}") \
             from None
