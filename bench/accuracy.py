@@ -1,16 +1,28 @@
-"""The accuracy tables of docs/accuracy.md, every score side by side with Patchwork++.
+"""The accuracy tables of docs/accuracy.md: tt3d's default beside its peers, in one run.
 
     .venv/bin/python bench/accuracy.py [--out bench/accuracy.json]
 
 1. Simulated CamCube frames, every ToF artefact on, read through tt3d's ToF loader with its
-   default cleaning only (flying pixels; no amplitude or range cut): the tuning scenes
-   (data/scenes) and the held-out ones (bench/heldout), per scene: obstacle F1 within 5 m,
-   false obstacles on ground per true-range band, ground beyond 6 m left unscored.
-2. RELLIS-3D OS1 000104 with its labels (when ../shared/data is present): obstacle F1, false
-   obstacles on traversable ground, ROC AUC, for each score and Patchwork++ (pypatchworkpp,
-   default parameters, ground = traversable), and the time of each in the same run.
-3. Invariance of the default on the demo frame and on RELLIS: dropping NaN points, shuffling,
-   a 1 cm voxel downsample: the share of labels that change.
+   default cleaning only (flying pixels; no amplitude or range cut), in three sets: the
+   tuning scenes (data/scenes), the held-out ones (bench/heldout: written after the first
+   defaults, looked at while this round's rules were measured) and the unseen ones
+   (bench/unseen: written after them, never used to choose anything). Per scene: obstacle
+   F1 within 5 m, false obstacles on ground per true-range band (0-3, 3-5, 5-6, > 6 m, with
+   the ground pixels in each), ground beyond 6 m left unscored, seconds; and the F1 of
+   tt3d's other scores.
+2. Labelled lidar scans (when ../shared/data is present): the RELLIS-3D OS1-64 scan 000104
+   with its labels, and the VLP-32C scan of the same instant with labels carried from the
+   OS1 (``vel2os1.yaml``; the nearest OS1 point within 0.15 m, unlabelled beyond). For
+   tt3d's default, Patchwork++ (pypatchworkpp, default parameters; its ground points
+   traversable, the rest obstacles) and one RANSAC plane (obstacle = more than 0.3 m above
+   it), side by side: F1, precision, recall, false obstacles, unscored, seconds (median of
+   5, warm), false obstacles per range band (0-10, 10-20, 20-40, > 40 m) and per class.
+3. The Azure Kinect frame (a mug on a table between walls, no floor): the share of the
+   table top called traversable and of the mug and the walls called obstacle, the table
+   taken as the points within 1.5 cm of the plane a 1 cm RANSAC fits within 20 degrees of
+   the camera's -y whose own (Open3D, 30 neighbours) normal is within 20 degrees of it.
+4. Invariance of the default on the demo frame and on RELLIS: dropping NaN points,
+   shuffling, a 1 cm voxel downsample: the share of labels that change.
 
 Unscored points count as not obstacle (a tool that leaves a point unknown has not called it
 an obstacle); the unscored share is reported beside.
@@ -33,23 +45,27 @@ from tt3d import io  # noqa: E402
 from tt3d.camera import camera_yaml  # noqa: E402
 from tt3d.cloud import Cloud  # noqa: E402
 from tt3d.engine.score import score_cloud  # noqa: E402
-from tt3d.evaluate import classification, roc_auc  # noqa: E402
+from tt3d.evaluate import classification  # noqa: E402
 from tt3d.params import ScoreParams  # noqa: E402
 from tt3d.sim import load_spec, simulate  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "data"
-METHODS = {
-    "terrain (tt3d default)": ScoreParams(),
-    "slope r_5 / r_12 (previous default)": ScoreParams(method="slope"),
-    "paper, eqs. 1-5": ScoreParams(method="paper"),
-    "DoN r_6 / r_12": ScoreParams(method="don", scales=(6, 12)),
+DEFAULT = ScoreParams(threads=2)
+OTHER_SCORES = {
+    "slope r_5 / r_12 (previous default)": ScoreParams(method="slope", threads=2),
+    "paper, eqs. 1-5": ScoreParams(method="paper", threads=2),
+    "DoN r_6 / r_12": ScoreParams(method="don", scales=(6, 12), threads=2),
 }
-LIDAR_EXTRA = {"slope --radii 0.5,30": ScoreParams(method="slope", radii=(0.5, 30.0))}
-BANDS = ((0, 3), (3, 5), (5, 6), (6, np.inf))
+SCENE_SETS = (("tuning", ROOT / "data" / "scenes"), ("held out", ROOT / "bench" / "heldout"),
+              ("unseen", ROOT / "bench" / "unseen"))
+TOF_BANDS = ((0, 3), (3, 5), (5, 6), (6, np.inf))
+LIDAR_BANDS = ((0, 10), (10, 20), (20, 40), (40, np.inf))
 # RELLIS-3D classes (utils rellis.yaml ids): obstacle, traversable; the rest is ignored
-RELLIS_OBSTACLE = {4, 5, 8, 9, 12, 15, 17, 18, 19, 27, 34}  # tree pole vehicle object
-RELLIS_GROUND = {1, 3, 10, 23, 31, 33}  # building log person fence bush barrier rubble |
-# dirt grass asphalt concrete puddle mud; ignored: 0 void, 6 water, 7 sky
+RELLIS_OBSTACLE = {4: "tree", 5: "pole", 8: "vehicle", 9: "object", 12: "building", 15: "log",
+                   17: "person", 18: "fence", 19: "bush", 27: "barrier", 34: "rubble"}
+RELLIS_GROUND = {1: "dirt", 3: "grass", 10: "asphalt", 23: "concrete", 31: "puddle",
+                 33: "mud"}  # ignored: 0 void, 6 water, 7 sky
+PLANE_HEIGHT = 0.3  # metres: the one-plane baseline's obstacle height
 
 
 def _rate(pred, mask):
@@ -57,7 +73,7 @@ def _rate(pred, mask):
 
 
 def _median_time(fn, repeats=5):
-    fn()  # warm: compiled kernels, caches
+    out = fn()  # warm: compiled kernels, caches
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -68,32 +84,72 @@ def _median_time(fn, repeats=5):
 
 def simulated(tmp):
     rows = []
-    specs = [(p, "tuning") for p in sorted((ROOT / "data" / "scenes").glob("*.yaml"))]
-    specs += [(p, "held out") for p in sorted((ROOT / "bench" / "heldout").glob("*.yaml"))]
-    for spec_path, group in specs:
-        spec = load_spec(spec_path)
-        f = simulate(spec.scene, spec.camera, spec.seed, True, True)
-        path = Path(tmp) / f"{spec.name}.npz"
-        np.savez(path, distance=np.nan_to_num(f.distance), amplitude=f.amplitude)
-        Path(tmp, f"{spec.name}.camera.yaml").write_text(camera_yaml(spec.camera.model()))
-        cloud = io.load(path)  # default cleaning: flying pixels only
-        truth = np.where(np.isfinite(f.distance), f.label, -1)
-        ok = truth >= 0
-        td = f.true_distance
-        ground = ok & (truth == 0)
-        for name, params in METHODS.items():
-            r = score_cloud(cloud, params)
-            pred = r.label == 1
-            near = ok & (td < 5)
-            m = classification(pred[near], (truth > 0)[near])
-            fp = [_rate(pred, ground & (td >= a) & (td < b)) for a, b in BANDS]
-            far = ground & (td > 6)
-            unscored = float((r.label[far] < 0).mean()) if far.any() else float("nan")
-            rows.append({"scene": spec.name, "group": group, "score": name,
-                         "f1_within_5m": m["f1"] or 0.0, "false_obstacles_by_band": fp,
-                         "ground_beyond_6m_unscored": unscored,
-                         "ground_beyond_6m_pixels": int(far.sum())})
+    for group, folder in SCENE_SETS:
+        for spec_path in sorted(folder.glob("*.yaml")):
+            rows.append(_scene(tmp, spec_path, group))
     return rows
+
+
+def _scene(tmp, spec_path, group):
+    spec = load_spec(spec_path)
+    f = simulate(spec.scene, spec.camera, spec.seed, True, True)
+    path = Path(tmp) / f"{spec.name}.npz"
+    np.savez(path, distance=np.nan_to_num(f.distance), amplitude=f.amplitude)
+    Path(tmp, f"{spec.name}.camera.yaml").write_text(camera_yaml(spec.camera.model()))
+    cloud = io.load(path)  # default cleaning: flying pixels only
+    truth = np.where(np.isfinite(f.distance), f.label, -1)
+    ok = truth >= 0
+    td = f.true_distance
+    ground = ok & (truth == 0)
+    near = ok & (td < 5)
+
+    def f1(result):
+        return classification((result.label == 1)[near], (truth > 0)[near])["f1"] or 0.0
+
+    r, seconds = _median_time(lambda: score_cloud(cloud, DEFAULT), 3)
+    pred = r.label == 1
+    bands = [ground & (td >= a) & (td < b) for a, b in TOF_BANDS]
+    far = ground & (td > 6)
+    return {"scene": spec.name, "group": group, "f1_within_5m": f1(r),
+            "false_obstacles_by_band": [_rate(pred, m) for m in bands],
+            "ground_pixels_by_band": [int(m.sum()) for m in bands],
+            "ground_beyond_6m_unscored": _rate(r.label < 0, far), "seconds": seconds,
+            "other_scores_f1": {name: f1(score_cloud(cloud, p))
+                                for name, p in OTHER_SCORES.items()}}
+
+
+def _quaternion_matrix(w, x, y, z):
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def labelled_scans():
+    """{name: (cloud, class ids of the cloud's shape, set)} of the labelled lidar scans."""
+    scan = SHARED / "rellis3d_offroad"
+    if not (scan / "000104.bin").exists():
+        return {}
+    os1 = io.load(scan / "000104.bin")
+    labels = (np.fromfile(scan / "000104.label", dtype="<u4") & 0xFFFF).reshape(os1.shape)
+    out = {"RELLIS-3D OS1-64 000104": (os1, labels, "tuning")}
+    if (scan / "vel000104.bin").exists() and (scan / "vel2os1.yaml").exists():
+        import yaml
+        from scipy.spatial import cKDTree
+
+        vlp = io.load(scan / "vel000104.bin")
+        tf = yaml.safe_load((scan / "vel2os1.yaml").read_text())["vel2os1"]
+        q, t = tf["q"], tf["t"]
+        rot = _quaternion_matrix(q["w"], q["x"], q["y"], q["z"])
+        in_os1 = vlp.xyz.reshape(-1, 3) @ rot.T + np.array([t["x"], t["y"], t["z"]])
+        ok = os1.valid.ravel()
+        dist, idx = cKDTree(os1.xyz.reshape(-1, 3)[ok]).query(in_os1,
+                                                              distance_upper_bound=0.15)
+        carried = np.zeros(len(in_os1), np.int64)
+        hit = np.isfinite(dist)
+        carried[hit] = labels.ravel()[ok][idx[hit]]
+        out["RELLIS-3D VLP-32C 000104 (labels carried from the OS1)"] = (
+            vlp, carried.reshape(vlp.shape), "tuning")
+    return out
 
 
 def patchworkpp_ground(xyz):
@@ -113,40 +169,113 @@ def patchworkpp_ground(xyz):
     return mask, seconds
 
 
-def rellis():
-    scan = SHARED / "rellis3d_offroad"
-    if not (scan / "000104.bin").exists():
-        return None
-    cloud = io.load(scan / "000104.bin")
-    labels = np.fromfile(scan / "000104.label", dtype="<u4") & 0xFFFF
-    keep = np.isin(labels, list(RELLIS_OBSTACLE | RELLIS_GROUND)) & cloud.valid
+def plane_obstacles(xyz, seed=0, hypotheses=500, tol=0.1, cone_deg=30.0):
+    """The one-plane baseline: the RANSAC plane (normal within ``cone_deg`` of +z) with the
+    most points within ``tol`` m; obstacle = more than PLANE_HEIGHT above it. (N,) bool."""
+    rng = np.random.default_rng(seed)
+    probe = xyz[rng.choice(len(xyz), min(len(xyz), 20_000), replace=False)]
+    a, b, c = (probe[rng.integers(0, len(probe), hypotheses)] for _ in range(3))
+    n = np.cross(b - a, c - a)
+    norm = np.linalg.norm(n, axis=1)
+    good = norm > 0
+    n, a = n[good] / norm[good, None], a[good]
+    n *= np.where(n[:, 2] < 0, -1.0, 1.0)[:, None]
+    keep = n[:, 2] >= np.cos(np.radians(cone_deg))
+    n, a = n[keep], a[keep]
+    offset = np.einsum("ij,ij->i", a, n)
+    best = int(np.argmax((np.abs(probe @ n.T - offset) < tol).sum(axis=0)))
+    return xyz @ n[best] - offset[best] > PLANE_HEIGHT
+
+
+def lidar_rows(cloud, labels):
+    classes = {**RELLIS_OBSTACLE, **RELLIS_GROUND}
+    keep = np.isin(labels, list(classes)) & cloud.valid
     obstacle = np.isin(labels, list(RELLIS_OBSTACLE))
+    ground = keep & ~obstacle
+    rng = np.linalg.norm(cloud.xyz - cloud.origin, axis=-1)
     rows = []
 
-    def row(name, pred, score, seconds, scored):
+    def row(name, pred, scored, seconds):
         m = classification(pred[keep], obstacle[keep])
-        s = np.where(np.isfinite(score), score, -np.inf)
-        rows.append({"score": name, "f1": m["f1"], "precision": m["precision"],
-                     "recall": m["recall"],
-                     "false_obstacles": float(pred[keep & ~obstacle].mean()),
-                     "roc_auc": roc_auc(s[keep], obstacle[keep]),
-                     "scored": float(scored[keep].mean()), "seconds": seconds})
+        bands = [ground & (rng >= a) & (rng < b) for a, b in LIDAR_BANDS]
+        rows.append({
+            "tool": name, "f1": m["f1"], "precision": m["precision"], "recall": m["recall"],
+            "false_obstacles": _rate(pred, ground), "unscored": _rate(~scored, keep),
+            "seconds": seconds,
+            "false_obstacles_by_band": [_rate(pred, b) for b in bands],
+            "ground_points_by_band": [int(b.sum()) for b in bands],
+            "obstacle_share_by_class": {classes[c]: _rate(pred, keep & (labels == c))
+                                        for c in sorted(classes) if (keep & (labels == c)).any()},
+            "points_by_class": {classes[c]: int((keep & (labels == c)).sum())
+                                for c in sorted(classes) if (keep & (labels == c)).any()}})
 
-    for name, params in {**METHODS, **LIDAR_EXTRA}.items():
-        p = dataclasses.replace(params, threads=2)
-        r, seconds = _median_time(lambda p=p: score_cloud(cloud, p), 3)
-        row(name, r.label == 1, r.score, seconds, r.label >= 0)
+    r, seconds = _median_time(lambda: score_cloud(cloud, DEFAULT))
+    row("tt3d terrain (default)", r.label == 1, r.label >= 0, seconds)
+    xyz = cloud.xyz[cloud.valid]
     try:
-        ground, seconds = patchworkpp_ground(cloud.xyz[cloud.valid])
+        is_ground, seconds = patchworkpp_ground(xyz)
     except ImportError:
         print("pypatchworkpp not installed (pip install '.[bench]'): Patchwork++ skipped")
     else:
         pred = np.zeros(cloud.shape, bool)
-        pred[cloud.valid] = ~ground
-        row("Patchwork++ (pypatchworkpp, defaults; non-ground = obstacle)", pred,
-            pred.astype(float), seconds, cloud.valid)
+        pred[cloud.valid] = ~is_ground
+        row("Patchwork++ (defaults; non-ground = obstacle)", pred, cloud.valid, seconds)
+    above, seconds = _median_time(lambda: plane_obstacles(xyz))
+    pred = np.zeros(cloud.shape, bool)
+    pred[cloud.valid] = above
+    row(f"one RANSAC plane, obstacle > {PLANE_HEIGHT} m", pred, cloud.valid, seconds)
+    others = []
+    for name, params in OTHER_SCORES.items():
+        o = score_cloud(cloud, params)
+        m = classification((o.label == 1)[keep], obstacle[keep])
+        others.append({"score": name, "f1": m["f1"],
+                       "false_obstacles": _rate(o.label == 1, ground)})
     return {"points": int(cloud.valid.sum()), "labelled": int(keep.sum()),
-            "obstacles": int((keep & obstacle).sum()), "rows": rows}
+            "obstacles": int((keep & obstacle).sum()), "rows": rows, "other_scores": others}
+
+
+def lidar():
+    return {name: {"group": group, **lidar_rows(cloud, labels)}
+            for name, (cloud, labels, group) in labelled_scans().items()}
+
+
+def azure_kinect():
+    path = SHARED / "azure_kinect_pyk4a" / "DERIVED_organized_xyzi_640x576.pcd"
+    if not path.exists():
+        return None
+    import open3d as o3d
+
+    cloud = io.load(path)
+    xyz = cloud.xyz[cloud.valid]
+    rng = np.random.default_rng(0)
+    best = (-1, None, None)
+    for _ in range(2000):  # the reference table plane: 1 cm RANSAC within 20 deg of -y
+        a, b, c = xyz[rng.choice(len(xyz), 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        if not np.linalg.norm(n):
+            continue
+        n = n / np.linalg.norm(n) * (1 if n[1] < 0 else -1)
+        if -n[1] < np.cos(np.radians(20)):
+            continue
+        inliers = int((np.abs((xyz - a) @ n) < 0.01).sum())
+        if inliers > best[0]:
+            best = (inliers, n, a)
+    _, n, a = best
+    height = (xyz - a) @ n
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(30))
+    flat = np.abs(np.asarray(pc.normals) @ n) > np.cos(np.radians(20))
+    near = np.linalg.norm(xyz, axis=1) < 0.8
+    parts = {"table top": (np.abs(height) < 0.015) & flat,
+             "mug": (height > 0.02) & (height < 0.12) & near, "walls": height > 0.25}
+    r = score_cloud(cloud, DEFAULT)
+    label = r.label[cloud.valid]
+    want = {"table top": 0, "mug": 1, "walls": 1}
+    return {"up": [float(v) for v in r.up], "up_from": r.up_from,
+            "table_normal": [float(v) for v in n],
+            "obstacle_share": r.obstacle_fraction,
+            "parts": {k: {"points": int(m.sum()), "right": _rate(label == want[k], m)}
+                      for k, m in parts.items()}}
 
 
 def invariance():
@@ -171,59 +300,74 @@ def invariance():
     return out
 
 
-def speed():
-    """Median seconds of the default on the demo frame and a RELLIS-size lidar scan (2
-    threads, warm), and Patchwork++'s on the same scan."""
-    demo = io.load(ROOT / "data" / "camcube_container.pcd")
-    p = ScoreParams(threads=2)
-    out = {"demo_204x204_s": _median_time(lambda: score_cloud(demo, p), 7)[1]}
-    scan = SHARED / "rellis3d_offroad" / "000104.bin"
-    if scan.exists():
-        lidar = io.load(scan)
-        out["rellis_131072_s"] = _median_time(lambda: score_cloud(lidar, p), 7)[1]
-        out["rellis_stages_s"] = score_cloud(lidar, p).timings
-        try:
-            out["patchworkpp_s"] = patchworkpp_ground(lidar.xyz[lidar.valid])[1]
-            out["ratio_to_patchworkpp"] = out["rellis_131072_s"] / out["patchworkpp_s"]
-        except ImportError:
-            pass
-    return out
-
-
 def _pct(x):
     return "n/a" if x is None or not np.isfinite(x) else f"{100 * x:.1f} %"
 
 
+def _f(x):
+    return "n/a" if x is None else f"{x:.3f}"
+
+
 def print_tables(res):
-    print("## Simulated CamCube scenes (all ToF artefacts, no range cut)\n")
-    print("| scene | set | score | F1 within 5 m | false obstacles 0-3 m | 3-5 m | 5-6 m | "
-          "> 6 m | ground > 6 m unscored |")
+    print("## Simulated CamCube scenes, tt3d default (all ToF artefacts, no range cut)\n")
+    print("| scene | set | F1 within 5 m | false obstacles 0-3 m | 3-5 m | 5-6 m | > 6 m | "
+          "ground > 6 m unscored | seconds |")
     print("|---|---|---|---|---|---|---|---|---|")
     for r in res["simulated"]:
-        fp = r["false_obstacles_by_band"]
-        print(f"| {r['scene']} | {r['group']} | {r['score']} | {r['f1_within_5m']:.3f} | "
-              + " | ".join(_pct(x) for x in fp)
-              + f" | {_pct(r['ground_beyond_6m_unscored'])} ({r['ground_beyond_6m_pixels']} px) |")
-    if res["rellis"]:
-        rl = res["rellis"]
-        print(f"\n## RELLIS-3D 000104 ({rl['labelled']} labelled points, {rl['obstacles']} "
-              "obstacles)\n")
-        print("| score | F1 | precision | recall | false obstacles | ROC AUC | scored | "
-              "seconds (median) |")
-        print("|---|---|---|---|---|---|---|---|")
-        for r in rl["rows"]:
-            auc = "n/a" if r["roc_auc"] is None else f"{r['roc_auc']:.3f}"
-            print(f"| {r['score']} | {r['f1']:.3f} | {r['precision']:.3f} | {r['recall']:.3f} "
-                  f"| {_pct(r['false_obstacles'])} | {auc} | {_pct(r['scored'])} | "
-                  f"{r['seconds']:.3f} |")
+        cells = [f"{_pct(x)} ({n} px)" for x, n in zip(r["false_obstacles_by_band"],
+                                                        r["ground_pixels_by_band"])]
+        print(f"| {r['scene']} | {r['group']} | {r['f1_within_5m']:.3f} | "
+              + " | ".join(cells) + f" | {_pct(r['ground_beyond_6m_unscored'])} | "
+              f"{r['seconds']:.3f} |")
+    print("\n### The other scores on the same frames (F1 within 5 m)\n")
+    names = list(OTHER_SCORES)
+    print("| scene | set | terrain (default) | " + " | ".join(names) + " |")
+    print("|---|---|---|" + "---|" * len(names))
+    for r in res["simulated"]:
+        print(f"| {r['scene']} | {r['group']} | {r['f1_within_5m']:.3f} | "
+              + " | ".join(f"{r['other_scores_f1'][n]:.3f}" for n in names) + " |")
+    for name, scan in res["lidar"].items():
+        print(f"\n## {name} ({scan['group']}; {scan['labelled']} labelled points, "
+              f"{scan['obstacles']} obstacles)\n")
+        print("| tool | F1 | precision | recall | false obstacles | unscored | seconds "
+              "(median) | false obst. 0-10 m | 10-20 m | 20-40 m | > 40 m |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
+        for r in scan["rows"]:
+            print(f"| {r['tool']} | {_f(r['f1'])} | {_f(r['precision'])} | {_f(r['recall'])} "
+                  f"| {_pct(r['false_obstacles'])} | {_pct(r['unscored'])} | "
+                  f"{r['seconds']:.4f} | "
+                  + " | ".join(_pct(x) for x in r["false_obstacles_by_band"]) + " |")
+        counts = scan["rows"][0]["ground_points_by_band"]
+        print(f"\nTraversable points per band: {', '.join(map(str, counts))}.\n")
+        classes = list(scan["rows"][0]["obstacle_share_by_class"])
+        npts = scan["rows"][0]["points_by_class"]
+        print("Share called obstacle, per class (obstacle classes: recall; traversable "
+              "classes: false obstacles):\n")
+        print("| tool | " + " | ".join(f"{c} ({npts[c]})" for c in classes) + " |")
+        print("|---|" + "---|" * len(classes))
+        for r in scan["rows"]:
+            print(f"| {r['tool']} | "
+                  + " | ".join(_pct(r["obstacle_share_by_class"][c]) for c in classes) + " |")
+        print("\ntt3d's other scores: " + "; ".join(
+            f"{o['score']} F1 {_f(o['f1'])}, false obstacles {_pct(o['false_obstacles'])}"
+            for o in scan["other_scores"]) + ".")
+    az = res["azure_kinect"]
+    if az:
+        print("\n## Azure Kinect frame, mug on a table between walls (tt3d default)\n")
+        print(f"Up found: {np.round(az['up'], 3).tolist()} ({az['up_from']}); the table's "
+              f"normal {np.round(az['table_normal'], 3).tolist()}; obstacle share "
+              f"{_pct(az['obstacle_share'])}.\n")
+        print("| part | points | right |")
+        print("|---|---|---|")
+        for k, v in az["parts"].items():
+            what = "traversable" if k == "table top" else "obstacle"
+            print(f"| {k} | {v['points']} | {_pct(v['right'])} {what} |")
     print("\n## Invariance (share of labels changed)\n")
     print("| cloud | NaN points dropped | shuffled | 1 cm voxel downsample (points kept) |")
     print("|---|---|---|---|")
     for name, v in res["invariance"].items():
         print(f"| {name} | {_pct(v['nan_dropped'])} | {_pct(v['shuffled'])} | "
               f"{_pct(v['voxel_1cm'])} ({_pct(v['voxel_1cm_kept'])}) |")
-    print("\n## Speed (2 threads, warm, median)\n")
-    print(json.dumps(res["speed"], indent=1))
 
 
 def main():
@@ -232,9 +376,9 @@ def main():
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         res = {"simulated": simulated(tmp)}
-    res["rellis"] = rellis()
+    res["lidar"] = lidar()
+    res["azure_kinect"] = azure_kinect()
     res["invariance"] = invariance()
-    res["speed"] = speed()
     print_tables(res)
     if args.out:
         args.out.write_text(json.dumps(res, indent=1))

@@ -117,7 +117,8 @@ def slope_of(c, up):
 
 def step_height(pts, up, e1, e2, cell, reach, rise):
     """Height of each point above the slope-limited lower envelope (tt3d.engine.terrain's
-    definition), by a loop over cells."""
+    definition, lone lows more than ``reach`` below every other cell within reach set aside),
+    by a loop over cells."""
     h = pts @ up
     u, v = pts @ e1, pts @ e2
     iu = np.floor((u - u.min()) / cell).astype(int)
@@ -125,6 +126,13 @@ def step_height(pts, up, e1, e2, cell, reach, rise):
     low = {}
     for a, b, z in zip(iu, iv, h):
         low[(a, b)] = min(low.get((a, b), np.inf), z)
+    near = {k: [j for j in low if j != k and cell * np.hypot(j[0] - k[0], j[1] - k[1])
+                <= reach * (1 + 1e-12)] for k in low}
+    others = {k: min((low[j] for j in near[k]), default=np.inf) for k in low}
+    for k in low:  # a lone low (more than reach below every other cell): not ground
+        if low[k] < others[k] - reach:
+            kept = [z for a, b, z in zip(iu, iv, h) if (a, b) == k and z >= others[k] - reach]
+            low[k] = min(kept, default=1e300)
     env = {}
     for (a, b) in low:
         best = low[(a, b)]

@@ -32,7 +32,9 @@ def _clouds():
     pts, _ = box_on_ground(300, 150, seed=3)
     lattice = np.round(rough_ground(300, seed=4) * 50) / 50  # 2 cm lattice: ties in distance
     sparse = rough_ground(120, size=4.0, seed=5)  # balls must grow
-    return {"box": pts, "lattice": lattice, "sparse": sparse}
+    multipath = np.concatenate([rough_ground(300, seed=6),  # returns far under the ground
+                                [[0.3, 0.2, -8.0], [0.31, 0.2, -0.2], [-0.5, 0.4, -3.0]]])
+    return {"box": pts, "lattice": lattice, "sparse": sparse, "multipath": multipath}
 
 
 @pytest.mark.parametrize("name", ["box", "lattice", "sparse"])
@@ -63,7 +65,7 @@ def test_slope_is_the_smaller_of_two_balls_folded_to_90(name):
 
 
 @pytest.mark.parametrize("grid", ["dense", "sorted"])
-@pytest.mark.parametrize("name", ["box", "lattice", "sparse"])
+@pytest.mark.parametrize("name", ["box", "lattice", "sparse", "multipath"])
 def test_step_height_matches_brute_force(name, grid, monkeypatch):
     """Both envelope kernels: a dense grid of cells, and sorted cell keys (a survey's)."""
     from tt3d.engine import terrain
@@ -76,7 +78,47 @@ def test_step_height_matches_brute_force(name, grid, monkeypatch):
     got = step_height(pts, up, 0.2, 1.0, math.tan(math.radians(10)))
     want = bf.step_height(pts, up, e1, e2, 0.2, 1.0, math.tan(math.radians(10)))
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
-    assert (got >= 0).all()
+    below = got < 0  # only the lone lows lie below the ground
+    assert below.sum() == (2 if name == "multipath" else 0)
+
+
+def test_a_return_far_below_the_road_is_not_the_ground():
+    """KITTI's multipath: one return 9 m under a flat road. Before, every road point
+    within a metre of it got a 9 m step and was an obstacle; now the road is traversable and
+    the stray return lies below the ground (a negative step), not on it."""
+    rng = np.random.default_rng(7)
+    road = np.c_[rng.uniform(-3, 3, (4000, 2)), 0.005 * rng.normal(size=4000)]
+    pts = np.concatenate([road, [[1.0, 0.5, -9.0]]])
+    r = score_cloud(Cloud.from_xyz(pts, origin=[0, 0, 1.7]), ScoreParams(up=(0, 0, 1)))
+    near = np.hypot(road[:, 0] - 1.0, road[:, 1] - 0.5) < 1.0
+    assert near.sum() > 200
+    assert (r.label[:-1][near] == 0).all()
+    assert r.parts["step_m"][-1] < -8.5
+    assert r.parts["step_m"][:-1].max() < 0.05
+
+
+def test_a_ditch_floor_keeps_its_ground():
+    """A 0.4 m deep, 0.5 m wide ditch is many cells: no lone low, the floor is the
+    ground and the far wall stands above it (negative obstacles are not set aside)."""
+    rng = np.random.default_rng(8)
+    xy = rng.uniform(-2, 2, (6000, 2))
+    z = np.where(np.abs(xy[:, 0]) < 0.25, -0.4, 0.0) + 0.003 * rng.normal(size=6000)
+    step = step_height(np.c_[xy, z], UP, 0.2, 1.0, math.tan(math.radians(10)))
+    assert (step >= 0).all()
+    rim = (np.abs(xy[:, 0]) > 0.3) & (np.abs(xy[:, 0]) < 0.4)
+    assert (step[rim] > 0.2).all()
+
+
+def test_the_ground_at_an_obstacles_foot_is_traversable():
+    """A 0.5 m box on flat ground seen from 2 m: the ground within a ball of the box's
+    faces has tilted balls (they hold part of the face) but lies on the ground; before
+    the slope gate 30-40 % of that strip was an obstacle. The box stays an obstacle."""
+    pts, is_box = box_on_ground(6000, 3000, size=3.0, box=0.5, seed=9)
+    r = score_cloud(Cloud.from_xyz(pts, origin=[2.0, 0.0, 1.0]), ScoreParams(up=(0, 0, 1)))
+    foot = ~is_box & (np.abs(pts[:, :2]).max(axis=1) < 0.25 + 0.15)
+    assert foot.sum() > 100
+    assert (r.label[foot] == 1).mean() < 0.02
+    assert (r.label[is_box & (pts[:, 2] > 0.05)] == 1).mean() > 0.97
 
 
 def test_a_plane_has_no_slope_and_no_step_whatever_its_normals_orientation():

@@ -12,7 +12,12 @@ In order:
    normal lies within ``CONE_DEG`` of that prior, then refitted by least squares on its
    inliers. Walls and box faces are outside the cone; a plane tilted by a robot's pitch or
    roll (up to the cone) is found. If no plane holds ``MIN_INLIERS`` of the points the
-   prior is used.
+   prior is used. A plane scores its inliers less the points more than the tolerance
+   below it: the ground carries the scene, so little lies under it (a plane cutting
+   through a wall's foot has half the wall below it; an indoor camera on a table finds
+   the table, not a plane through the walls). The winner is refined by least squares on
+   its inliers, the tolerance shrinking to three robust deviations of their residuals, so
+   points of an obstacle's foot within a loose tolerance do not tilt it.
 """
 
 from __future__ import annotations
@@ -27,6 +32,8 @@ MIN_INLIERS = 0.05
 _HYPOTHESES = 256
 _SAMPLE = 20_000
 _PROBE = 4_000
+_REFINE = 4  # least-squares refits of the chosen plane
+_LOCAL_K = 24  # neighbours of a local plane hypothesis
 
 
 def prior_up(points: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, str]:
@@ -54,7 +61,7 @@ def estimate_up(points: np.ndarray, origin: np.ndarray, tol: float | None = None
                 seed: int = 0) -> tuple[np.ndarray, str]:
     """Unit up vector (3,) of the ground of (M, 3) ``points`` (metres, any frame) seen from
     ``origin`` (3,), and how it was found. ``tol`` is the RANSAC inlier distance in metres
-    (default: 2 % of the bounding-box diagonal, clipped to 0.02..0.3 m). Deterministic for a
+    (default: 0.5 % of the bounding-box diagonal, clipped to 0.02..0.1 m). Deterministic for a
     given ``seed``; a translation of points and origin together changes nothing."""
     if len(points) and np.linalg.norm(points.mean(axis=0) - origin) > GEO_OFFSET:
         return np.array([0.0, 0.0, 1.0]), "+z (georeferenced, sensor position unknown)"
@@ -69,14 +76,8 @@ def estimate_up(points: np.ndarray, origin: np.ndarray, tol: float | None = None
         rng.choice(len(points), _SAMPLE, replace=False))]
     if tol is None:
         diag = float(np.linalg.norm(np.ptp(sample, axis=0)))
-        tol = min(max(0.02 * diag, 0.02), 0.3)
-    triples = rng.integers(0, len(sample), (_HYPOTHESES, 3))
-    a, b, c = (sample[triples[:, k]] for k in range(3))
-    n = np.cross(b - a, c - a)
-    norm = np.linalg.norm(n, axis=1)
-    good = norm > 0
-    n = n[good] / norm[good, None]
-    a = a[good]
+        tol = min(max(0.005 * diag, 0.02), 0.1)
+    n, a = _hypotheses(sample, rng)
     n *= np.where(n @ prior < 0, -1.0, 1.0)[:, None]
     in_cone = n @ prior >= math.cos(math.radians(CONE_DEG))
     n, a = n[in_cone], a[in_cone]
@@ -85,15 +86,58 @@ def estimate_up(points: np.ndarray, origin: np.ndarray, tol: float | None = None
     probe = sample if len(sample) <= _PROBE else sample[rng.choice(len(sample), _PROBE,
                                                                     replace=False)]
     offset = np.einsum("ij,ij->i", a, n)
-    counts = (np.abs(probe @ n.T - offset) < tol).sum(axis=0)
-    best = int(np.argmax(counts))
-    if counts[best] < MIN_INLIERS * len(probe):
+    height = probe @ n.T - offset
+    inlying = (np.abs(height) < tol).sum(axis=0)
+    best = int(np.argmax(inlying - (height < -tol).sum(axis=0)))
+    if inlying[best] < MIN_INLIERS * len(probe):
         return prior, f"{name} (no ground plane found)"
-    inliers = sample[np.abs(sample @ n[best] - offset[best]) < tol]
-    _, vecs = np.linalg.eigh(np.cov((inliers - inliers.mean(axis=0)).T))
-    up = vecs[:, 0]
-    if up @ prior < 0:
-        up = -up
+    up = _refine(sample, n[best], offset[best], tol, prior)
     if up @ prior < math.cos(math.radians(CONE_DEG)):
         up = n[best]
     return up / np.linalg.norm(up), f"ground plane (RANSAC near {name})"
+
+
+def _hypotheses(sample: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray,
+                                                                        np.ndarray]:
+    """Candidate planes through (M, 3) ``sample``: unit normals (H, 3) and a point on each
+    (H, 3). Half are planes through three random points; half are the least-squares planes
+    of a random point's ``_LOCAL_K`` nearest neighbours, so a ground that holds a tenth of
+    the points (a table seen at a grazing angle) is still proposed: three random points lie
+    on it once in a thousand draws, a local plane once in ten."""
+    from scipy.spatial import cKDTree
+
+    triples = rng.integers(0, len(sample), (_HYPOTHESES, 3))
+    a, b, c = (sample[triples[:, k]] for k in range(3))
+    n = np.cross(b - a, c - a)
+    k = min(_LOCAL_K, len(sample))
+    seeds = rng.integers(0, len(sample), _HYPOTHESES)
+    _, near = cKDTree(sample).query(sample[seeds], k)
+    local = sample[near.reshape(len(seeds), k)]
+    centres = local.mean(axis=1)
+    d = local - centres[:, None]
+    _, vecs = np.linalg.eigh(np.einsum("hki,hkj->hij", d, d))
+    n = np.concatenate([n, vecs[:, :, 0]])
+    a = np.concatenate([a, centres])
+    norm = np.linalg.norm(n, axis=1)
+    good = norm > 0
+    return n[good] / norm[good, None], a[good]
+
+
+def _refine(sample: np.ndarray, normal: np.ndarray, offset: float, tol: float,
+            prior: np.ndarray) -> np.ndarray:
+    """The plane (``normal`` (3,), ``offset``) refitted by least squares to the (M, 3)
+    ``sample`` points within ``tol`` of it, ``_REFINE`` times, the tolerance shrinking to
+    three robust deviations (1.4826 MAD) of the inliers' residuals (never below 1 mm);
+    the unit normal (3,) on the side of ``prior``."""
+    up = normal
+    for _ in range(_REFINE):
+        inliers = sample[np.abs(sample @ up - offset) < tol]
+        if len(inliers) < 3:
+            break
+        centre = inliers.mean(axis=0)
+        _, vecs = np.linalg.eigh(np.cov((inliers - centre).T))
+        up = vecs[:, 0] if vecs[:, 0] @ prior >= 0 else -vecs[:, 0]
+        offset = float(centre @ up)
+        spread = 1.4826 * float(np.median(np.abs(inliers @ up - offset)))
+        tol = max(min(tol, 3.0 * spread), 1e-3)
+    return up

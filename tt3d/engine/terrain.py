@@ -15,10 +15,18 @@ Three parts, each a pure function of (M, 3) float64 points (metres, centred):
    point's normal and up, folded to 0..90 degrees (a normal's sign says nothing about the
    surface); step is the point's height above the lower envelope of the cloud within
    ``reach`` metres, each neighbour cell raised by ``tan(GROUND_SLOPE)`` a metre of distance
-   (ground no steeper than that gives no step).
+   (ground no steeper than that gives no step). A cell whose lowest return lies more than
+   ``reach`` below every other occupied cell within ``reach`` holds no ground of its own
+   (``lone_lows``): ground does not fall by 45 degrees around one 0.2 m cell, a return
+   there came back by multipath (KITTI's reflections 10 m under the road), and taking it
+   for the ground would give every point within a metre of it a 10 m step.
 
 The score is ``max(slope / slope_limit, step / step_limit)``: dimensionless, an obstacle
-above 1 (either limit crossed). A point whose ball never qualified (a lone ring far away,
+above 1 (either limit crossed). The slope counts only where the point stands above the
+ground by more than the ground itself may rise within one cell (``on_ground``:
+``cell x tan(ground_slope)``, 3.5 cm): a point on the lower envelope *is* the ground, and
+a steep ball there is tilted by the obstacle beside it (the foot of a rock, a box, a
+trunk), not by its own surface. A point whose ball never qualified (a lone ring far away,
 an isolated return, a degenerate cloud) has no surface and is unknown (NaN).
 """
 
@@ -170,7 +178,8 @@ def step_height(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
     cells are the whole cloud's); each occupied cell holds its
     lowest height. The envelope at a cell is the minimum, over occupied cells whose centres
     lie within ``reach`` metres of its centre, of that cell's lowest height plus ``rise`` x
-    the centre distance; a point's step is its height minus its own cell's envelope (>= 0).
+    the centre distance; a point's step is its height minus its own cell's envelope (>= 0,
+    except below a lone low: ``lone_lows``, with drop = ``reach``).
     """
     up = np.asarray(up, np.float64)
     e1, e2 = ground_axes(up)
@@ -187,16 +196,42 @@ def step_height(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
     sel = dist <= reach * (1 + 1e-12)
     du, dv, raise_by = du[sel].ravel(), dv[sel].ravel(), rise * dist[sel].ravel()
     nu, nv = int(iu.max()) + 1, int(iv.max()) + 1
+    flat = np.zeros_like(raise_by)
     if nu * nv <= DENSE_CELLS_PER_POINT * len(h) + 2**20:  # a grid of every cell: direct
         low = _lowest_dense(iu, iv, h, nu, nv)
-        env = _envelope_dense(low, du, dv, raise_by)
+        others = _envelope_dense(low, du, dv, flat, False)
+        lone_lows(low.reshape(-1), others.reshape(-1), iu * nv + iv, h, reach)
+        env = _envelope_dense(low, du, dv, raise_by, True)
         return h - env[iu, iv]
     key = iu * nv + iv  # a survey's sparse cells: sorted keys, binary searches
     cells, inverse = np.unique(key, return_inverse=True)
+    inverse = inverse.ravel()
     low = np.full(len(cells), np.inf)
     np.minimum.at(low, inverse, h)
-    env = _envelope(cells, low, nv, du, dv, raise_by)
-    return h - env[inverse.ravel()]
+    others = _envelope(cells, low, nv, du, dv, flat, False)
+    lone_lows(low, others, inverse, h, reach)
+    env = _envelope(cells, low, nv, du, dv, raise_by, True)
+    return h - env[inverse]
+
+
+#: the lowest height of an occupied cell that holds no ground of its own (``lone_lows``):
+#: finite, so the cell takes its envelope from its neighbours; never lower than any of them
+NO_GROUND = 1e300
+
+
+def lone_lows(low: np.ndarray, others: np.ndarray, cell: np.ndarray, h: np.ndarray,
+              drop: float) -> None:
+    """Raise, in place, the lowest height ``low`` (C,) of every cell that lies more than
+    ``drop`` metres below ``others`` (C,), the lowest of the other occupied cells within
+    reach (inf where there is none): the cell's low becomes its lowest point (``cell`` (M,)
+    its index, ``h`` (M,) its height) within ``drop`` of ``others``, or NO_GROUND if it has
+    none. Its points below that stay below the ground (a negative step)."""
+    lone = np.isfinite(others) & (low < others - drop)
+    if not lone.any():
+        return
+    keep = lone[cell] & (h >= others[cell] - drop)
+    low[lone] = NO_GROUND
+    np.minimum.at(low, cell[keep], h[keep])
 
 
 @njit(cache=True, nogil=True)
@@ -210,20 +245,20 @@ def _lowest_dense(iu, iv, h, nu, nv):
 
 
 @njit(cache=True, parallel=True)
-def _envelope_dense(low, du, dv, raise_by):
+def _envelope_dense(low, du, dv, raise_by, own):
     """(nu, nv) the envelope of each occupied cell (``_envelope`` on a dense grid: the same
     candidates, so the same minimum); empty cells stay inf."""
     nu, nv = low.shape
     out = np.full((nu, nv), np.inf)
     for a in prange(nu):
         for b in range(nv):
-            best = low[a, b]
-            if best == np.inf:
+            if low[a, b] == np.inf:
                 continue
+            best = low[a, b] if own else np.inf
             for s in range(du.shape[0]):
                 u = a + du[s]
                 v = b + dv[s]
-                if u < 0 or v < 0 or u >= nu or v >= nv:
+                if u < 0 or v < 0 or u >= nu or v >= nv or (not own and u == a and v == b):
                     continue
                 cand = low[u, v] + raise_by[s]
                 if cand < best:
@@ -250,17 +285,20 @@ def ground_axes(up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @njit(cache=True, parallel=True)
-def _envelope(cells, low, span, du, dv, raise_by):
+def _envelope(cells, low, span, du, dv, raise_by, own):
+    """(C,) per occupied cell (sorted keys ``cells``, lowest heights ``low``): the minimum
+    of ``low`` + ``raise_by`` over the cells at offsets (du, dv), its own cell included when
+    ``own`` (the envelope), else excluded (inf where no other cell is occupied)."""
     n = cells.shape[0]
     out = np.empty(n)
     for i in prange(n):
         cu = cells[i] // span
         cv = cells[i] % span
-        best = low[i]
+        best = low[i] if own else np.inf
         for s in range(du.shape[0]):
             u = cu + du[s]
             v = cv + dv[s]
-            if u < 0 or v < 0 or v >= span:
+            if u < 0 or v < 0 or v >= span or (not own and u == cu and v == cv):
                 continue
             key = u * span + v
             lo = 0
@@ -277,6 +315,17 @@ def _envelope(cells, low, span, du, dv, raise_by):
                     best = cand
         out[i] = best
     return out
+
+
+def on_ground(step: np.ndarray, cell: float, rise: float) -> np.ndarray:
+    """(M,) bool: points no higher above the lower envelope (``step`` (M,), metres) than
+    ground may rise within one cell (``cell`` x ``rise``, rise = tan of the ground slope):
+    the ground itself, whose slope is not counted.
+
+    >>> on_ground(np.array([0.0, 0.03, 0.04]), 0.2, math.tan(math.radians(10)))
+    array([ True,  True, False])
+    """
+    return step <= cell * rise
 
 
 class TerrainParts(NamedTuple):
@@ -302,9 +351,10 @@ def terrain_parts(tree: kdtree.KDTree, up: np.ndarray, *, r0: float, r_max: floa
     normals = support_normals(tree, support, up)
     slope = np.fmin(slope_degrees(normals, up),
                     slope_degrees(support_normals(tree, wider, up), up))
-    step = step_height(tree.points, up, cell, reach, math.tan(math.radians(ground_slope)),
-                       anchor)
-    score = np.fmax(slope / slope_limit, step / step_limit)
+    rise = math.tan(math.radians(ground_slope))
+    step = step_height(tree.points, up, cell, reach, rise, anchor)
+    score = np.fmax(np.where(on_ground(step, cell, rise), 0.0, slope / slope_limit),
+                    step / step_limit)
     score[~np.isfinite(slope)] = np.nan  # no surface: unknown, never an obstacle
     return TerrainParts(score, slope, step, normals, support.radius)
 

@@ -1,0 +1,27 @@
+"""The ground's up direction (tt3d.engine.ground): the plane that carries the scene."""
+
+import math
+
+import numpy as np
+
+from tt3d.engine.ground import estimate_up
+
+def test_an_indoor_camera_finds_the_table_it_stands_on_not_a_plane_through_the_walls():
+    """A camera 10 cm above a table (camera frame: up is -y), looking at two walls that
+    hold 85 % of the points, as the Azure Kinect frame: the up found is the table's within
+    2 degrees (before: a plane through the walls' feet, 20-30 degrees off)."""
+    rng = np.random.default_rng(3)
+    n_t, n_w = 3000, 17000
+    z = 0.2 + 1.3 * rng.uniform(0, 1, n_t) ** 2  # grazing: dense near the camera
+    table = np.c_[rng.uniform(-0.6, 0.6, n_t) * z, np.full(n_t, 0.1), z]
+    table[:, 1] += 0.002 * rng.normal(size=n_t)
+    back = np.c_[rng.uniform(-1.5, 1.5, n_w // 2), rng.uniform(-1.6, 0.1, n_w // 2),
+                 np.full(n_w // 2, 1.6)]
+    side = np.c_[np.full(n_w // 2, 0.7), rng.uniform(-1.6, 0.1, n_w // 2),
+                 rng.uniform(0.3, 1.6, n_w // 2)]
+    pts = np.concatenate([table, back, side])
+    a = math.radians(8.0)  # the camera rolled 8 degrees
+    roll = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+    up, how = estimate_up(pts @ roll.T, np.zeros(3))
+    angle = math.degrees(math.acos(min(1.0, up @ (roll @ np.array([0, -1.0, 0])))))
+    assert angle < 2.0, (angle, how)
