@@ -29,7 +29,6 @@ an obstacle); the unscored share is reported beside.
 """
 
 import argparse
-import dataclasses
 import json
 import sys
 import tempfile

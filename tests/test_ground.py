@@ -6,6 +6,7 @@ import numpy as np
 
 from tt3d.engine.ground import estimate_up
 
+
 def test_an_indoor_camera_finds_the_table_it_stands_on_not_a_plane_through_the_walls():
     """A camera 10 cm above a table (camera frame: up is -y), looking at two walls that
     hold 85 % of the points, as the Azure Kinect frame: the up found is the table's within
