@@ -41,6 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from tt3d import io  # noqa: E402
+from tt3d.batch.poses import Poses  # noqa: E402
 from tt3d.camera import camera_yaml  # noqa: E402
 from tt3d.cloud import Cloud  # noqa: E402
 from tt3d.engine.score import score_cloud  # noqa: E402
@@ -117,12 +118,6 @@ def _scene(tmp, spec_path, group):
                                 for name, p in OTHER_SCORES.items()}}
 
 
-def _quaternion_matrix(w, x, y, z):
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
 def labelled_scans():
     """{name: (cloud, class ids of the cloud's shape, set)} of the labelled lidar scans."""
     scan = SHARED / "rellis3d_offroad"
@@ -138,8 +133,9 @@ def labelled_scans():
         vlp = io.load(scan / "vel000104.bin")
         tf = yaml.safe_load((scan / "vel2os1.yaml").read_text())["vel2os1"]
         q, t = tf["q"], tf["t"]
-        rot = _quaternion_matrix(q["w"], q["x"], q["y"], q["z"])
-        in_os1 = vlp.xyz.reshape(-1, 3) @ rot.T + np.array([t["x"], t["y"], t["z"]])
+        pose = Poses(np.zeros(1), np.array([[q["x"], q["y"], q["z"], q["w"]]]),
+                     np.array([[t["x"], t["y"], t["z"]]])).at(0.0, 0.0)
+        in_os1 = vlp.xyz.reshape(-1, 3) @ pose[:3, :3].T + pose[:3, 3]
         ok = os1.valid.ravel()
         dist, idx = cKDTree(os1.xyz.reshape(-1, 3)[ok]).query(in_os1,
                                                               distance_upper_bound=0.15)
@@ -168,9 +164,9 @@ def patchworkpp_ground(xyz):
     return mask, seconds
 
 
-def plane_obstacles(xyz, seed=0, hypotheses=500, tol=0.1, cone_deg=30.0):
-    """The one-plane baseline: the RANSAC plane (normal within ``cone_deg`` of +z) with the
-    most points within ``tol`` m; obstacle = more than PLANE_HEIGHT above it. (N,) bool."""
+def ransac_plane(xyz, axis, cone_deg, tol, hypotheses, seed=0):
+    """The plane through (N, 3) ``xyz`` (normal within ``cone_deg`` of ``axis``, on its side)
+    with the most of 20,000 sampled points within ``tol`` m: unit normal (3,), offset."""
     rng = np.random.default_rng(seed)
     probe = xyz[rng.choice(len(xyz), min(len(xyz), 20_000), replace=False)]
     a, b, c = (probe[rng.integers(0, len(probe), hypotheses)] for _ in range(3))
@@ -178,12 +174,19 @@ def plane_obstacles(xyz, seed=0, hypotheses=500, tol=0.1, cone_deg=30.0):
     norm = np.linalg.norm(n, axis=1)
     good = norm > 0
     n, a = n[good] / norm[good, None], a[good]
-    n *= np.where(n[:, 2] < 0, -1.0, 1.0)[:, None]
-    keep = n[:, 2] >= np.cos(np.radians(cone_deg))
+    n *= np.where(n @ axis < 0, -1.0, 1.0)[:, None]
+    keep = n @ axis >= np.cos(np.radians(cone_deg))
     n, a = n[keep], a[keep]
     offset = np.einsum("ij,ij->i", a, n)
     best = int(np.argmax((np.abs(probe @ n.T - offset) < tol).sum(axis=0)))
-    return xyz @ n[best] - offset[best] > PLANE_HEIGHT
+    return n[best], offset[best]
+
+
+def plane_obstacles(xyz):
+    """The one-plane baseline: the RANSAC plane within 30 degrees of +z (0.1 m inliers);
+    obstacle = more than PLANE_HEIGHT above it. (N,) bool."""
+    n, offset = ransac_plane(xyz, np.array([0.0, 0.0, 1.0]), 30.0, 0.1, 500)
+    return xyz @ n - offset > PLANE_HEIGHT
 
 
 def lidar_rows(cloud, labels):
@@ -194,6 +197,9 @@ def lidar_rows(cloud, labels):
     rng = np.linalg.norm(cloud.xyz - cloud.origin, axis=-1)
     rows = []
 
+    in_class = {classes[c]: keep & (labels == c) for c in sorted(classes)
+                if (keep & (labels == c)).any()}
+
     def row(name, pred, scored, seconds):
         m = classification(pred[keep], obstacle[keep])
         bands = [ground & (rng >= a) & (rng < b) for a, b in LIDAR_BANDS]
@@ -203,10 +209,8 @@ def lidar_rows(cloud, labels):
             "seconds": seconds,
             "false_obstacles_by_band": [_rate(pred, b) for b in bands],
             "ground_points_by_band": [int(b.sum()) for b in bands],
-            "obstacle_share_by_class": {classes[c]: _rate(pred, keep & (labels == c))
-                                        for c in sorted(classes) if (keep & (labels == c)).any()},
-            "points_by_class": {classes[c]: int((keep & (labels == c)).sum())
-                                for c in sorted(classes) if (keep & (labels == c)).any()}})
+            "obstacle_share_by_class": {c: _rate(pred, m) for c, m in in_class.items()},
+            "points_by_class": {c: int(m.sum()) for c, m in in_class.items()}})
 
     r, seconds = _median_time(lambda: score_cloud(cloud, DEFAULT))
     row("tt3d terrain (default)", r.label == 1, r.label >= 0, seconds)
@@ -246,21 +250,8 @@ def azure_kinect():
 
     cloud = io.load(path)
     xyz = cloud.xyz[cloud.valid]
-    rng = np.random.default_rng(0)
-    best = (-1, None, None)
-    for _ in range(2000):  # the reference table plane: 1 cm RANSAC within 20 deg of -y
-        a, b, c = xyz[rng.choice(len(xyz), 3, replace=False)]
-        n = np.cross(b - a, c - a)
-        if not np.linalg.norm(n):
-            continue
-        n = n / np.linalg.norm(n) * (1 if n[1] < 0 else -1)
-        if -n[1] < np.cos(np.radians(20)):
-            continue
-        inliers = int((np.abs((xyz - a) @ n) < 0.01).sum())
-        if inliers > best[0]:
-            best = (inliers, n, a)
-    _, n, a = best
-    height = (xyz - a) @ n
+    n, offset = ransac_plane(xyz, np.array([0.0, -1.0, 0.0]), 20.0, 0.01, 2000)
+    height = xyz @ n - offset  # the reference table plane: 1 cm RANSAC within 20 deg of -y
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
     pc.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(30))
     flat = np.abs(np.asarray(pc.normals) @ n) > np.cos(np.radians(20))

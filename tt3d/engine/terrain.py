@@ -196,21 +196,22 @@ def step_height(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
     sel = dist <= reach * (1 + 1e-12)
     du, dv, raise_by = du[sel].ravel(), dv[sel].ravel(), rise * dist[sel].ravel()
     nu, nv = int(iu.max()) + 1, int(iv.max()) + 1
-    flat = np.zeros_like(raise_by)
+    away = (du != 0) | (dv != 0)  # the other cells: every offset but the cell's own
+    du_o, dv_o, zero = du[away], dv[away], np.zeros(int(away.sum()))
     if nu * nv <= DENSE_CELLS_PER_POINT * len(h) + 2**20:  # a grid of every cell: direct
         low = _lowest_dense(iu, iv, h, nu, nv)
-        others = _envelope_dense(low, du, dv, flat, False)
+        others = _envelope_dense(low, du_o, dv_o, zero)
         lone_lows(low.reshape(-1), others.reshape(-1), iu * nv + iv, h, reach)
-        env = _envelope_dense(low, du, dv, raise_by, True)
+        env = _envelope_dense(low, du, dv, raise_by)
         return h - env[iu, iv]
     key = iu * nv + iv  # a survey's sparse cells: sorted keys, binary searches
     cells, inverse = np.unique(key, return_inverse=True)
     inverse = inverse.ravel()
     low = np.full(len(cells), np.inf)
     np.minimum.at(low, inverse, h)
-    others = _envelope(cells, low, nv, du, dv, flat, False)
+    others = _envelope(cells, low, nv, du_o, dv_o, zero)
     lone_lows(low, others, inverse, h, reach)
-    env = _envelope(cells, low, nv, du, dv, raise_by, True)
+    env = _envelope(cells, low, nv, du, dv, raise_by)
     return h - env[inverse]
 
 
@@ -245,20 +246,20 @@ def _lowest_dense(iu, iv, h, nu, nv):
 
 
 @njit(cache=True, parallel=True)
-def _envelope_dense(low, du, dv, raise_by, own):
-    """(nu, nv) the envelope of each occupied cell (``_envelope`` on a dense grid: the same
-    candidates, so the same minimum); empty cells stay inf."""
+def _envelope_dense(low, du, dv, raise_by):
+    """(nu, nv) per occupied cell, ``_envelope`` on a dense grid (the same candidates, so
+    the same minimum); empty cells stay inf."""
     nu, nv = low.shape
     out = np.full((nu, nv), np.inf)
     for a in prange(nu):
         for b in range(nv):
             if low[a, b] == np.inf:
                 continue
-            best = low[a, b] if own else np.inf
+            best = np.inf
             for s in range(du.shape[0]):
                 u = a + du[s]
                 v = b + dv[s]
-                if u < 0 or v < 0 or u >= nu or v >= nv or (not own and u == a and v == b):
+                if u < 0 or v < 0 or u >= nu or v >= nv:
                     continue
                 cand = low[u, v] + raise_by[s]
                 if cand < best:
@@ -285,20 +286,21 @@ def ground_axes(up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @njit(cache=True, parallel=True)
-def _envelope(cells, low, span, du, dv, raise_by, own):
+def _envelope(cells, low, span, du, dv, raise_by):
     """(C,) per occupied cell (sorted keys ``cells``, lowest heights ``low``): the minimum
-    of ``low`` + ``raise_by`` over the cells at offsets (du, dv), its own cell included when
-    ``own`` (the envelope), else excluded (inf where no other cell is occupied)."""
+    of ``low`` + ``raise_by`` over the occupied cells at offsets (du, dv) (inf where none
+    is). With the offset (0, 0) among them (raise 0) this is the envelope; without it, the
+    lowest of the other cells."""
     n = cells.shape[0]
     out = np.empty(n)
     for i in prange(n):
         cu = cells[i] // span
         cv = cells[i] % span
-        best = low[i] if own else np.inf
+        best = np.inf
         for s in range(du.shape[0]):
             u = cu + du[s]
             v = cv + dv[s]
-            if u < 0 or v < 0 or v >= span or (not own and u == cu and v == cv):
+            if u < 0 or v < 0 or v >= span:
                 continue
             key = u * span + v
             lo = 0
