@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from tt3d.cloud import Cloud
-from tt3d.errors import ParameterError
+from tt3d.errors import OutputError, ParameterError
 from tt3d.io.options import ReadOptions
 from tt3d.params import MapOptions, ScoreParams
 from tt3d.tof import ToFCleaning
@@ -30,16 +30,31 @@ def as_cloud(points, origin=None) -> Cloud:
         Rows of x, y, z; NaN rows are invalid points. (H, W, 3) is an organized frame.
     origin : array_like (3,), optional
         The sensor's position in the points' frame (default 0, 0, 0). Only for arrays.
+
+    Raises
+    ------
+    ParameterError
+        Not real numbers of one of those shapes, a coordinate beyond 1e9 m, an origin that
+        is not three finite numbers.
     """
-    if isinstance(points, Cloud):
-        if origin is not None:
-            raise ParameterError("origin", "is given by the Cloud itself; pass an array to "
-                                           "set it")
-        return points
-    try:
-        return Cloud.of(points, origin)
-    except (ValueError, TypeError) as e:
-        raise ParameterError("points", f"must be (N, 3) or (H, W, 3) numbers: {e}") from None
+    from tt3d.arrays import cloud_of
+
+    return cloud_of(points, origin)
+
+
+def score_params(params: ScoreParams | None, kw: dict) -> ScoreParams:
+    """``params`` (default ``ScoreParams()``) with the fields ``kw`` replaced, validated;
+    ParameterError for anything else (a dict, an unknown field, a value of the wrong
+    type)."""
+    if params is not None and not isinstance(params, ScoreParams):
+        raise ParameterError("params", f"must be a tt3d.ScoreParams (or give its fields as "
+                                       f"keywords), got {type(params).__name__}")
+    params = params or ScoreParams()
+    unknown = set(kw) - {f.name for f in fields(ScoreParams)}
+    if unknown:
+        raise ParameterError(f"unknown score parameters {sorted(unknown)}; known: "
+                             f"{sorted(f.name for f in fields(ScoreParams))}")
+    return replace(params, **kw).validate()
 
 
 def read(path, fmt: str | None = None, options: ReadOptions | None = None, **kw) -> Cloud:
@@ -74,6 +89,9 @@ def read(path, fmt: str | None = None, options: ReadOptions | None = None, **kw)
 
 
 def _read_options(options: ReadOptions | None, kw: dict) -> ReadOptions:
+    if options is not None and not isinstance(options, ReadOptions):
+        raise ParameterError("options", f"must be a tt3d.ReadOptions (or give its fields as "
+                                        f"keywords), got {type(options).__name__}")
     unknown = set(kw) - _READ - _CLEANING
     if unknown:
         raise ParameterError(f"unknown read options {sorted(unknown)}; known: "
@@ -110,12 +128,17 @@ def score(points, params: ScoreParams | None = None, *, origin=None, **kw):
     Raises
     ------
     ParameterError
-        A parameter out of its range; the message names it.
+        A parameter out of its range or of the wrong type, points that are not (N, 3) or
+        (H, W, 3) real numbers within 1e9 m; the message names it.
+    InputError
+        The points' score would need more memory than is free (checked on the full shape
+        before anything of that size is allocated).
     """
+    from tt3d.arrays import cloud_of
     from tt3d.engine.score import score_cloud
 
-    params = replace(params or ScoreParams(), **kw) if kw else (params or ScoreParams())
-    return score_cloud(as_cloud(points, origin), params)
+    params = score_params(params, kw)
+    return score_cloud(cloud_of(points, origin, method=params.method), params)
 
 
 def top_down_map(points, result, *, cell: float | None = None, up=None):
@@ -148,10 +171,12 @@ def top_down_map(points, result, *, cell: float | None = None, up=None):
     from tt3d.frame import draw_map
 
     cloud = as_cloud(points)
-    if np.shape(result.score) != cloud.shape:
-        raise ParameterError("result", f"is of a cloud of shape {np.shape(result.score)}, "
-                                       f"the points are {cloud.shape}")
-    options = MapOptions(cell=cell, up=None if up is None else tuple(map(float, up)))
+    _check_result(result, cloud)
+    try:
+        up = None if up is None else tuple(map(float, up))
+    except (TypeError, ValueError):
+        raise ParameterError("up", f"must be three numbers, got {up!r}") from None
+    options = MapOptions(cell=cell, up=up)
     return draw_map(cloud, result, options.validate())
 
 
@@ -177,18 +202,37 @@ def write(path, cloud, result=None, *, fmt: str | None = None, force: bool = Fal
     Raises
     ------
     OutputError
-        The file exists (without ``force``), its folder is missing, or the format is
-        unknown.
+        The file exists (without ``force``), is the file ``cloud`` was read from, is a
+        folder, block device or socket, its folder is missing, or the format is unknown
+        (a character device or FIFO is written into, never replaced).
+    ParameterError
+        ``result`` is not a ScoreResult of this cloud.
     """
     from tt3d import io
+    from tt3d.io.plan import check_plan
 
     cloud = as_cloud(cloud)
     path = Path(path)
-    if result is None:  # io.save and io.save_cloud check the format and the path first
+    if result is not None:
+        _check_result(result, cloud)
+    if not path.parent.is_dir():
+        raise OutputError(path, f"its folder {str(path.parent)!r} does not exist")
+    source = Path(cloud.source)  # the file the cloud was read from is never replaced
+    check_plan([path], [source] if source.is_file() else [], force)
+    if result is None:  # io.save and io.save_cloud check the format first
         io.save_cloud(path, cloud, fmt, force)
     else:
-        if np.shape(result.score) != cloud.shape:
-            raise ParameterError("result", f"is of a cloud of shape {np.shape(result.score)},"
-                                           f" the cloud is {cloud.shape}")
         io.save(path, cloud, result, fmt, force)
     return path
+
+
+def _check_result(result, cloud: Cloud) -> None:
+    """ParameterError unless ``result`` is a ScoreResult of a cloud of ``cloud``'s shape."""
+    from tt3d.engine.score import ScoreResult
+
+    if not isinstance(result, ScoreResult):
+        raise ParameterError("result", f"must be tt3d.score's ScoreResult, got "
+                                       f"{type(result).__name__}")
+    if np.shape(result.score) != cloud.shape:
+        raise ParameterError("result", f"is of a cloud of shape {np.shape(result.score)}, "
+                                       f"the points are {cloud.shape}")

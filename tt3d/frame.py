@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from tt3d.cloud import Cloud
-from tt3d.errors import GeometryError
+from tt3d.errors import GeometryError, ParameterError
 from tt3d.params import MapOptions, ScoreParams
 
 
@@ -70,13 +70,19 @@ def process_frame(cloud: Cloud, score: ScoreParams = ScoreParams(),
     max_memory : bytes the score may need (estimated from the point count); None = what
         the machine has free. name : how errors name the frame (default ``cloud.source``).
     """
-    from tt3d import memory
+    from tt3d.arrays import cloud_of
     from tt3d.engine.score import score_cloud
 
+    if not isinstance(score, ScoreParams):
+        raise ParameterError("score", f"must be a tt3d.ScoreParams, got {type(score).__name__}")
+    if map is not None and not isinstance(map, MapOptions):
+        raise ParameterError("map", f"must be a tt3d.MapOptions or None, got "
+                                    f"{type(map).__name__}")
     score = score.validate()
     if map is not None:
         map.validate()
-    memory.check(name or cloud.source, cloud.size, score.method, max_memory)
+    cloud = cloud_of(cloud, name=name or getattr(cloud, "source", "cloud"),
+                     method=score.method, max_memory=max_memory)
     result = score_cloud(cloud, score)
     seconds = dict(result.timings)
     topdown = skipped = None

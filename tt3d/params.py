@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+import numbers
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 from tt3d.errors import ParameterError
 
@@ -19,6 +20,43 @@ METHOD_DEFAULTS = {
     "paper": ((6, 12), "auto"),
     "unevenness": ((5, 12), "auto"),
 }
+
+
+#: what each kind of parameter value may be (``_check_types``), and how to say it
+_KINDS = {
+    "text": (lambda v: isinstance(v, str), "a string"),
+    "count": (lambda v: isinstance(v, numbers.Integral) and not isinstance(v, bool),
+              "an integer"),
+    "metres": (lambda v: _real(v), "a number"),
+    "pair": (lambda v: _numbers(v, numbers.Integral), "two integers"),
+    "vector": (lambda v: _numbers(v, numbers.Real), "a sequence of numbers"),
+    "threshold": (lambda v: isinstance(v, str) or _real(v), "a number or a rule name"),
+}
+
+
+def _real(v) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool)
+
+
+def _numbers(v, kind) -> bool:
+    if isinstance(v, (str, bytes)) or not hasattr(v, "__len__"):
+        return False
+    return all(isinstance(x, kind) and not isinstance(x, bool) for x in v)
+
+
+def _check_types(params, kinds: dict) -> None:
+    """ParameterError naming the first field of ``params`` whose value is not of its kind
+    (``kinds``: field -> a ``_KINDS`` key, ending in "?" where None is allowed)."""
+    for f in fields(params):
+        kind = kinds[f.name]
+        value = getattr(params, f.name)
+        if kind.endswith("?"):
+            if value is None:
+                continue
+            kind = kind[:-1]
+        ok, words = _KINDS[kind]
+        if not ok(value):
+            raise ParameterError(f.name, f"must be {words}, got {value!r}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -81,6 +119,7 @@ class ScoreParams:
     def validate(self) -> ScoreParams:
         """Return self resolved (``resolved``), or raise ParameterError naming the bad value
         and what is allowed."""
+        _check_types(self, _SCORE_KINDS)
         self = self.resolved()
         self._validate_terrain()
         if self.method == "terrain":
@@ -173,6 +212,15 @@ class ScoreParams:
         return d
 
 
+_SCORE_KINDS = {
+    "method": "text", "scales": "pair?", "radii": "vector?", "normals": "text",
+    "normal_k": "count", "normal_radius": "metres?", "min_points": "count",
+    "threshold": "threshold", "auto_mads": "metres", "threads": "count", "up": "vector?",
+    "slope_limit": "metres", "step_limit": "metres", "support_radius": "metres",
+    "max_support_radius": "metres", "support_points": "count",
+}
+
+
 @dataclass(frozen=True, kw_only=True)
 class MapOptions:
     """Parameters of the top-down map (``tt3d.maps.top_down_map``).
@@ -187,6 +235,7 @@ class MapOptions:
 
     def validate(self) -> MapOptions:
         """Return self, or raise ParameterError naming the bad value."""
+        _check_types(self, {"cell": "metres?", "up": "vector?"})
         if self.cell is not None and not (
                 isinstance(self.cell, (int, float)) and math.isfinite(self.cell)
                 and self.cell > 0):

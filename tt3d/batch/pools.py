@@ -20,6 +20,30 @@ from tt3d.batch.work import failed, init_worker, score_frame, worker_version
 from tt3d.errors import ParameterError
 
 DIED = "the worker process died scoring this frame (killed, or out of memory)"
+#: worker processes a core at most (``--workers``)
+MAX_WORKERS_PER_CORE = 4
+#: bytes a worker process holds before it reads a frame (interpreter, numpy, numba, engine)
+WORKER_BYTES = 300 * 2 ** 20
+
+
+def check_workers(workers: int, local: bool = True) -> None:
+    """ParameterError naming ``workers`` for more than ``MAX_WORKERS_PER_CORE`` a core
+    (more only compete for the cores) or, for local processes, more than the free memory
+    holds (``WORKER_BYTES`` each): ``tt3d batch`` and ``tt3d tiles`` alike."""
+    cores = os.cpu_count() or 1
+    if workers > MAX_WORKERS_PER_CORE * cores:
+        raise ParameterError("workers", f"must be at most {MAX_WORKERS_PER_CORE * cores} "
+                                        f"({MAX_WORKERS_PER_CORE} a core here: more only "
+                                        f"compete for the cores), got {workers}")
+    if workers and local:
+        from tt3d import memory
+
+        room = memory.available_bytes()
+        if room is not None and workers * WORKER_BYTES > room:
+            raise ParameterError("workers", f"{workers} worker processes need about "
+                                            f"{workers * WORKER_BYTES / 2 ** 30:.1f} GB "
+                                            f"(each loads the engine), {room / 2 ** 30:.1f} GB "
+                                            "are free")
 
 
 class LocalPool:
@@ -40,9 +64,9 @@ class LocalPool:
     def _new(self) -> None:
         # (frame index, time) as workers start frames; a new queue with each new pool, so a
         # worker killed while writing to it cannot block the next pool's
-        self.starts = _SPAWN.SimpleQueue()
+        self.starts = SPAWN.SimpleQueue()
         self.by_index = {}
-        self.ex = ProcessPoolExecutor(self.workers, _WorkerContext(), initializer=_init,
+        self.ex = ProcessPoolExecutor(self.workers, WorkerContext(), initializer=init_process,
                                       initargs=(self.starts, os.getpid()))
 
     def can_submit(self) -> bool:
@@ -123,11 +147,11 @@ class LocalPool:
         self.ex.shutdown(wait=True)
 
 
-_SPAWN = multiprocessing.get_context("spawn")
+SPAWN = multiprocessing.get_context("spawn")
 _BLAS_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-class _WorkerProcess(_SPAWN.Process):
+class _WorkerProcess(SPAWN.Process):
     """A spawned worker with one BLAS thread: an idle OpenBLAS pool spins for a while after
     each call (the map's plane fit) and steals the cores from the engine's threads."""
 
@@ -144,21 +168,31 @@ class _WorkerProcess(_SPAWN.Process):
                     os.environ[v] = val
 
 
-class _WorkerContext(type(_SPAWN)):
+class WorkerContext(type(SPAWN)):
     Process = _WorkerProcess
 
 
-_STARTS = None  # in a worker: the queue its frame starts go to
+_STARTS = None  # in a worker: the queue its job starts go to
 
 
-def _init(starts, client: int) -> None:
+def init_process(starts, client: int) -> None:
+    """A spawned worker's initializer (batch frames and tiles alike): Ctrl-C is the
+    client's, the worker ends with its client (pid ``client``), and ``tell_start`` reports
+    on ``starts``."""
     global _STARTS
     _STARTS = starts
     init_worker()
-    _exit_with_parent(client)
+    exit_with_parent(client)
 
 
-def _exit_with_parent(parent: int) -> None:
+def tell_start(what) -> None:
+    """Tell the client this worker starts job ``what`` now (its timeout counts from here,
+    not from its submission: a job waiting for a free worker is not late)."""
+    if _STARTS is not None:
+        _STARTS.put((what, time.monotonic()))
+
+
+def exit_with_parent(parent: int) -> None:
     """A worker ends when its client (pid ``parent``) does, however the client ended
     (SIGKILL included, even before this worker was up): a thread watches the parent
     process and exits the worker when it is gone."""
@@ -177,10 +211,8 @@ def _exit_with_parent(parent: int) -> None:
 
 
 def _started(fn, job):
-    """Tell the client this worker starts ``job`` (the frame timeout counts from here, not
-    from the submission: a frame waiting for a free worker is not late), then run it."""
-    if _STARTS is not None:
-        _STARTS.put((job.ref.index, time.monotonic()))
+    """``fn(job)``, the client told first (``tell_start``)."""
+    tell_start(job.ref.index)
     return fn(job)
 
 

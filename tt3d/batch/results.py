@@ -286,7 +286,7 @@ class ResultsWriter:
             if resume and self.path.exists():
                 self.done = self._resume(config, addresses)
             else:
-                check_writable(self.path, force)
+                check_writable(self.path, force, streams=False)
                 self._create(config, addresses, timestamps, force)
             self._fresh_shadow()
         except BaseException:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from tt3d.batch import frames as frames_mod
 from tt3d.batch.fuse import FUSED_MAPS
+from tt3d.batch.pools import check_workers
 from tt3d.batch.results import ResultsWriter
 from tt3d.batch.work import Job, PerFrame
 from tt3d.errors import ParameterError
@@ -20,10 +21,6 @@ from tt3d.io.options import ReadOptions
 from tt3d.params import MapOptions, ScoreParams
 
 POSE_KEYS = ("auto", "time", "index")
-#: worker processes a core at most (``--workers``)
-MAX_WORKERS_PER_CORE = 4
-#: bytes a worker process holds before it reads a frame (interpreter, numpy, numba, engine)
-WORKER_BYTES = 300 * 2 ** 20
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -80,23 +77,10 @@ def _validate(cfg: BatchConfig) -> tuple[BatchConfig, ScoreParams]:
     if cfg.tau and params.method != "paper":
         raise ParameterError("tau", "stores eq. 3's tau, which only method paper computes",
                              params=("method",))
-    cores = os.cpu_count() or 1
-    if cfg.workers > MAX_WORKERS_PER_CORE * cores:
-        raise ParameterError("workers", f"must be at most {MAX_WORKERS_PER_CORE * cores} "
-                                        f"({MAX_WORKERS_PER_CORE} a core here: more only "
-                                        f"compete for the cores), got {cfg.workers}")
-    if cfg.workers and not cfg.scheduler:
-        from tt3d import memory
-
-        room = memory.available_bytes()
-        if room is not None and cfg.workers * WORKER_BYTES > room:
-            raise ParameterError("workers", f"{cfg.workers} worker processes need about "
-                                            f"{cfg.workers * WORKER_BYTES / 2 ** 30:.1f} GB "
-                                            f"(each loads the engine), {room / 2 ** 30:.1f} GB "
-                                            "are free")
     if cfg.workers < 0 or cfg.threads < 0:
         raise ParameterError("workers and threads must be >= 0 (0 = automatic)",
                              params=("workers", "threads"))
+    check_workers(cfg.workers, local=not cfg.scheduler)
     if not (math.isfinite(cfg.frame_timeout) and cfg.frame_timeout >= 0):
         raise ParameterError("frame_timeout", f"must be >= 0 s (0 = none), got "
                              f"{cfg.frame_timeout}")

@@ -93,6 +93,9 @@ def run(fn, traceback: bool = False):
         fail(e, e.exit_code, traceback)
     except MemoryError:
         fail(RuntimeError("out of memory"), 1, traceback)
+    except OSError as e:  # what no tt3d layer turned into its own error: still one line
+        where = f"{e.filename}: " if e.filename else ""
+        fail(RuntimeError(f"{where}{e.strerror or e}"), 1, traceback)
     except KeyboardInterrupt:
         typer.echo("tt3d: interrupted", err=True)
         raise typer.Exit(130) from None

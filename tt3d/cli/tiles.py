@@ -72,6 +72,10 @@ def tiles(
                                 "this process (every core)."),
     scheduler: str | None = typer.Option(None, help="Dask scheduler address "
                                             "(tcp://HOST:PORT): score the tiles there."),
+    tile_timeout: float = typer.Option(1800.0, "--tile-timeout", help="Seconds a local "
+                                       "worker may spend on one tile; past it the run stops "
+                                       "(--resume goes on). 0 = no limit; not with "
+                                       "--workers 1 or --scheduler."),
     resume: bool = typer.Option(False, "--resume", help="Finish a run that was stopped: "
                                 "tiles already scored are kept."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
@@ -94,7 +98,7 @@ def tiles(
                           params=score_params, tile_m=tile_m, halo_m=halo_m,
                           map_path=map_path, map_cell=map_cell, to=to, workers=workers,
                           scheduler=scheduler, resume=resume, force=force,
-                          keep_work=keep_work)
+                          keep_work=keep_work, tile_timeout=tile_timeout)
         return run_tiles(cfg, _Lines(quiet))
 
     rec = run(tool, traceback)

@@ -18,6 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from tt3d.arrays import MAX_COORDINATE, largest_coordinate
 from tt3d.cloud import Cloud
 from tt3d.errors import InputError, OutputError
 from tt3d.io import depth, h5seq, kitti, las, npy, pcd, ply, rosbag, text
@@ -154,13 +155,8 @@ def finish(path, cloud: Cloud, opts: ReadOptions) -> Cloud:
     return cloud
 
 
-#: metres; coordinates beyond this are corrupt data (or not metres), not a cloud to score
-MAX_COORDINATE = 1e9
-
-
 def _check_magnitude(path, cloud: Cloud) -> None:
-    finite = np.isfinite(cloud.xyz)  # no float copy of the cloud: it may be 10^7 points
-    big = max(cloud.xyz.max(where=finite, initial=0.0), -cloud.xyz.min(where=finite, initial=0.0))
+    big = largest_coordinate(cloud.xyz)
     if big > MAX_COORDINATE:
         raise InputError(path, f"a coordinate of {big:.3g} m is beyond {MAX_COORDINATE:g} m: "
                                "corrupt data, or not metres")

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import shutil
+import stat
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -10,16 +12,43 @@ from pathlib import Path
 from tt3d.errors import OutputError
 
 
-def check_writable(path: Path, force: bool) -> None:
-    """Raise OutputError if ``path`` exists (and not ``force``), is a folder, or its folder
-    cannot be made (a file stands where a folder would go). A missing folder is made when
-    the file is written (``atomic_path``)."""
+def target_kind(path: Path) -> str:
+    """What stands at ``path`` (links followed): "missing", "file" (a regular file),
+    "folder", "stream" (a character device or a FIFO: written into, as ``cp`` and ``tee``
+    do, never replaced) or "other" (a block device, a socket: never written)."""
+    try:
+        mode = os.stat(path).st_mode
+    except (FileNotFoundError, NotADirectoryError):  # (a file where a folder would go:
+        return "missing"  # ``_check_makeable`` says so)
+    except OSError as e:  # a link loop, a name too long, a folder we may not enter
+        raise OutputError(path, f"cannot write: {e.strerror or e}") from None
+    if stat.S_ISREG(mode):
+        return "file"
+    if stat.S_ISDIR(mode):
+        return "folder"
+    if stat.S_ISCHR(mode) or stat.S_ISFIFO(mode):
+        return "stream"
+    return "other"
+
+
+def check_writable(path: Path, force: bool, streams: bool = True) -> None:
+    """Raise OutputError if ``path`` cannot be written: an existing regular file (unless
+    ``force``), a folder, a block device or socket, a character device or FIFO where only a
+    file will do (not ``streams``: a file that is reopened, such as the HDF5 results), or a
+    missing folder that cannot be made (a file stands where a folder would go). A missing
+    folder is made when the file is written (``atomic_path``)."""
     path = Path(path)
-    if path.is_dir():
+    kind = target_kind(path)
+    if kind == "folder":
         raise OutputError(path, "is a directory")
-    if path.exists() and not force:
+    if kind == "other" or (kind == "stream" and not streams):
+        raise OutputError(path, "is a device, FIFO or socket, not a regular file: tt3d "
+                                "does not write " + ("into it" if kind == "other" else
+                                                     "this output into one"))
+    if kind == "file" and not force:
         raise OutputError(path, "exists; use force to overwrite", params=("force",))
-    _check_makeable(path.parent, path)
+    if kind == "missing":
+        _check_makeable(path.parent, path)
 
 
 def check_folder(folder: Path) -> None:
@@ -47,12 +76,22 @@ def _check_makeable(folder: Path, name) -> None:
 
 @contextmanager
 def atomic_path(path: Path, force: bool = False):
-    """Yield a temporary path beside ``path``; rename it over ``path`` only on success.
+    """Yield a temporary path for the file ``path``; put it in place only on success.
 
-    On any exception the temporary file is removed and ``path`` is left as it was.
+    A regular file (or none) at ``path``: the temporary file lies beside it and is renamed
+    over it; a link is followed (the link stays, its file is replaced). A character device
+    or FIFO: the temporary file lies in the system's temporary folder and its bytes are
+    copied into the device at the end (nothing half-written reaches it; ``/dev/full``
+    fails with a full disk). On any exception the temporary file is removed and ``path``
+    is left as it was.
     """
     path = Path(path)
     check_writable(path, force)
+    if target_kind(path) == "stream":
+        with _streamed(path) as tmp:
+            yield tmp
+        return
+    path = path.resolve() if path.is_symlink() else path
     made = _make_folders(path.parent)
     _remove_orphans(path)
     tmp = None
@@ -60,14 +99,7 @@ def atomic_path(path: Path, force: bool = False):
         # a signal (Ctrl-C, SIGTERM) between the file's creation and this ``try`` taking
         # charge of it would leave it behind: held back until ``tmp`` is known
         with _signals_deferred():
-            # the temporary name ends in the target's suffix: some writers (LAZ) go by it,
-            # and holds the writer's pid: a killed writer's leftover is known as one
-            try:
-                fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.{os.getpid()}.",
-                                           suffix=f".part{path.suffix}", dir=path.parent)
-            except OSError as e:
-                raise OutputError(path, f"cannot write: {e.strerror}") from e
-            os.close(fd)
+            tmp = _temporary(path, path.parent)
         yield Path(tmp)
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
@@ -79,6 +111,34 @@ def atomic_path(path: Path, force: bool = False):
         _unlink(tmp)
         _remove_folders(made)
         raise
+
+
+def _temporary(path: Path, folder) -> str:
+    """A new empty file in ``folder`` named after ``path``: its suffix (some writers, LAZ,
+    go by it) and the writer's pid (a killed writer's leftover is known as one)."""
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.{os.getpid()}.",
+                                   suffix=f".part{path.suffix}", dir=folder)
+    except OSError as e:
+        raise OutputError(path, f"cannot write: {e.strerror}") from e
+    os.close(fd)
+    return tmp
+
+
+@contextmanager
+def _streamed(path: Path):
+    """A temporary file whose bytes go into the device or FIFO ``path`` on success."""
+    tmp = None
+    try:
+        with _signals_deferred():
+            tmp = _temporary(path, None)
+        yield Path(tmp)
+        with open(tmp, "rb") as src, open(path, "wb") as dst:
+            shutil.copyfileobj(src, dst, 1 << 20)
+    except OSError as e:
+        raise OutputError(path, f"cannot write: {e.strerror or e}") from e
+    finally:
+        _unlink(tmp)
 
 
 @contextmanager

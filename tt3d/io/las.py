@@ -60,7 +60,7 @@ def read(path, opts=None) -> Cloud:
     level = log.level
     log.setLevel(logging.CRITICAL)  # laspy logs short reads; we report them as one error
     try:
-        _check_count(path, laspy)
+        check_header(path, laspy)
         las = laspy.read(path)
     except (laspy.errors.LaspyException, ArithmeticError, ValueError, *lazrs_errors()) as e:
         raise InputError(path, f"not a readable LAS/LAZ file: {str(e).splitlines()[0]}") \
@@ -249,7 +249,10 @@ def write(path, columns: dict, shape: tuple, origin, header=None) -> None:
     for k in ("return_number", "number_of_returns"):  # 0 is not a valid return
         if k not in std:
             las[k] = np.ones(len(pts), np.uint8)
-    las.write(str(path))
+    try:
+        las.write(str(path))
+    except lazrs_errors() as e:  # the LAZ encoder's I/O errors (a full disk) are its own
+        raise OSError(str(e).splitlines()[0] if str(e) else type(e).__name__) from e
 
 
 def _extra_params(laspy, name: str, values: np.ndarray, kept: dict):
@@ -300,7 +303,7 @@ def lazrs_errors() -> tuple:
         return ()
 
 
-def _check_count(path, laspy) -> None:
+def check_header(path, laspy) -> None:
     """Refuse, from the header alone, counts and offsets the file cannot hold (before laspy
     allocates for them)."""
     size = Path(path).stat().st_size

@@ -66,6 +66,9 @@ class TileGrid:
     def __post_init__(self):
         if not (math.isfinite(self.side) and self.side > 0):
             raise ParameterError("tile_m", f"must be positive metres, got {self.side}")
+        if not (math.isfinite(self.halo) and self.halo > 0):
+            raise ParameterError("halo_m", f"must be positive metres (default: the score's "
+                                           f"reach), got {self.halo}")
         if self.side < self.halo:  # a halo reaches the 8 neighbour tiles, no farther
             raise ParameterError("tile_m", f"{self.side:g} m is less than the halo "
                                  f"({self.halo:.3g} m): use larger tiles")
@@ -119,6 +122,8 @@ class TileGrid:
 def grouped(keys: np.ndarray) -> list[tuple[tuple, np.ndarray]]:
     """(key, positions) for each distinct row of ``keys`` (P, 2), in key order; positions
     keep their order within a key (a stable sort)."""
+    if not len(keys):
+        return []
     order = np.lexsort((keys[:, 1], keys[:, 0]))
     sorted_keys = keys[order]
     starts = np.flatnonzero(np.r_[True, np.any(sorted_keys[1:] != sorted_keys[:-1], axis=1)])

@@ -3,7 +3,8 @@ runs ``score_tile`` on a TileJob and hands back the TileScore; the client writes
 
 from __future__ import annotations
 
-import multiprocessing
+import os
+import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
 from tt3d.errors import TT3DError
@@ -46,19 +47,42 @@ class _Done:
 
 class LocalTiles:
     """``workers`` spawned processes sharing ``cores`` (each scores with cores // workers
-    engine threads); at most 2 tiles per worker in flight."""
+    engine threads); at most 2 tiles per worker in flight. The workers end with this
+    process however it ends (SIGKILL included: ``exit_with_parent``); a tile still running
+    ``timeout`` seconds after its worker started it (0: no limit) stops the workers and the
+    run (``TileFailed``; ``--resume`` scores it again)."""
 
-    def __init__(self, workers: int, cores: int):
+    def __init__(self, workers: int, cores: int, timeout: float = 0.0):
+        from tt3d.batch.pools import SPAWN, WorkerContext, init_process
+
         self.threads = max(1, cores // workers)
         self.window = 2 * workers
-        self.ex = ProcessPoolExecutor(workers, multiprocessing.get_context("spawn"))
+        self.timeout = timeout
+        self.starts = SPAWN.SimpleQueue()  # (tile key, monotonic time) as workers start
+        self.started: dict = {}
+        self.ex = ProcessPoolExecutor(workers, WorkerContext(), initializer=init_process,
+                                      initargs=(self.starts, os.getpid()))
 
     def submit(self, job):
-        return self.ex.submit(score_tile, job)
+        return self.ex.submit(_started, job)
 
     def finished(self, futures) -> list:
-        done, _ = wait(futures, return_when=FIRST_COMPLETED)
-        return list(done)
+        while True:
+            done, _ = wait(futures, timeout=min(1.0, self.timeout) if self.timeout else None,
+                           return_when=FIRST_COMPLETED)
+            if done:
+                return list(done)
+            self._stop_late()
+
+    def _stop_late(self) -> None:
+        while not self.starts.empty():
+            key, t = self.starts.get()
+            self.started[key] = t
+        late = [k for k, t in self.started.items() if time.monotonic() - t > self.timeout]
+        if late:
+            self.stop()
+            raise TileFailed(late[0], f"not done after {self.timeout:g} s (--tile-timeout); "
+                                      "the workers were stopped")
 
     def result(self, fut, key):
         try:
@@ -67,9 +91,24 @@ class LocalTiles:
             raise
         except Exception as e:  # a dead worker (BrokenProcessPool), pickling, ...
             raise TileFailed(key, f"{type(e).__name__}: {e}") from None
+        finally:
+            self.started.pop(tuple(key), None)
+
+    def stop(self) -> None:
+        for p in list((getattr(self.ex, "_processes", None) or {}).values()):
+            p.kill()
+        self.ex.shutdown(wait=True, cancel_futures=True)
 
     def close(self) -> None:
         self.ex.shutdown(wait=True, cancel_futures=True)
+
+
+def _started(job):
+    """Score ``job``, the client told first (its timeout counts from here)."""
+    from tt3d.batch.pools import tell_start
+
+    tell_start(tuple(job.key))
+    return score_tile(job)
 
 
 class DaskTiles:

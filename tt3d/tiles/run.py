@@ -25,11 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
+from tt3d.arrays import MAX_COORDINATE, largest_coordinate
 from tt3d.engine.classify import auto_threshold
 from tt3d.engine.whole import CloudStats, WholeCloud, given_up
 from tt3d.errors import InputError, ParameterError
 from tt3d.params import ScoreParams
-from tt3d.tiles.grid import TileGrid, grouped, lattice
+from tt3d.tiles.grid import TileGrid, grouped, lattice, reach
 from tt3d.tiles.score import TileJob
 from tt3d.tiles.sources import CHUNK, Source, open_source
 from tt3d.tiles.work import NAME, RECORD, WorkFolder, result_dtype
@@ -46,7 +47,8 @@ class TilesConfig:
     mosaic (any map product suffix), or None. map_cell : its cell, metres (None: fitted to
     the first input). to : output suffix (default: a LAS/LAZ input's own, else .ply).
     workers : local processes (0: one per core; 1: this process, every core). scheduler :
-    a Dask scheduler address."""
+    a Dask scheduler address. tile_timeout : seconds a local worker may spend on one tile
+    (0: no limit; not in this process, not on Dask)."""
 
     inputs: tuple
     out_dir: Path
@@ -61,27 +63,71 @@ class TilesConfig:
     resume: bool = False
     force: bool = False
     keep_work: bool = False
+    tile_timeout: float = 1800.0
     chunk: int = CHUNK
 
 
-def output_path(cfg: TilesConfig, src: Source) -> Path:
+def output_path(cfg: TilesConfig, src: Source | None) -> Path:
+    """``OUT/<stem>.tt3d<suffix>`` of input ``src`` (None: a stand-in name, to check
+    ``to`` before any input is opened)."""
     suffix = cfg.to or (src.path.suffix.lower() if src.kind == "las" else ".ply")
     suffix = suffix if suffix.startswith(".") else "." + suffix
-    return Path(cfg.out_dir) / f"{src.path.stem}.tt3d{suffix}"
+    stem = "input" if src is None else src.path.stem
+    return Path(cfg.out_dir) / f"{stem}.tt3d{suffix}"
 
 
-def plan(cfg: TilesConfig) -> tuple[list[Source], list[Path]]:
-    """Open every input and check every output before any work (``check_plan``)."""
+def check_options(cfg: TilesConfig, params: ScoreParams) -> None:
+    """ParameterError naming the first option out of range, before any input is read."""
+    from tt3d.batch.pools import check_workers
+
+    if not cfg.inputs:
+        raise ParameterError("inputs", "give at least one file")
+    if not _positive(cfg.tile_m):
+        raise ParameterError("tile_m", f"must be positive metres, got {cfg.tile_m}")
+    if cfg.halo_m is not None and not _positive(cfg.halo_m):
+        raise ParameterError("halo_m", f"must be positive metres (default: the score's "
+                                       f"reach), got {cfg.halo_m}")
+    if cfg.map_cell is not None and not _positive(cfg.map_cell):
+        raise ParameterError("map_cell", f"must be positive metres, got {cfg.map_cell}")
+    if cfg.map_cell is not None and cfg.map_path is None:
+        raise ParameterError("map_cell", "is the cell of the mosaic: give map too",
+                             params=("map",))
+    if not (_positive(cfg.tile_timeout) or cfg.tile_timeout == 0):
+        raise ParameterError("tile_timeout", f"must be >= 0 s (0 = none), got "
+                                             f"{cfg.tile_timeout}")
+    if not (isinstance(cfg.workers, int) and cfg.workers >= 0):
+        raise ParameterError("workers", f"must be >= 0 (0 = one per core), got {cfg.workers}")
+    check_workers(cfg.workers, local=not cfg.scheduler)
+    halo = cfg.halo_m
+    if halo is None and (params.method == "terrain" or params.radii is not None):
+        halo = reach(params, 1)  # these reaches do not depend on the point count
+    if halo is not None and cfg.tile_m < halo:
+        raise ParameterError("tile_m", f"{cfg.tile_m:g} m is less than the halo "
+                                       f"({halo:.3g} m): use larger tiles")
+
+
+def _positive(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) \
+        and v > 0
+
+
+def plan(cfg: TilesConfig, params: ScoreParams) -> tuple[list[Source], list[Path]]:
+    """Check the options, open every input and check every output before any work
+    (``check_plan``)."""
     from tt3d import io
     from tt3d.io.mapfiles import map_paths
     from tt3d.io.plan import check_plan
 
-    if not cfg.inputs:
-        raise ParameterError("inputs", "give at least one file")
-    if not (math.isfinite(cfg.tile_m) and cfg.tile_m > 0):
-        raise ParameterError("tile_m", f"must be positive metres, got {cfg.tile_m}")
-    if cfg.workers < 0:
-        raise ParameterError("workers", f"must be >= 0 (0 = one per core), got {cfg.workers}")
+    check_options(cfg, params)
+    work_root = (Path(cfg.out_dir) / NAME).resolve()
+    for p in map(Path, cfg.inputs):
+        if work_root in p.resolve().parents:
+            raise InputError(p, f"lies inside the work folder {work_root}, which is removed "
+                                "at the end of the run")
+    out_suffix = None if cfg.to is None else output_path(cfg, None)
+    if out_suffix is not None:
+        io.format_of(out_suffix, io.WRITERS)
+    maps = [] if cfg.map_path is None else list(map_paths(Path(cfg.map_path)))
     sources = [open_source(Path(p)) for p in cfg.inputs]
     crs = {s.crs for s in sources}
     if len(crs) > 1:
@@ -94,9 +140,11 @@ def plan(cfg: TilesConfig) -> tuple[list[Source], list[Path]]:
     outputs = [output_path(cfg, s) for s in sources]
     for p in outputs:
         io.format_of(p, io.WRITERS)
-    maps = [] if cfg.map_path is None else list(map_paths(Path(cfg.map_path)))
+    # a resumed run may replace what it wrote itself before it stopped; with no work
+    # folder to resume there is no such file: every existing output is the user's
+    resumable = cfg.resume and (work_root / "run.json").is_file()
     check_plan(outputs + maps, [s.path for s in sources], cfg.force,
-               replaceable=outputs + maps if cfg.resume else ())
+               replaceable=outputs + maps if resumable else ())
     return sources, outputs
 
 
@@ -111,7 +159,7 @@ def run_tiles(cfg: TilesConfig, progress=None) -> dict:
     """Run every pass (module doc); return the run's record (counts, seconds, outputs).
     ``progress(stage, done, total)`` is told of each tile and input."""
     params = cfg.params.validate()
-    sources, outputs = plan(cfg)
+    sources, outputs = plan(cfg, params)
     work = WorkFolder(Path(cfg.out_dir) / NAME)
     seconds = {}
     resumed = work.open(fingerprint(cfg, params, sources), cfg.resume)
@@ -124,14 +172,20 @@ def run_tiles(cfg: TilesConfig, progress=None) -> dict:
                 raise InputError(sources[0].path, "the inputs hold no valid point")
             whole = whole_cloud(stats, sample, sources[0].origin, params)
             grid = plan_tiles(stats, whole, params, cfg)
+            map_cell = mosaic_cell(cfg, sources[0], stats)
             seconds["stats"] = time.perf_counter() - t0
             t1 = time.perf_counter()
             whole, tiles_of = index_tiles(work, sources, whole, grid, cfg.chunk)
             work.finish_index({"whole": whole.record(), "grid": _grid_record(grid),
                                "lo": stats.lo.tolist(), "hi": stats.hi.tolist(),
+                               "map_cell": map_cell,
                                "tiles_of": [sorted(map(list, t)) for t in tiles_of]})
             seconds["index"] = time.perf_counter() - t1
         info = work.index_info()
+        if cfg.map_path is not None and (cfg.map_cell or info.get("map_cell")):
+            from tt3d.tiles.mosaic import check_size  # a resumed run's --map-cell too
+
+            check_size(info["lo"], info["hi"], cfg.map_cell or info["map_cell"])
         whole = WholeCloud.from_record(info["whole"])
         t2 = time.perf_counter()
         keys, done = work.tile_keys(), work.done()
@@ -169,13 +223,21 @@ def gather_stats(sources, params: ScoreParams, chunk: int) -> tuple[CloudStats, 
     stride = max(1, total // SAMPLE)
     sample, seen = [], 0
     for src in sources:
+        read = 0
         for _, xyz in src.chunks(chunk):
+            big = largest_coordinate(xyz)
+            if big > MAX_COORDINATE:  # what io.load refuses, refused before any work
+                raise InputError(src.path, f"a coordinate of {big:.3g} m is beyond "
+                                           f"{MAX_COORDINATE:g} m: corrupt data, or not metres")
+            read += len(xyz)
             stats.add(xyz)
             if need_sample:
                 pts = xyz[np.isfinite(xyz).all(axis=1)]
                 first = (-seen) % stride
                 sample.append(pts[first::stride])
                 seen += len(pts)
+        if read != src.count:
+            raise InputError(src.path, f"header says {src.count} points, data holds {read}")
     return stats, (np.concatenate(sample) if sample else np.zeros((0, 3)))
 
 
@@ -198,6 +260,25 @@ def whole_cloud(stats: CloudStats, sample: np.ndarray, origin, params: ScorePara
         up, up_from = estimate_up(sample - centre, origin - centre)
         up_from += f", from {len(sample)} sampled points"
     return WholeCloud(centre, stats.size, up, up_from, None)
+
+
+def mosaic_cell(cfg: TilesConfig, first: Source, stats: CloudStats) -> float | None:
+    """The mosaic's cell (None without ``map_path``): ``map_cell``, else fitted to the
+    first input's first chunk (``auto_cell``); ParameterError, before any tile is scored,
+    if the mosaic over the whole box would be too large."""
+    from tt3d.maps import auto_cell
+    from tt3d.tiles.mosaic import check_size
+
+    if cfg.map_path is None:
+        return None
+    cell = cfg.map_cell
+    if cell is None:
+        xyz = next(first.chunks(cfg.chunk), (0, np.zeros((0, 3))))[1]
+        xyz = xyz[np.isfinite(xyz).all(axis=1)]
+        cell = auto_cell(xyz[:, 0], xyz[:, 1]) if len(xyz) else None
+    if cell is not None:
+        check_size(stats.lo, stats.hi, cell)
+    return cell
 
 
 def plan_tiles(stats: CloudStats, whole: WholeCloud, params: ScoreParams,
@@ -294,7 +375,7 @@ def _pool(cfg: TilesConfig, params: ScoreParams):
     cores = params.thread_count()
     workers = cfg.workers or cores  # measured: 2 processes of 1 thread score 10^7 points'
     if workers > 1:  # tiles 28 % faster than 1 process of 2 threads (docs/performance.md)
-        return LocalTiles(workers, cores)
+        return LocalTiles(workers, cores, cfg.tile_timeout)
     return InProcess(params.threads)
 
 
@@ -338,7 +419,7 @@ def write_outputs(cfg: TilesConfig, sources, outputs, work: WorkFolder, info: di
             valid = cloud.valid.reshape(-1)
             xyz = cloud.xyz.reshape(-1, 3)[valid]
             if mosaic is None:
-                cell = cfg.map_cell or auto_cell(xyz[:, 0], xyz[:, 1])
+                cell = cfg.map_cell or info.get("map_cell") or auto_cell(xyz[:, 0], xyz[:, 1])
                 mosaic = Mosaic(np.array(info["lo"]), np.array(info["hi"]), cell, src.crs)
             mosaic.add(xyz, result.score.reshape(-1)[valid], threshold)
         if progress:

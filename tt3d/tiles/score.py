@@ -3,6 +3,7 @@ cloud in memory scored tile by tile (``score_tiled``)."""
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -12,6 +13,7 @@ from tt3d.cloud import Cloud
 from tt3d.engine.classify import classify
 from tt3d.engine.score import ScoreResult, assemble, score_cloud
 from tt3d.engine.whole import WholeCloud
+from tt3d.errors import ParameterError
 from tt3d.params import ScoreParams
 from tt3d.tiles.grid import TileGrid, grouped, lattice
 
@@ -69,8 +71,19 @@ def score_tiled(cloud: Cloud, params: ScoreParams = ScoreParams(), *, tile_m: fl
     """Score ``cloud`` tile by tile (``tile_m`` metres a side, ``halo_m`` default ``reach``):
     the same ScoreResult as ``score_cloud`` (docs/cluster.md: how equal), with the tiles'
     count and points in ``timings`` (``tiles``, ``tile_points``)."""
+    from tt3d.arrays import cloud_of
+
+    if not isinstance(params, ScoreParams):
+        raise ParameterError("params", f"must be a tt3d.ScoreParams, got "
+                                       f"{type(params).__name__}")
+    for name, v in (("tile_m", tile_m), ("halo_m", halo_m)):
+        if v is None and name == "halo_m":
+            continue
+        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                and v > 0):
+            raise ParameterError(name, f"must be positive metres, got {v!r}")
     params = params.validate()
-    cloud = Cloud.of(cloud)
+    cloud = cloud_of(cloud, name="cloud", method=params.method)
     valid = cloud.valid
     pts = cloud.xyz[valid]
     whole = WholeCloud.of(pts, cloud.origin, cloud.size, params)

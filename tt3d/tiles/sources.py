@@ -43,10 +43,16 @@ class Source:
             yield 0, io.load(self.path).xyz.reshape(-1, 3)
 
     def fingerprint(self) -> dict:
-        """What identifies the file's content for a resumed run: path, size, mtime."""
-        st = self.path.stat()
-        return {"path": str(self.path.resolve()), "bytes": st.st_size,
-                "mtime_ns": st.st_mtime_ns, "points": self.count}
+        """What identifies the file for a resumed run: its path, size, point count and the
+        sha256 of its bytes (a file rewritten with the same size and time is another)."""
+        from tt3d.batch.work import file_digest
+
+        try:
+            digest = file_digest(self.path)
+        except OSError as e:
+            raise InputError(self.path, f"cannot read: {e.strerror or e}") from None
+        return {"path": str(self.path.resolve()), "bytes": self.path.stat().st_size,
+                "sha256": digest, "points": self.count}
 
 
 def open_source(path: Path) -> Source:
@@ -78,6 +84,7 @@ def _las_source(path: Path) -> Source:
     from tt3d.io import las as las_io
 
     try:
+        las_io.check_header(path, laspy)  # io.load's checks of counts, scales, offsets
         with laspy.open(path) as r:
             h = r.header
             count = int(h.point_count)

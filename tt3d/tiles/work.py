@@ -19,6 +19,7 @@ Everything but the final outputs lives here; the folder is removed when the run 
 from __future__ import annotations
 
 import fcntl
+import functools
 import json
 import os
 import shutil
@@ -42,6 +43,19 @@ def result_dtype(tau: int, parts: tuple) -> np.dtype:
     return np.dtype(fields + [(p, "<f4") for p in parts])
 
 
+def _writes(method):
+    """A WorkFolder method whose OSError (a full disk, a read-only folder) becomes one
+    OutputError naming the work folder."""
+    @functools.wraps(method)
+    def wrapped(self, *args, **kw):
+        try:
+            return method(self, *args, **kw)
+        except OSError as e:
+            raise OutputError(self.root, f"cannot write the work folder: "
+                                         f"{e.strerror or e}") from None
+    return wrapped
+
+
 class WorkFolder:
     """The work folder at ``root``; ``open`` takes its lock."""
 
@@ -51,25 +65,28 @@ class WorkFolder:
         self.results = self.root / "results"
         self._lock = None
 
+    @_writes
     def open(self, fingerprint: dict, resume: bool) -> bool:
         """Lock the folder and bind it to this run; True if it holds an earlier run's
         work (``resume``), which must have the same fingerprint. Without ``resume`` an
         existing folder is an error (it would be lost)."""
-        existed = (self.root / "run.json").exists()
-        if existed and not resume:
-            raise OutputError(self.root, "holds the work of an unfinished tiled run: "
-                                         "--resume to finish it, or remove the folder")
+        made = not self.root.exists()
         self.root.mkdir(parents=True, exist_ok=True)
         self._lock = open(self.root / "lock", "a")
-        try:
+        try:  # the lock first: a run under way is told so, whatever else the folder holds
             fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             self.close(remove=False)
-            raise OutputError(self.root, "another tiled run is using this folder") from None
+            raise OutputError(self.root, "another tiled run is using this folder; wait "
+                                         "for it to end") from None
+        existed = (self.root / "run.json").exists()
         try:
+            if existed and not resume:
+                raise OutputError(self.root, "holds the work of an unfinished tiled run: "
+                                             "--resume to finish it, or remove the folder")
             self._bind(fingerprint, existed)
         except BaseException:
-            self.close(remove=False)
+            self.close(remove=made)  # a folder this run made and could not use goes
             raise
         return existed
 
@@ -91,6 +108,7 @@ class WorkFolder:
     def indexed(self) -> bool:
         return (self.root / "indexed").exists()
 
+    @_writes
     def start_index(self) -> None:
         shutil.rmtree(self.buckets, ignore_errors=True)
         self.buckets.mkdir(parents=True)
@@ -98,10 +116,12 @@ class WorkFolder:
     def bucket(self, key, part: str) -> Path:
         return self.buckets / f"{key[0]}_{key[1]}.{part}"
 
+    @_writes
     def append(self, key, part: str, records: np.ndarray) -> None:
-        with open(self.bucket(key, part), "ab") as f:
-            records.tofile(f)
+        with open(self.bucket(key, part), "ab") as f:  # (tofile loses the errno)
+            f.write(np.ascontiguousarray(records).view(np.uint8))
 
+    @_writes
     def finish_index(self, info: dict) -> None:
         """Mark the index pass complete (the buckets are synced first)."""
         for p in self.buckets.iterdir():
@@ -129,15 +149,17 @@ class WorkFolder:
     def result_path(self, key) -> Path:
         return self.results / f"{key[0]}_{key[1]}.npy"
 
+    @_writes
     def save_result(self, key, rows: np.ndarray) -> None:
         """A tile's result rows, atomically (temporary file, sync, rename)."""
-        self.results.mkdir(exist_ok=True)
-        tmp = self.results / f"{key[0]}_{key[1]}.tmp"
+        path = self.result_path(key)
+        path.parent.mkdir(exist_ok=True)
+        tmp = path.with_suffix(".tmp")
         with open(tmp, "wb") as f:
             np.save(f, rows)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, self.result_path(key))
+        os.replace(tmp, path)
 
     def load_result(self, key) -> np.ndarray:
         return np.load(self.result_path(key))

@@ -9,7 +9,7 @@ import numpy as np
 from tt3d import io
 from tt3d.errors import ParameterError
 from tt3d.io import mapfiles
-from tt3d.io.atomic import check_writable
+from tt3d.io.plan import check_plan
 from tt3d.params import ScoreParams
 
 
@@ -40,7 +40,7 @@ def sweep_file(src: Path, out: Path, scales: list[int], normals: str = "scale",
 
     if normals not in ("scale", "base"):
         raise ParameterError("normals", f"must be one of ['scale', 'base'], got {normals!r}")
-    check_writable(out, force)
+    check_plan([out], [src], force)
     cloud = io.load(src, fmt, read)
     image = sweep(cloud, scales, normals, cell, up)
     mapfiles.write_png(out, image, force)
@@ -55,7 +55,7 @@ def view_file(src: Path, out: Path, kind: str = "oblique", params: ScoreParams |
 
     if kind not in VIEWS:
         raise ParameterError("view", f"must be one of {list(VIEWS)}, got {kind!r}")
-    check_writable(out, force)
+    check_plan([out], [src], force)
     from tt3d.io.columns import scored_fields
 
     cloud = io.load(src, fmt, read)

@@ -5,9 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from tt3d import io
-from tt3d.errors import OutputError
-from tt3d.io.atomic import check_writable
 from tt3d.io.options import ReadOptions
+from tt3d.io.plan import check_plan
 
 
 def describe(src: Path, fmt: str | None = None, read: ReadOptions | None = None) -> dict:
@@ -36,9 +35,7 @@ def convert_file(src: Path, dst: Path, fmt: str | None = None, out_fmt: str | No
                  compress: bool = False) -> dict:
     """``tt3d convert``: any readable cloud to any cloud writer, organization kept."""
     io.check_compress(dst, io.format_of(dst, io.CLOUD_WRITERS, out_fmt), compress)
-    if Path(dst).resolve() == Path(src).resolve():
-        raise OutputError(dst, "is the input; choose another output path")
-    check_writable(dst, force)
+    check_plan([dst], [src], force)
     cloud = io.load(src, fmt, read)
     io.save_cloud(dst, cloud, out_fmt, force, compress)
     return {"input": str(src), "output": str(dst), "points": cloud.size,

@@ -8,7 +8,8 @@ import numpy as np
 
 from tt3d.camera import camera_yaml
 from tt3d.errors import ParameterError
-from tt3d.io.atomic import atomic_path, check_folder, check_writable
+from tt3d.io.atomic import atomic_path, check_folder
+from tt3d.io.plan import check_plan
 
 
 def _sim_spec(spec_path: Path, seed: int | None, outdir: Path):
@@ -40,8 +41,7 @@ def simulate_to(spec_path: Path, outdir: Path, seed: int | None = None,
     paths = {k: base.with_name(f"{spec.name}{ext}") for k, ext in (
         ("frame", ".npz"), ("camera", ".camera.yaml"), ("cloud", ".pcd"),
         ("scene", ".scene.yaml"))}
-    for p in paths.values():
-        check_writable(p, force)
+    check_plan(paths.values(), [spec_path], force)
     f = sim.simulate(spec.scene, spec.camera, spec.seed, spec.noise, spec.artefacts)
     cam = spec.camera.model()
     with atomic_path(paths["frame"], force) as tmp:
@@ -85,8 +85,7 @@ def simulate_sequence_to(spec_path: Path, outdir: Path, frames: int, step: float
     spec, outdir = _sim_spec(spec_path, seed, outdir)
     paths = {k: outdir / f"{spec.name}{ext}" for k, ext in (
         ("sequence", ".h5"), ("poses", ".poses.txt"), ("scene", ".scene.yaml"))}
-    for p in paths.values():
-        check_writable(p, force)
+    check_plan(paths.values(), [spec_path], force)
     h, w = spec.camera.height, spec.camera.width
     distance = np.zeros((frames, h, w), np.float32)
     amplitude = np.zeros((frames, h, w), np.float32) if spec.artefacts else None
