@@ -27,7 +27,7 @@ def _frame(shape=(5, 8), far=0.0):
     n = int(np.prod(shape))
     xyz = np.c_[rng.uniform(-1, 1, (n, 2)), 0.02 * rng.normal(size=n)] + far
     xyz[3] = np.nan
-    xyz[7] = 0.0  # at the sensor origin: invalid, never a point
+    xyz[[7, 11]] = 0.0  # two at the sensor origin (empty beams): invalid, never points
     fields = {"intensity": rng.uniform(0, 1, n).astype(np.float32),
               "ring": rng.integers(0, 128, n).astype(np.uint16),
               "label": rng.integers(0, 30, n).astype(np.int8)}

@@ -118,7 +118,7 @@ def test_invalid_points_are_scored_nan_and_left_out():
     bad = pts.copy()
     bad[::7] = np.nan
     bad[3] = [np.inf, 0, 0]
-    bad[5] = 0.0  # exactly the sensor origin: zero range
+    bad[[5, 6]] = 0.0  # two exactly at the sensor origin: zero range, empty beams
     keep = np.isfinite(bad).all(axis=1) & (bad != 0).any(axis=1)
     p = ScoreParams(method="slope", radii=(0.3, 2.0))
     full = score_cloud(Cloud.from_xyz(bad), p)

@@ -13,8 +13,8 @@ import numpy as np
 class Cloud:
     """A point cloud, organized or not.
 
-    xyz : (H, W, 3) or (N, 3) float64 ndarray, metres. Invalid points may hold anything
-        (NaN, Inf, or exactly the sensor origin); see :attr:`valid`.
+    xyz : (H, W, 3) or (N, 3) float64 ndarray, metres. Invalid points hold NaN or Inf, or
+        lie exactly at the sensor origin where that means no return; see :attr:`valid`.
     fields : extra per-point arrays by name (intensity, rgb, ...), each of shape
         ``self.shape`` or ``self.shape + (k,)``.
     origin : (3,) float64, the sensor position in the cloud's frame (PCD VIEWPOINT, else 0).
@@ -24,6 +24,12 @@ class Cloud:
         names none (a sensor frame). Maps of a cloud with a crs are drawn in it (GeoTIFF).
     header : what the reader knew of the file beyond points and fields, JSON-ready, for a
         writer of the same format to keep (LAS: point format, scales, offsets, VLRs); None.
+    no_return_at_origin : whether points exactly at the sensor origin are pixels or beams
+        with no return (invalid) rather than points. None (default): so in an organized
+        frame (depth cameras, range images, organized PointCloud2 write 0, 0, 0 there), and
+        in a point set only where two or more points lie exactly there (a sensor dump's
+        empty beams; one point at 0, 0, 0 is a point). A reader whose format says sets it:
+        LAS False (LAS holds no empty returns), KITTI ``.bin`` True.
 
     >>> c = Cloud.from_xyz(np.zeros((2, 3, 3)))
     >>> c.shape, c.organized, int(c.valid.sum())
@@ -37,10 +43,11 @@ class Cloud:
     meta: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
     crs: str | None = None
     header: MappingProxyType | None = None
+    no_return_at_origin: bool | None = None
 
     @classmethod
     def from_xyz(cls, xyz, fields=None, origin=None, source="<memory>", meta=None, *,
-                 crs=None, header=None) -> Cloud:
+                 crs=None, header=None, no_return_at_origin=None) -> Cloud:
         """Build a Cloud, converting ``xyz`` to float64 and checking shapes."""
         xyz = np.asarray(xyz, dtype=np.float64)
         if xyz.ndim not in (2, 3) or xyz.shape[-1] != 3:
@@ -55,7 +62,8 @@ class Cloud:
             raise ValueError(f"origin must be (3,), got {origin.shape}")
         return cls(xyz, MappingProxyType(fields), origin, str(source),
                    MappingProxyType(dict(meta or {})), crs,
-                   None if header is None else MappingProxyType(dict(header)))
+                   None if header is None else MappingProxyType(dict(header)),
+                   no_return_at_origin)
 
     @classmethod
     def of(cls, points, origin=None) -> Cloud:
@@ -68,12 +76,14 @@ class Cloud:
     def __reduce__(self):  # MappingProxyType does not pickle: send plain dicts
         return (_rebuild, (self.xyz, dict(self.fields), self.origin, self.source,
                            dict(self.meta), self.crs,
-                           None if self.header is None else dict(self.header)))
+                           None if self.header is None else dict(self.header),
+                           self.no_return_at_origin))
 
     def with_points(self, xyz, fields) -> Cloud:
-        """This cloud (origin, source, meta, crs, header) with other points and fields."""
+        """This cloud (origin, source, meta, crs, header, its no-return rule) with other
+        points and fields."""
         return Cloud.from_xyz(xyz, fields, self.origin, self.source, self.meta, crs=self.crs,
-                              header=self.header)
+                              header=self.header, no_return_at_origin=self.no_return_at_origin)
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -91,15 +101,24 @@ class Cloud:
 
     @property
     def valid(self) -> np.ndarray:
-        """Boolean mask of ``self.shape``: finite coordinates and non-zero range."""
+        """Boolean mask of ``self.shape``: finite coordinates, and not exactly at the sensor
+        origin where that means no return (``no_return_at_origin``; by default in an
+        organized frame, and in a point set where two or more points lie exactly there: no
+        two real returns coincide at the sensor, a sensor dump's empty beams do)."""
         finite = np.isfinite(self.xyz).all(axis=-1)
+        if self.no_return_at_origin is False:
+            return finite
         with np.errstate(invalid="ignore"):
             at_origin = (self.xyz == self.origin).all(axis=-1)
+        if self.no_return_at_origin is None and not self.organized and \
+                np.count_nonzero(at_origin) < 2:
+            return finite
         return finite & ~at_origin
 
 
-def _rebuild(xyz, fields, origin, source, meta, crs, header) -> Cloud:
-    return Cloud.from_xyz(xyz, fields, origin, source, meta, crs=crs, header=header)
+def _rebuild(xyz, fields, origin, source, meta, crs, header, no_return_at_origin) -> Cloud:
+    return Cloud.from_xyz(xyz, fields, origin, source, meta, crs=crs, header=header,
+                          no_return_at_origin=no_return_at_origin)
 
 
 class FieldSpec(NamedTuple):

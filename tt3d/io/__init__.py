@@ -69,7 +69,8 @@ FORMATS = {f.name: f for f in (
            npy.read_npz, npy.write_npz, npy.write_cloud_npz),
     Format("las", (".las", ".laz"), "ASPRS LAS 1.4 / LAZ; extra dimensions kept",
            las.read, _table_writer(las), _cloud_writer(las)),
-    Format("rosbag", (".bag",), "ROS 1 .bag or ROS 2 bag folder: PointCloud2, depth Image",
+    Format("rosbag", rosbag.BAG_FILES, "ROS 1 .bag, ROS 2 bag folder or bare .mcap/.db3 "
+           "file: PointCloud2, depth Image",
            rosbag.read),
     Format("hdf5", (".h5", ".hdf5"), "HDF5 frame sequence: /frames/xyz or /frames/distance "
            "(--index T)", h5seq.read),

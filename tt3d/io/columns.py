@@ -27,6 +27,23 @@ NORMAL_FIELDS = frozenset({"nx", "ny", "nz", "normal_x", "normal_y", "normal_z",
                            "normals", "normal"})
 
 
+def xyz_names(names) -> tuple[str, str, str] | None:
+    """The fields that hold x, y, z among ``names``: "x", "y", "z" themselves, else for each
+    axis the one name that matches it regardless of case (PDAL's and many exporters' "X Y
+    Z": PCD, PLY, NPY and PointCloud2 do not define case); None where an axis has none or
+    more than one."""
+    names = list(names)
+    if all(a in names for a in "xyz"):
+        return ("x", "y", "z")
+    found = []
+    for a in "xyz":
+        hits = [n for n in names if n.lower() == a]
+        if len(hits) != 1:
+            return None
+        found.append(hits[0])
+    return tuple(found)
+
+
 def scale_tag(result, k: int) -> str:
     """'6' for scale c = 6, or '_r0' / '_r1' when radii were given in metres."""
     return str(result.scales[k]) if result.params.radii is None else f"_r{k}"

@@ -26,5 +26,6 @@ def read(path, opts) -> Cloud:
     table = np.fromfile(path, dtype="<f4").reshape(-1, len(names))
     col = {n: table[:, k] for k, n in enumerate(names)}
     xyz = np.stack([col["x"], col["y"], col["z"]], axis=-1).astype(np.float64)
+    # KITTI-style scans mark a beam with no return by a row of zeros
     return Cloud.from_xyz(xyz, {n: v for n, v in col.items() if n not in "xyz"}, None,
-                          str(path))
+                          str(path), no_return_at_origin=True)

@@ -31,7 +31,9 @@ from __future__ import annotations
 
 import base64
 import json
+import os
 import struct
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +50,11 @@ _OWN_VLR = ("tt3d", 1)
 _WITH_RGB = {0: 2, 1: 3, 2: 2, 3: 3, 4: 5, 5: 5, 6: 7, 7: 7, 8: 8, 9: 10, 10: 10}
 _WKT = ("LASF_Projection", 2112)
 _GEOKEYS = ("LASF_Projection", 34735)
-_SKIPPED_VLRS = {("LASF_Spec", 4), ("laszip encoded", 22204), _OWN_VLR}
+#: records not carried into an output: extra-bytes and LAZ records (the writer makes its
+#: own), tt3d's own, and COPC's info and hierarchy (the output is no COPC file: its octree
+#: pages would point at bytes that are not there; laspy refuses to write them)
+_SKIPPED_VLRS = {("LASF_Spec", 4), ("laszip encoded", 22204), _OWN_VLR, ("copc", 1),
+                 ("copc", 1000)}
 
 
 def read(path, opts=None) -> Cloud:
@@ -61,7 +67,8 @@ def read(path, opts=None) -> Cloud:
     log.setLevel(logging.CRITICAL)  # laspy logs short reads; we report them as one error
     try:
         check_header(path, laspy)
-        las = laspy.read(path)
+        with codec_errors(path):
+            las = laspy.read(path)
     except (laspy.errors.LaspyException, ArithmeticError, ValueError, *lazrs_errors()) as e:
         raise InputError(path, f"not a readable LAS/LAZ file: {str(e).splitlines()[0]}") \
             from None
@@ -83,7 +90,7 @@ def read(path, opts=None) -> Cloud:
             fields[was] = fields.pop(name)
     if not info or "tt3d_index" not in fields:
         return Cloud.from_xyz(xyz, fields, info.get("origin"), str(path), crs=crs,
-                              header=header)
+                              header=header, no_return_at_origin=False)  # all returns
     shape = tuple(info["shape"])
     if len(shape) not in (1, 2) or not all(isinstance(v, int) and v > 0 for v in shape):
         raise InputError(path, f"tt3d layout record: shape {list(shape)} is not N or H x W")
@@ -102,7 +109,7 @@ def read(path, opts=None) -> Cloud:
         b[index] = a
         out[name] = b.reshape(shape)
     return Cloud.from_xyz(full.reshape(shape + (3,)), out, info.get("origin"), str(path),
-                          crs=crs, header=header)
+                          crs=crs, header=header, no_return_at_origin=False)
 
 
 def _vlr_bytes(v) -> bytes:
@@ -124,12 +131,14 @@ def _header_record(las) -> tuple[dict, str | None]:
                          "data": base64.b64encode(_vlr_bytes(v)).decode()})
     extra = {}
     for d in las.point_format.extra_dimensions:
-        if d.num_elements == 1:  # scalar extra bytes: type, scale and description kept
-            extra[d.name] = {"type": np.dtype(d.dtype).str, "description": d.description,
-                             "scales": None if d.scales is None else [float(v) for v in
-                                                                      np.ravel(d.scales)],
-                             "offsets": None if d.offsets is None else [float(v) for v in
-                                                                        np.ravel(d.offsets)]}
+        # type (an array's element type and count), scale and description kept
+        base = np.dtype(d.dtype).base if d.num_elements > 1 else np.dtype(d.dtype)
+        extra[d.name] = {"type": base.str, "count": int(d.num_elements),
+                         "description": d.description,
+                         "scales": None if d.scales is None else [float(v) for v in
+                                                                  np.ravel(d.scales)],
+                         "offsets": None if d.offsets is None else [float(v) for v in
+                                                                    np.ravel(d.offsets)]}
     record = {"format": "las", "point_format": int(h.point_format.id), "extra": extra,
               "version": str(h.version), "scales": [float(v) for v in h.scales],
               "offsets": [float(v) for v in h.offsets],
@@ -176,9 +185,28 @@ def _fits(values: np.ndarray, dtype: np.dtype) -> bool:
     return v.size == 0 or (info.min <= v.min() and v.max() <= info.max)
 
 
-def write(path, columns: dict, shape: tuple, origin, header=None) -> None:
+def _version(wanted: str, point_format: int) -> tuple[str, list[str]]:
+    """The LAS version to write: ``wanted`` (the input's) where laspy writes it with this
+    point format, else the nearest above that it does (LAS 1.0 -> 1.1; point formats with
+    RGB need 1.2); and the note that says so."""
+    from laspy.point import dims
+
+    def key(v: str) -> tuple:
+        return tuple(int(p) for p in v.split("."))
+
+    ok = sorted((v for v in dims.VERSION_TO_POINT_FMT
+                 if point_format in dims.VERSION_TO_POINT_FMT[v]), key=key)
+    if wanted in ok:
+        return wanted, []
+    above = [v for v in ok if key(v) >= key(wanted)] or ok[-1:]
+    return above[0], [f"LAS {wanted} written as LAS {above[0]}: the nearest version that "
+                      f"holds point format {point_format} and that laspy writes"]
+
+
+def write(path, columns: dict, shape: tuple, origin, header=None) -> list[str]:
     """Write flat (N,) ``columns`` (x y z first) as LAS/LAZ (by the path's suffix); a
-    ``header`` from ``Cloud.header`` (a LAS input) keeps its layout (module doc)."""
+    ``header`` from ``Cloud.header`` (a LAS input) keeps its layout (module doc). Returns
+    notes for the user (a version changed)."""
     import laspy
     from laspy.vlrs.vlrlist import VLRList
 
@@ -190,7 +218,8 @@ def write(path, columns: dict, shape: tuple, origin, header=None) -> None:
     colours = [c for c in _COLOURS if c in columns]
     if len(colours) == 3:
         point_format = _WITH_RGB.get(point_format, point_format)
-    h = laspy.LasHeader(point_format=point_format, version=kept["version"] if kept else "1.4")
+    version, notes = _version(kept["version"] if kept else "1.4", point_format)
+    h = laspy.LasHeader(point_format=point_format, version=version)
     if kept:
         h.offsets, h.scales = np.array(kept["offsets"]), np.array(kept["scales"])
         h.global_encoding.value = int(kept["global_encoding"])
@@ -205,6 +234,7 @@ def write(path, columns: dict, shape: tuple, origin, header=None) -> None:
         h.scales = np.full(3, scale)
     standard = {d.name: d.dtype for d in h.point_format.dimensions}
     std, extras, renamed = {}, {}, {}
+    columns = _arrays_regrouped(columns, (kept or {}).get("extra", {}))
     for k, v in columns.items():
         v = np.asarray(v)
         if k in ("x", "y", "z"):
@@ -253,12 +283,45 @@ def write(path, columns: dict, shape: tuple, origin, header=None) -> None:
         las.write(str(path))
     except lazrs_errors() as e:  # the LAZ encoder's I/O errors (a full disk) are its own
         raise OSError(str(e).splitlines()[0] if str(e) else type(e).__name__) from e
+    return notes
+
+
+def _arrays_regrouped(columns: dict, kept: dict) -> dict:
+    """``columns`` with the parts ``NAME_0`` .. ``NAME_k-1`` of each array extra dimension
+    of the input (``kept``: NAME holds k elements) put back together as one (N, k) column,
+    in the place of the first: an array stays an array through LAS -> LAS."""
+    out, done = {}, set()
+    for k, v in columns.items():
+        name, _, index = k.rpartition("_")
+        was = kept.get(name)
+        if was and was.get("count", 1) > 1 and index == "0" and name not in columns:
+            parts = [f"{name}_{j}" for j in range(was["count"])]
+            if all(p in columns for p in parts):
+                out[name] = np.stack([np.asarray(columns[p]) for p in parts], axis=1)
+                done.update(parts)
+                continue
+        if k not in done:
+            out[k] = v
+    return {k: v for k, v in out.items() if k not in done}
 
 
 def _extra_params(laspy, name: str, values: np.ndarray, kept: dict):
-    """How an extra dimension is stored: as the input file stored it (type, scale, offset,
-    description) when it came from there, else in the values' own type."""
+    """How an extra dimension is stored: as the input file stored it (type, element count,
+    scale, offset, description) when it came from there, else in the values' own type."""
     was = kept.get(name)
+    if was is not None and was.get("count", 1) > 1:
+        if values.ndim != 2 or values.shape[1] != was["count"]:
+            was = None
+        else:
+            scales = None if was["scales"] is None else np.array(was["scales"])
+            offsets = None if was["offsets"] is None else np.array(was["offsets"])
+            return laspy.ExtraBytesParams(
+                name=name, type=np.dtype((np.dtype(was["type"]), (was["count"],))),
+                description=was["description"], scales=scales, offsets=offsets)
+    if values.ndim == 2:  # an array of the values' own type
+        return laspy.ExtraBytesParams(name=name, type=np.dtype((values.dtype,
+                                                                  (values.shape[1],))),
+                                      description=_describe(name))
     if was is None or (was["scales"] is None and np.dtype(was["type"]) != values.dtype
                        and not _fits(values, np.dtype(was["type"]))):
         return laspy.ExtraBytesParams(name=name, type=values.dtype,
@@ -291,6 +354,38 @@ def _check_range(path, pts: np.ndarray, h) -> None:
     if np.abs(q).max() >= 2**31 - 1:
         raise OutputError(path, "a coordinate lies beyond what the LAS header's scale and "
                                 "offset can store")
+
+
+@contextmanager
+def codec_errors(path):
+    """Around a LAZ decode: a panic of the Rust codec (lazrs raises ``PanicException``, a
+    BaseException, after Rust printed the panic and a backtrace on stderr) becomes one
+    InputError naming the file. The codec's stderr is held back meanwhile and shown only
+    when it did not panic."""
+    import sys
+    import tempfile
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    panicked = None
+    with tempfile.TemporaryFile() as held:
+        os.dup2(held.fileno(), 2)
+        try:
+            yield
+        except BaseException as e:
+            if type(e).__name__ != "PanicException":
+                raise
+            panicked = str(e).splitlines()[0] if str(e) else "a panic"
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            if panicked is None:
+                held.seek(0)
+                if data := held.read():
+                    os.write(2, data)
+    if panicked is not None:
+        raise InputError(path, f"the LAZ decoder (lazrs) failed on this file: {panicked}")
 
 
 def lazrs_errors() -> tuple:

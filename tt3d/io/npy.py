@@ -142,12 +142,15 @@ def read_npz(path, opts) -> Cloud:
 
 
 def _from_structured(path, arr) -> Cloud:
+    from tt3d.io.columns import xyz_names
+
     names = arr.dtype.names
-    if not {"x", "y", "z"} <= set(names):
+    axes = xyz_names(names)
+    if axes is None:
         raise InputError(path, f"structured array has no x, y, z fields; fields are "
                                f"{' '.join(names)}")
-    xyz = np.stack([arr[a].astype(np.float64) for a in "xyz"], axis=-1)
-    fields = {k: np.ascontiguousarray(arr[k]) for k in names if k not in ("x", "y", "z")}
+    xyz = np.stack([arr[a].astype(np.float64) for a in axes], axis=-1)
+    fields = {k: np.ascontiguousarray(arr[k]) for k in names if k not in axes}
     return Cloud.from_xyz(xyz, fields, None, str(path))
 
 

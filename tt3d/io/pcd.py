@@ -115,7 +115,8 @@ def _parse_header(path, raw: bytes):
 def _read_ascii(path, body: bytes, dtype: np.dtype, n: int) -> np.ndarray:
     columns = sum(int(np.prod(dtype[k].shape)) for k in range(len(dtype.names)))
     try:
-        values = np.array(body.split(), dtype=np.float64)
+        # values apart by white space, or by commas as some exporters write (PDAL reads them)
+        values = np.array(body.replace(b",", b" ").split(), dtype=np.float64)
     except ValueError:
         raise InputError(path, "PCD ascii data holds a value that is not a number") from None
     if values.size < n * columns:
@@ -158,13 +159,16 @@ def _read_compressed(path, body: bytes, dtype: np.dtype, n: int) -> np.ndarray:
 
 
 def _to_cloud(path, table: np.ndarray, header: dict) -> Cloud:
+    from tt3d.io.columns import xyz_names
+
     names = [k for k in table.dtype.names if not k.startswith("_pad")]
-    if not all(a in names for a in "xyz"):
+    axes = xyz_names(names)
+    if axes is None:
         raise InputError(path, f"PCD has no x, y, z fields; fields are {' '.join(names)}")
     shape = (header["height"], header["width"]) if header["height"] > 1 else (header["points"],)
-    xyz = np.stack([table[a].astype(np.float64) for a in "xyz"], axis=-1).reshape(shape + (3,))
+    xyz = np.stack([table[a].astype(np.float64) for a in axes], axis=-1).reshape(shape + (3,))
     fields = {k: np.ascontiguousarray(table[k]).reshape(shape + table.dtype[k].shape)
-              for k in names if k not in ("x", "y", "z")}
+              for k in names if k not in axes}
     return Cloud.from_xyz(xyz, fields, header["origin"], str(path))
 
 

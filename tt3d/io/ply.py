@@ -55,13 +55,16 @@ def read(path, opts=None) -> Cloud:
         pos = _skip(path, fmt, order, body, pos, count, props)
     if vertex is None:
         raise InputError(path, "PLY has no vertex element")
+    from tt3d.io.columns import xyz_names
+
     names = vertex.dtype.names
-    if not all(a in names for a in "xyz"):
+    axes = xyz_names(names)
+    if axes is None:
         raise InputError(path, f"PLY vertex has no x, y, z; properties are {' '.join(names)}")
     shape, origin = _layout(path, comments, len(vertex), None if grid is None else len(grid))
-    xyz = np.stack([vertex[a].astype(np.float64) for a in "xyz"], axis=-1)
+    xyz = np.stack([vertex[a].astype(np.float64) for a in axes], axis=-1)
     fields = {_field_name(k): np.ascontiguousarray(vertex[k])
-              for k in names if k not in ("x", "y", "z")}
+              for k in names if k not in axes}
     if len(shape) == 2 and grid is not None:  # the grid's pixels, NaN where no vertex
         memory.check_declared(path, len(grid))
         hit = grid >= 0

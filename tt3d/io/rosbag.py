@@ -30,9 +30,16 @@ INFO_TYPES = ("sensor_msgs/msg/CameraInfo", "sensor_msgs/CameraInfo")
 _PF = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
 
 
+#: bag files by suffix: ROS 1, and a ROS 2 bag's storage file on its own (MCAP or SQLite3,
+#: its folder's ``metadata.yaml`` absent: rosbags reads them so)
+BAG_FILES = (".bag", ".mcap", ".db3")
+
+
 def is_bag(path: Path) -> bool:
-    """A ROS 1 bag file or a ROS 2 bag folder."""
-    return (path.is_file() and path.suffix == ".bag") or (path / "metadata.yaml").is_file()
+    """A ROS 1 bag file, a bare ROS 2 storage file (``.mcap``, ``.db3``) or a ROS 2 bag
+    folder."""
+    return (path.is_file() and path.suffix.lower() in BAG_FILES) or \
+        (path / "metadata.yaml").is_file()
 
 
 def split_address(text: str) -> tuple[Path, str | None]:
@@ -163,13 +170,16 @@ def _cloud(path, topic, msg) -> Cloud:
         raise InputError(path, f"{topic}: {data.size} bytes of data for {h} x {w} points")
     rows = data[: h * msg.row_step].reshape(h, msg.row_step)[:, : w * msg.point_step]
     table = np.frombuffer(np.ascontiguousarray(rows).tobytes(), dtype=dtype).reshape(h, w)
-    if not {"x", "y", "z"} <= set(names):
+    from tt3d.io.columns import xyz_names
+
+    axes = xyz_names(names)
+    if axes is None:
         raise InputError(path, f"{topic}: PointCloud2 has no x, y, z; fields are "
                                f"{' '.join(names)}")
     shape = (h, w) if h > 1 else (w,)
     table = table.reshape(shape)
-    xyz = np.stack([table[a].astype(np.float64) for a in "xyz"], axis=-1)
-    fields = {n: np.ascontiguousarray(table[n]) for n in names if n not in ("x", "y", "z")}
+    xyz = np.stack([table[a].astype(np.float64) for a in axes], axis=-1)
+    fields = {n: np.ascontiguousarray(table[n]) for n in names if n not in axes}
     return Cloud.from_xyz(xyz, fields, None, f"{path}:{topic}",
                           {"topic": topic, "frame_id": msg.header.frame_id})
 

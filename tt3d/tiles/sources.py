@@ -102,14 +102,19 @@ def _las_source(path: Path) -> Source:
 def _las_chunks(path: Path, size: int):
     import laspy
 
-    from tt3d.io.las import lazrs_errors
+    from tt3d.io.las import codec_errors, lazrs_errors
 
     start = 0
     # LAZ 1.4 (point formats 6-10) decompresses only the layers asked for: coordinates
     only = laspy.DecompressionSelection.XY_RETURNS_CHANNEL | laspy.DecompressionSelection.Z
     try:
         with laspy.open(path, decompression_selection=only) as r:
-            for ch in r.chunk_iterator(size):
+            chunks = iter(r.chunk_iterator(size))
+            while True:
+                with codec_errors(path):
+                    ch = next(chunks, None)
+                if ch is None:
+                    return
                 xyz = np.c_[np.asarray(ch.x), np.asarray(ch.y), np.asarray(ch.z)]
                 yield start, xyz.astype(np.float64)
                 start += len(xyz)
