@@ -236,3 +236,24 @@ def test_other_methods_match_brute_force(method):
     tol = 1e-7 if method == "slope" else 1e-9  # arcsin near 0 amplifies rounding
     np.testing.assert_allclose(got.score, want, rtol=0, atol=tol)
     assert np.nanmedian(got.score[is_box]) > 3 * np.nanmedian(got.score[~is_box])
+
+
+def test_the_first_compile_is_told_and_a_cached_engine_is_not(tmp_path, monkeypatch):
+    import importlib
+    import sys
+
+    from tt3d.engine import compiled
+
+    (tmp_path / "fresh_kernel.py").write_text(
+        "import numba\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    fresh = importlib.import_module("fresh_kernel")
+    try:
+        assert compiled.nothing_cached([fresh.twice])
+        fresh.twice(2)  # compiled and cached now
+        importlib.reload(fresh)
+        assert not compiled.nothing_cached([fresh.twice])
+    finally:
+        sys.modules.pop("fresh_kernel", None)
+    score_cloud(Cloud.from_xyz(rough_ground(300, seed=1)), ScoreParams())  # the engine's
+    assert not compiled.nothing_cached(compiled.kernels())

@@ -26,3 +26,15 @@ def test_an_indoor_camera_finds_the_table_it_stands_on_not_a_plane_through_the_w
     up, how = estimate_up(pts @ roll.T, np.zeros(3))
     angle = math.degrees(math.acos(min(1.0, up @ (roll @ np.array([0, -1.0, 0])))))
     assert angle < 2.0, (angle, how)
+
+
+def test_the_coordinate_order_is_lexsorts_with_and_without_ties():
+    from tt3d.engine.ground import _coordinate_order
+
+    rng = np.random.default_rng(5)
+    for trial in range(200):
+        n = int(rng.integers(1, 300))
+        scale = rng.choice([1.0, 3.0, 100.0])
+        pts = np.round(rng.normal(size=(n, 3)) * scale) / rng.choice([1.0, 2.0, 10.0])
+        want = np.lexsort((pts[:, 2], pts[:, 1], pts[:, 0]))
+        assert np.array_equal(_coordinate_order(pts), want), trial

@@ -52,7 +52,8 @@ def test_compiled_kernels_equal_their_python_code_bit_for_bit():
             w, nodes, values, kdtree.query_groups(tree), True)
     np.testing.assert_array_equal(kdtree._ball_moments_grouped(*args),
                                   kdtree._ball_moments_grouped.py_func(*args))
-    knn_args = (tree.xyz, tree.start, tree.end, tree.left, tree.right, tree.box, 8)
+    knn_args = (tree.xyz, tree.start, tree.end, tree.left, tree.right, tree.box, 8,
+                np.arange(len(pts))[::3].copy())
     np.testing.assert_array_equal(kdtree._knn(*knn_args), kdtree._knn.py_func(*knn_args))
 
 
@@ -83,3 +84,17 @@ def test_kernels_refuse_what_breaks_their_invariants():
     big = kdtree.build_tree(np.random.default_rng(0).normal(size=(200_000, 3)))
     assert kdtree.tree_depth(big.left, big.right) + 2 <= kdtree._STACK
     assert kdtree.tree_depth(big.left, big.right) <= 15  # log2(200000 / 16) ~ 13.6
+
+
+def test_knn_of_some_queries_is_the_brute_force_nearest_with_ties_to_the_lower_index():
+    rng = np.random.default_rng(11)
+    pts = np.round(rng.uniform(0, 3, (700, 3)), 1)  # a lattice: many equal distances
+    tree = kdtree.build_tree(pts)
+    queries = rng.choice(len(pts), 40, replace=False)
+    got = kdtree.knn(tree, 9, queries)
+    p = tree.points
+    for q, row in zip(queries, got):
+        d = ((p - p[q]) ** 2).sum(axis=1)
+        want = np.lexsort((np.arange(len(p)), d))[:9]  # nearest first, ties: lower index
+        np.testing.assert_array_equal(row, want)
+    np.testing.assert_array_equal(kdtree.knn(tree, 9)[queries], got)

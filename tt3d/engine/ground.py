@@ -48,13 +48,22 @@ def prior_up(points: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, str]:
 
 
 def _coordinate_order(points: np.ndarray) -> np.ndarray:
-    """The order of (M, 3) points by x, then y, then z (``np.lexsort``); one sort by x when
-    no two x are equal (the same order, a quarter of the time)."""
+    """The order of (M, 3) points by x, then y, then z (``np.lexsort``'s): one stable sort
+    by x, then only the runs of equal x sorted again by y and z (a lidar scan has few: a
+    full lexsort took 3.5 times as long on the RELLIS-3D OS1 scan)."""
     order = np.argsort(points[:, 0], kind="stable")
     x = points[order, 0]
-    if len(x) < 2 or np.all(x[1:] != x[:-1]):
+    if len(x) < 2:
         return order
-    return np.lexsort((points[:, 2], points[:, 1], points[:, 0]))
+    same = x[1:] == x[:-1]
+    if not same.any():
+        return order
+    # positions (in x order) that share their x with a neighbour: whole runs, in x order
+    tied = np.flatnonzero(np.r_[same, False] | np.r_[False, same])
+    run = np.cumsum(np.r_[True, ~same])[tied]  # which run each belongs to (increasing)
+    sub = order[tied]
+    order[tied] = sub[np.lexsort((points[sub, 2], points[sub, 1], run))]
+    return order
 
 
 def estimate_up(points: np.ndarray, origin: np.ndarray, tol: float | None = None,
@@ -104,15 +113,18 @@ def _hypotheses(sample: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarra
     of a random point's ``_LOCAL_K`` nearest neighbours, so a ground that holds a tenth of
     the points (a table seen at a grazing angle) is still proposed: three random points lie
     on it once in a thousand draws, a local plane once in ten."""
-    from scipy.spatial import cKDTree
+    from tt3d.engine import kdtree
 
     triples = rng.integers(0, len(sample), (_HYPOTHESES, 3))
     a, b, c = (sample[triples[:, k]] for k in range(3))
     n = np.cross(b - a, c - a)
     k = min(_LOCAL_K, len(sample))
     seeds = rng.integers(0, len(sample), _HYPOTHESES)
-    _, near = cKDTree(sample).query(sample[seeds], k)
-    local = sample[near.reshape(len(seeds), k)]
+    tree = kdtree.build_tree(sample)  # the engine's tree: no scipy.spatial import (0.3 s)
+    rank = np.empty(len(sample), np.int64)
+    rank[tree.perm] = np.arange(len(sample))
+    near = tree.perm[kdtree.knn(tree, k, rank[seeds])]
+    local = sample[near]
     centres = local.mean(axis=1)
     d = local - centres[:, None]
     _, vecs = np.linalg.eigh(np.einsum("hki,hkj->hij", d, d))

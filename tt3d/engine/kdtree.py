@@ -160,10 +160,14 @@ def ball_moments_groups(tree: KDTree, nodes: np.ndarray, radius: float,
                                  np.ascontiguousarray(groups), True)
 
 
-def knn(tree: KDTree, k: int) -> np.ndarray:
-    """Indices (tree order) of the ``k`` nearest tree points of every tree point, itself
-    included, nearest first; (M, k) int64. Ties in distance go to the lower tree index."""
-    return _knn(tree.xyz, tree.start, tree.end, tree.left, tree.right, tree.box, k)
+def knn(tree: KDTree, k: int, queries: np.ndarray | None = None) -> np.ndarray:
+    """Indices (tree order) of the ``k`` nearest tree points of every tree point (or of the
+    tree points ``queries`` (Q,), tree order), itself included, nearest first; (M, k) or
+    (Q, k) int64. Ties in distance go to the lower tree index."""
+    if queries is None:
+        queries = np.arange(tree.xyz.shape[1])
+    return _knn(tree.xyz, tree.start, tree.end, tree.left, tree.right, tree.box, k,
+                np.ascontiguousarray(queries, np.int64))
 
 
 # --------------------------------------------------------------------------- kernels
@@ -589,20 +593,21 @@ def _query_groups(start, end, left, right, lanes):
 
 
 @njit(cache=True, parallel=True)
-def _knn(xyz, start, end, left, right, box, k):
+def _knn(xyz, start, end, left, right, box, k, queries):
     m = xyz.shape[1]
-    out = np.empty((m, k), np.int64)
-    nchunks = (m + _CHUNK - 1) // _CHUNK
+    nq = len(queries)
+    out = np.empty((nq, k), np.int64)
+    nchunks = (nq + _CHUNK - 1) // _CHUNK
     stride = _coprime_stride(nchunks)
     for it in prange(nchunks):
         c = (it * stride) % nchunks  # spread each thread's run over the cloud
         stack = np.empty(_STACK, np.int64)
         best_d = np.empty(k)
         best_i = np.empty(k, np.int64)
-        for i in range(c * _CHUNK, min(m, (c + 1) * _CHUNK)):
-            q0 = xyz[0, i]
-            q1 = xyz[1, i]
-            q2 = xyz[2, i]
+        for i in range(c * _CHUNK, min(nq, (c + 1) * _CHUNK)):
+            q0 = xyz[0, queries[i]]
+            q1 = xyz[1, queries[i]]
+            q2 = xyz[2, queries[i]]
             for j in range(k):
                 best_d[j] = np.inf
                 best_i[j] = m

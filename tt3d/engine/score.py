@@ -110,8 +110,11 @@ def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams(),
     >>> float(np.nanmax(r.score)) < 1e-12
     True
     """
+    from tt3d.engine.compiled import tell_if_compiling
+
     params = params.validate()
     cloud = Cloud.of(cloud)
+    tell_if_compiling()
     watch = _Stopwatch()
     with engine_threads(params.thread_count()):
         if whole is None:
