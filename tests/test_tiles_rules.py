@@ -399,3 +399,20 @@ def test_a_refused_tiles_run_writes_nothing(tmp_path):
     run = tt3d("tiles", tmp_path / "nope.npy", "-o", tmp_path / "out", "--json")
     _one_line(run, 1)
     assert not (tmp_path / "out").exists() and run.stdout == ""
+
+
+def test_a_tile_that_finished_is_never_late_afterwards():
+    from concurrent.futures import Future
+
+    from tt3d.tiles.pools import LocalTiles
+
+    pool = LocalTiles(2, 2, timeout=0.3)  # its processes start with the first submit: none
+    try:
+        pool.starts.put(((0, 0), time.monotonic() - 10))  # a worker told its start ...
+        fut = Future()
+        fut.set_result("scored")  # ... and finished before the client looked at the queue
+        assert pool.result(fut, (0, 0)) == "scored"
+        pool._stop_late()  # the finished tile is not late
+        assert not pool.started
+    finally:
+        pool.close()

@@ -42,7 +42,7 @@ def as_cloud(points, origin=None) -> Cloud:
     return cloud_of(points, origin)
 
 
-def score_params(params: ScoreParams | None, kw: dict) -> ScoreParams:
+def _score_params(params: ScoreParams | None, kw: dict) -> ScoreParams:
     """``params`` (default ``ScoreParams()``) with the fields ``kw`` replaced, validated;
     ParameterError for anything else (a dict, an unknown field, a value of the wrong
     type)."""
@@ -137,7 +137,7 @@ def score(points, params: ScoreParams | None = None, *, origin=None, **kw):
     from tt3d.arrays import cloud_of
     from tt3d.engine.score import score_cloud
 
-    params = score_params(params, kw)
+    params = _score_params(params, kw)
     return score_cloud(cloud_of(points, origin, method=params.method), params)
 
 

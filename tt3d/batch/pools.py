@@ -135,8 +135,7 @@ class LocalPool:
         return fut if time.monotonic() - t0 > self.frame_timeout else None
 
     def _kill(self) -> None:
-        for p in list((getattr(self.ex, "_processes", None) or {}).values()):
-            p.kill()
+        kill_workers(self.ex)
 
     def stop(self) -> None:
         """Stop now: running frames are abandoned (``--resume`` reruns them)."""
@@ -145,6 +144,12 @@ class LocalPool:
 
     def close(self) -> None:
         self.ex.shutdown(wait=True)
+
+
+def kill_workers(executor: ProcessPoolExecutor) -> None:
+    """SIGKILL every worker process of ``executor`` (a hung one answers nothing else)."""
+    for p in list((getattr(executor, "_processes", None) or {}).values()):
+        p.kill()
 
 
 SPAWN = multiprocessing.get_context("spawn")

@@ -31,12 +31,12 @@ def target_kind(path: Path) -> str:
     return "other"
 
 
-def check_writable(path: Path, force: bool, streams: bool = True) -> None:
+def check_writable(path: Path, force: bool, streams: bool = True) -> str:
     """Raise OutputError if ``path`` cannot be written: an existing regular file (unless
     ``force``), a folder, a block device or socket, a character device or FIFO where only a
     file will do (not ``streams``: a file that is reopened, such as the HDF5 results), or a
     missing folder that cannot be made (a file stands where a folder would go). A missing
-    folder is made when the file is written (``atomic_path``)."""
+    folder is made when the file is written (``atomic_path``). Returns ``target_kind``."""
     path = Path(path)
     kind = target_kind(path)
     if kind == "folder":
@@ -49,6 +49,7 @@ def check_writable(path: Path, force: bool, streams: bool = True) -> None:
         raise OutputError(path, "exists; use force to overwrite", params=("force",))
     if kind == "missing":
         _check_makeable(path.parent, path)
+    return kind
 
 
 def check_folder(folder: Path) -> None:
@@ -86,8 +87,7 @@ def atomic_path(path: Path, force: bool = False):
     is left as it was.
     """
     path = Path(path)
-    check_writable(path, force)
-    if target_kind(path) == "stream":
+    if check_writable(path, force) == "stream":
         with _streamed(path) as tmp:
             yield tmp
         return

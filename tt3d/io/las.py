@@ -290,47 +290,40 @@ def _arrays_regrouped(columns: dict, kept: dict) -> dict:
     """``columns`` with the parts ``NAME_0`` .. ``NAME_k-1`` of each array extra dimension
     of the input (``kept``: NAME holds k elements) put back together as one (N, k) column,
     in the place of the first: an array stays an array through LAS -> LAS."""
-    out, done = {}, set()
+    arrays = {}  # first part -> (NAME, its parts)
+    for name, was in kept.items():
+        parts = [f"{name}_{j}" for j in range(was.get("count", 1))]
+        if len(parts) > 1 and name not in columns and all(p in columns for p in parts):
+            arrays[parts[0]] = (name, parts)
+    merged = {p for _, parts in arrays.values() for p in parts}
+    out = {}
     for k, v in columns.items():
-        name, _, index = k.rpartition("_")
-        was = kept.get(name)
-        if was and was.get("count", 1) > 1 and index == "0" and name not in columns:
-            parts = [f"{name}_{j}" for j in range(was["count"])]
-            if all(p in columns for p in parts):
-                out[name] = np.stack([np.asarray(columns[p]) for p in parts], axis=1)
-                done.update(parts)
-                continue
-        if k not in done:
+        if k in arrays:
+            name, parts = arrays[k]
+            out[name] = np.stack([np.asarray(columns[p]) for p in parts], axis=1)
+        elif k not in merged:
             out[k] = v
-    return {k: v for k, v in out.items() if k not in done}
+    return out
 
 
 def _extra_params(laspy, name: str, values: np.ndarray, kept: dict):
-    """How an extra dimension is stored: as the input file stored it (type, element count,
-    scale, offset, description) when it came from there, else in the values' own type."""
+    """How an extra dimension (``values`` (N,) or an array (N, k)) is stored: as the input
+    file stored it (type, element count, scale, offset, description) when it came from there
+    and its values still fit, else in the values' own type."""
+    count = values.shape[1] if values.ndim == 2 else 1
     was = kept.get(name)
-    if was is not None and was.get("count", 1) > 1:
-        if values.ndim != 2 or values.shape[1] != was["count"]:
-            was = None
-        else:
-            scales = None if was["scales"] is None else np.array(was["scales"])
-            offsets = None if was["offsets"] is None else np.array(was["offsets"])
-            return laspy.ExtraBytesParams(
-                name=name, type=np.dtype((np.dtype(was["type"]), (was["count"],))),
-                description=was["description"], scales=scales, offsets=offsets)
-    if values.ndim == 2:  # an array of the values' own type
-        return laspy.ExtraBytesParams(name=name, type=np.dtype((values.dtype,
-                                                                  (values.shape[1],))),
-                                      description=_describe(name))
-    if was is None or (was["scales"] is None and np.dtype(was["type"]) != values.dtype
-                       and not _fits(values, np.dtype(was["type"]))):
-        return laspy.ExtraBytesParams(name=name, type=values.dtype,
-                                      description=_describe(name))
-    scales = None if was["scales"] is None else np.array(was["scales"])
-    offsets = None if was["offsets"] is None else np.array(was["offsets"])
-    return laspy.ExtraBytesParams(name=name, type=np.dtype(was["type"]),
-                                  description=was["description"], scales=scales,
-                                  offsets=offsets)
+    if was is not None and (was.get("count", 1) != count or (
+            was["scales"] is None and np.dtype(was["type"]) != values.dtype
+            and not _fits(values, np.dtype(was["type"])))):
+        was = None
+    if was is None:
+        base, description, scales, offsets = values.dtype, _describe(name), None, None
+    else:
+        base, description = np.dtype(was["type"]), was["description"]
+        scales = None if was["scales"] is None else np.array(was["scales"])
+        offsets = None if was["offsets"] is None else np.array(was["offsets"])
+    return laspy.ExtraBytesParams(name=name, type=base if count == 1 else np.dtype(
+        (base, (count,))), description=description, scales=scales, offsets=offsets)
 
 
 def _describe(name: str) -> str:

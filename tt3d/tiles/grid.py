@@ -15,6 +15,14 @@ from tt3d.params import ScoreParams
 _SLACK = (1e-9, 1e-6)
 
 
+def check_positive(name: str, value) -> None:
+    """ParameterError naming ``name`` unless ``value`` is a positive finite number of
+    metres (a real number: not a string, not a bool)."""
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool)
+            and math.isfinite(value) and value > 0):
+        raise ParameterError(name, f"must be positive metres, got {value!r}")
+
+
 def reach(params: ScoreParams, size: int) -> float:
     """Metres: every point that can change a point's score lies within this distance of it
     (in 3D, hence also on the ground plane), for a cloud of ``size`` points.
@@ -64,11 +72,8 @@ class TileGrid:
     halo: float
 
     def __post_init__(self):
-        if not (math.isfinite(self.side) and self.side > 0):
-            raise ParameterError("tile_m", f"must be positive metres, got {self.side}")
-        if not (math.isfinite(self.halo) and self.halo > 0):
-            raise ParameterError("halo_m", f"must be positive metres (default: the score's "
-                                           f"reach), got {self.halo}")
+        check_positive("tile_m", self.side)
+        check_positive("halo_m", self.halo)
         if self.side < self.halo:  # a halo reaches the 8 neighbour tiles, no farther
             raise ParameterError("tile_m", f"{self.side:g} m is less than the halo "
                                  f"({self.halo:.3g} m): use larger tiles")

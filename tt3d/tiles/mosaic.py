@@ -12,14 +12,15 @@ from tt3d.errors import ParameterError
 from tt3d.maps import MAX_CELLS, WORLD, GroundFrame, TopDownMap
 
 
-def check_size(lo: np.ndarray, hi: np.ndarray, cell: float) -> None:
-    """ParameterError naming ``map_cell`` unless a mosaic of ``cell`` metres over the box
-    ``lo``..``hi`` ((3,) metres) is at most ``MAX_CELLS`` cells (in floats: a 5e-324 m
+def mosaic_grid(lo, hi, cell: float) -> tuple[float, float, int, int]:
+    """(west, north, rows, cols) of a mosaic of ``cell`` metres over the box ``lo``..``hi``
+    ((3,) metres), its lines on whole multiples of the cell; ParameterError naming
+    ``map_cell`` unless it is at most ``MAX_CELLS`` cells (counted in floats: a 5e-324 m
     cell or inputs 4e8 m apart are refused, not overflowed)."""
     if not (isinstance(cell, (int, float)) and math.isfinite(cell) and cell > 0):
         raise ParameterError("map_cell", f"must be positive metres, got {cell}")
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        west = np.floor(np.float64(lo[0]) / cell) * cell  # as the grid is laid (floats)
+        west = np.floor(np.float64(lo[0]) / cell) * cell
         north = np.ceil(np.float64(hi[1]) / cell) * cell
         cols = np.floor((hi[0] - west) / cell) + 1
         rows = np.floor((north - lo[1]) / cell) + 1
@@ -29,6 +30,7 @@ def check_size(lo: np.ndarray, hi: np.ndarray, cell: float) -> None:
                                          f"{hi[1] - lo[1]:.6g} m gives a map of about "
                                          f"{cols:.3g} x {rows:.3g} cells (over {MAX_CELLS}); "
                                          "use a larger cell")
+    return float(west), float(north), int(rows), int(cols)
 
 
 class Mosaic:
@@ -36,12 +38,8 @@ class Mosaic:
     points of each input, then ``topdown``. Memory: 44 bytes a cell."""
 
     def __init__(self, lo: np.ndarray, hi: np.ndarray, cell: float, crs: str | None):
-        check_size(lo, hi, cell)
+        self.west, self.north, self.rows, self.cols = mosaic_grid(lo, hi, cell)
         self.cell, self.crs = float(cell), crs
-        self.west = math.floor(lo[0] / cell) * cell
-        self.north = math.ceil(hi[1] / cell) * cell
-        self.cols = int(math.floor((hi[0] - self.west) / cell)) + 1
-        self.rows = int(math.floor((self.north - lo[1]) / cell)) + 1
         n = self.rows * self.cols
         self.high_score = np.full(n, -np.inf)
         self.total = np.zeros(n)

@@ -74,10 +74,14 @@ class LocalTiles:
                 return list(done)
             self._stop_late()
 
-    def _stop_late(self) -> None:
+    def _note_starts(self) -> None:
+        """The tiles workers have begun since the last look: their clocks start then."""
         while not self.starts.empty():
             key, t = self.starts.get()
             self.started[key] = t
+
+    def _stop_late(self) -> None:
+        self._note_starts()
         late = [k for k, t in self.started.items() if time.monotonic() - t > self.timeout]
         if late:
             self.stop()
@@ -91,12 +95,14 @@ class LocalTiles:
             raise
         except Exception as e:  # a dead worker (BrokenProcessPool), pickling, ...
             raise TileFailed(key, f"{type(e).__name__}: {e}") from None
-        finally:
+        finally:  # its start, noted first: a start still queued would make it late later
+            self._note_starts()
             self.started.pop(tuple(key), None)
 
     def stop(self) -> None:
-        for p in list((getattr(self.ex, "_processes", None) or {}).values()):
-            p.kill()
+        from tt3d.batch.pools import kill_workers
+
+        kill_workers(self.ex)
         self.ex.shutdown(wait=True, cancel_futures=True)
 
     def close(self) -> None:

@@ -30,7 +30,7 @@ from tt3d.engine.classify import auto_threshold
 from tt3d.engine.whole import CloudStats, WholeCloud, given_up
 from tt3d.errors import InputError, ParameterError
 from tt3d.params import ScoreParams
-from tt3d.tiles.grid import TileGrid, grouped, lattice, reach
+from tt3d.tiles.grid import TileGrid, check_positive, grouped, lattice, reach
 from tt3d.tiles.score import TileJob
 from tt3d.tiles.sources import CHUNK, Source, open_source
 from tt3d.tiles.work import NAME, RECORD, WorkFolder, result_dtype
@@ -82,17 +82,14 @@ def check_options(cfg: TilesConfig, params: ScoreParams) -> None:
 
     if not cfg.inputs:
         raise ParameterError("inputs", "give at least one file")
-    if not _positive(cfg.tile_m):
-        raise ParameterError("tile_m", f"must be positive metres, got {cfg.tile_m}")
-    if cfg.halo_m is not None and not _positive(cfg.halo_m):
-        raise ParameterError("halo_m", f"must be positive metres (default: the score's "
-                                       f"reach), got {cfg.halo_m}")
-    if cfg.map_cell is not None and not _positive(cfg.map_cell):
-        raise ParameterError("map_cell", f"must be positive metres, got {cfg.map_cell}")
+    for name in ("tile_m", "halo_m", "map_cell"):
+        if name == "tile_m" or getattr(cfg, name) is not None:
+            check_positive(name, getattr(cfg, name))
     if cfg.map_cell is not None and cfg.map_path is None:
         raise ParameterError("map_cell", "is the cell of the mosaic: give map too",
                              params=("map",))
-    if not (_positive(cfg.tile_timeout) or cfg.tile_timeout == 0):
+    if not (isinstance(cfg.tile_timeout, (int, float)) and cfg.tile_timeout >= 0
+            and math.isfinite(cfg.tile_timeout)):
         raise ParameterError("tile_timeout", f"must be >= 0 s (0 = none), got "
                                              f"{cfg.tile_timeout}")
     if not (isinstance(cfg.workers, int) and cfg.workers >= 0):
@@ -104,11 +101,6 @@ def check_options(cfg: TilesConfig, params: ScoreParams) -> None:
     if halo is not None and cfg.tile_m < halo:
         raise ParameterError("tile_m", f"{cfg.tile_m:g} m is less than the halo "
                                        f"({halo:.3g} m): use larger tiles")
-
-
-def _positive(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) \
-        and v > 0
 
 
 def plan(cfg: TilesConfig, params: ScoreParams) -> tuple[list[Source], list[Path]]:
@@ -124,9 +116,8 @@ def plan(cfg: TilesConfig, params: ScoreParams) -> tuple[list[Source], list[Path
         if work_root in p.resolve().parents:
             raise InputError(p, f"lies inside the work folder {work_root}, which is removed "
                                 "at the end of the run")
-    out_suffix = None if cfg.to is None else output_path(cfg, None)
-    if out_suffix is not None:
-        io.format_of(out_suffix, io.WRITERS)
+    if cfg.to is not None:  # the output format, before any input is opened
+        io.format_of(output_path(cfg, None), io.WRITERS)
     maps = [] if cfg.map_path is None else list(map_paths(Path(cfg.map_path)))
     sources = [open_source(Path(p)) for p in cfg.inputs]
     crs = {s.crs for s in sources}
@@ -166,13 +157,15 @@ def run_tiles(cfg: TilesConfig, progress=None) -> dict:
     ok = False
     try:
         t0 = time.perf_counter()
-        if not work.indexed:
-            stats, sample = gather_stats(sources, params, cfg.chunk)
+        indexed_before = work.indexed
+        if not indexed_before:
+            fit_cell = cfg.map_path is not None and cfg.map_cell is None
+            stats, sample, first = gather_stats(sources, params, cfg.chunk, fit_cell)
             if not stats.valid:
                 raise InputError(sources[0].path, "the inputs hold no valid point")
             whole = whole_cloud(stats, sample, sources[0].origin, params)
             grid = plan_tiles(stats, whole, params, cfg)
-            map_cell = mosaic_cell(cfg, sources[0], stats)
+            map_cell = mosaic_cell(cfg, first, stats.lo, stats.hi)
             seconds["stats"] = time.perf_counter() - t0
             t1 = time.perf_counter()
             whole, tiles_of = index_tiles(work, sources, whole, grid, cfg.chunk)
@@ -182,10 +175,8 @@ def run_tiles(cfg: TilesConfig, progress=None) -> dict:
                                "tiles_of": [sorted(map(list, t)) for t in tiles_of]})
             seconds["index"] = time.perf_counter() - t1
         info = work.index_info()
-        if cfg.map_path is not None and (cfg.map_cell or info.get("map_cell")):
-            from tt3d.tiles.mosaic import check_size  # a resumed run's --map-cell too
-
-            check_size(info["lo"], info["hi"], cfg.map_cell or info["map_cell"])
+        if indexed_before:  # a resumed run's --map-cell, against the box its first run found
+            mosaic_cell(cfg, None, info["lo"], info["hi"], info.get("map_cell"))
         whole = WholeCloud.from_record(info["whole"])
         t2 = time.perf_counter()
         keys, done = work.tile_keys(), work.done()
@@ -214,17 +205,21 @@ def run_tiles(cfg: TilesConfig, progress=None) -> dict:
 
 
 # --- pass 1: the whole cloud's parameters ------------------------------------------------
-def gather_stats(sources, params: ScoreParams, chunk: int) -> tuple[CloudStats, np.ndarray]:
-    """The box, count and mean of all inputs; and, if up must be estimated, every k-th
-    valid point (about SAMPLE of them)."""
+def gather_stats(sources, params: ScoreParams, chunk: int, keep_first: bool = False
+                 ) -> tuple[CloudStats, np.ndarray, np.ndarray | None]:
+    """The box, count and mean of all inputs; if up must be estimated, every k-th valid
+    point (about SAMPLE of them); with ``keep_first``, the valid points of the first input's
+    first chunk (what the mosaic's cell is fitted to), else None."""
     stats = CloudStats()
     need_sample = params.method == "terrain" and params.up is None
     total = sum(s.count for s in sources)
     stride = max(1, total // SAMPLE)
-    sample, seen = [], 0
+    sample, seen, first_chunk = [], 0, None
     for src in sources:
         read = 0
         for _, xyz in src.chunks(chunk):
+            if keep_first and first_chunk is None:
+                first_chunk = xyz[np.isfinite(xyz).all(axis=1)]
             big = largest_coordinate(xyz)
             if big > MAX_COORDINATE:  # what io.load refuses, refused before any work
                 raise InputError(src.path, f"a coordinate of {big:.3g} m is beyond "
@@ -238,7 +233,7 @@ def gather_stats(sources, params: ScoreParams, chunk: int) -> tuple[CloudStats, 
                 seen += len(pts)
         if read != src.count:
             raise InputError(src.path, f"header says {src.count} points, data holds {read}")
-    return stats, (np.concatenate(sample) if sample else np.zeros((0, 3)))
+    return stats, (np.concatenate(sample) if sample else np.zeros((0, 3))), first_chunk
 
 
 def whole_cloud(stats: CloudStats, sample: np.ndarray, origin, params: ScoreParams
@@ -262,22 +257,22 @@ def whole_cloud(stats: CloudStats, sample: np.ndarray, origin, params: ScorePara
     return WholeCloud(centre, stats.size, up, up_from, None)
 
 
-def mosaic_cell(cfg: TilesConfig, first: Source, stats: CloudStats) -> float | None:
-    """The mosaic's cell (None without ``map_path``): ``map_cell``, else fitted to the
-    first input's first chunk (``auto_cell``); ParameterError, before any tile is scored,
-    if the mosaic over the whole box would be too large."""
+def mosaic_cell(cfg: TilesConfig, first: np.ndarray | None, lo, hi,
+                fitted: float | None = None) -> float | None:
+    """The mosaic's cell (None without ``map_path``): ``map_cell``, else ``fitted``, else
+    fitted to ``first`` ((K, 3) valid points: the first input's first chunk;
+    ``auto_cell``); ParameterError, before any tile is scored, if the mosaic over the box
+    ``lo``..``hi`` would be too large."""
     from tt3d.maps import auto_cell
-    from tt3d.tiles.mosaic import check_size
+    from tt3d.tiles.mosaic import mosaic_grid
 
     if cfg.map_path is None:
         return None
-    cell = cfg.map_cell
-    if cell is None:
-        xyz = next(first.chunks(cfg.chunk), (0, np.zeros((0, 3))))[1]
-        xyz = xyz[np.isfinite(xyz).all(axis=1)]
-        cell = auto_cell(xyz[:, 0], xyz[:, 1]) if len(xyz) else None
+    cell = cfg.map_cell or fitted
+    if cell is None and first is not None and len(first):
+        cell = auto_cell(first[:, 0], first[:, 1])
     if cell is not None:
-        check_size(stats.lo, stats.hi, cell)
+        mosaic_grid(lo, hi, cell)
     return cell
 
 

@@ -3,7 +3,6 @@ cloud in memory scored tile by tile (``score_tiled``)."""
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -15,7 +14,7 @@ from tt3d.engine.score import ScoreResult, assemble, score_cloud
 from tt3d.engine.whole import WholeCloud
 from tt3d.errors import ParameterError
 from tt3d.params import ScoreParams
-from tt3d.tiles.grid import TileGrid, grouped, lattice
+from tt3d.tiles.grid import TileGrid, check_positive, grouped, lattice
 
 
 @dataclass(frozen=True)
@@ -76,12 +75,9 @@ def score_tiled(cloud: Cloud, params: ScoreParams = ScoreParams(), *, tile_m: fl
     if not isinstance(params, ScoreParams):
         raise ParameterError("params", f"must be a tt3d.ScoreParams, got "
                                        f"{type(params).__name__}")
-    for name, v in (("tile_m", tile_m), ("halo_m", halo_m)):
-        if v is None and name == "halo_m":
-            continue
-        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                and v > 0):
-            raise ParameterError(name, f"must be positive metres, got {v!r}")
+    check_positive("tile_m", tile_m)
+    if halo_m is not None:
+        check_positive("halo_m", halo_m)
     params = params.validate()
     cloud = cloud_of(cloud, name="cloud", method=params.method)
     valid = cloud.valid
