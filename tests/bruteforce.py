@@ -115,10 +115,9 @@ def slope_of(c, up):
     return np.degrees(np.arccos(min(abs(v[:, 0] @ up), 1.0)))
 
 
-def step_height(pts, up, e1, e2, cell, reach, rise):
-    """Height of each point above the slope-limited lower envelope (tt3d.engine.terrain's
-    definition, lone lows more than ``reach`` below every other cell within reach set aside),
-    by a loop over cells."""
+def lowest_heights(pts, up, e1, e2, cell, reach):
+    """Per point its cell (iu, iv) and height h; per occupied cell {(a, b): lowest height},
+    lone lows (more than ``reach`` below every other cell within reach) set aside."""
     h = pts @ up
     u, v = pts @ e1, pts @ e2
     iu = np.floor((u - u.min()) / cell).astype(int)
@@ -133,6 +132,14 @@ def step_height(pts, up, e1, e2, cell, reach, rise):
         if low[k] < others[k] - reach:
             kept = [z for a, b, z in zip(iu, iv, h) if (a, b) == k and z >= others[k] - reach]
             low[k] = min(kept, default=1e300)
+    return iu, iv, h, low
+
+
+def step_height(pts, up, e1, e2, cell, reach, rise):
+    """Height of each point above the slope-limited lower envelope (tt3d.engine.terrain's
+    definition, lone lows more than ``reach`` below every other cell within reach set aside),
+    by a loop over cells."""
+    iu, iv, h, low = lowest_heights(pts, up, e1, e2, cell, reach)
     env = {}
     for (a, b) in low:
         best = low[(a, b)]
@@ -142,3 +149,30 @@ def step_height(pts, up, e1, e2, cell, reach, rise):
                 best = min(best, z + rise * dist)
         env[(a, b)] = best
     return np.array([z - env[(a, b)] for a, b, z in zip(iu, iv, h)])
+
+
+def hollow(pts, up, e1, e2, cell, reach, rise):
+    """Per point: is its cell a hollow (tt3d.engine.terrain.hollow_cells' definition), by
+    a walk along each line from each cell."""
+    iu, iv, h, low = lowest_heights(pts, up, e1, e2, cell, reach)
+
+    def level(k):
+        ring = [low[(k[0] + a, k[1] + b)] for a in (-1, 0, 1) for b in (-1, 0, 1)
+                if (a or b) and (k[0] + a, k[1] + b) in low]
+        return low[k] < 1e300 and low[k] <= min(ring, default=np.inf) + rise * cell * 2 ** 0.5
+
+    out = {}
+    for k in low:
+        out[k] = False
+        for da, db in ((1, 0), (0, 1), (1, 1), (1, -1)):
+            sides = []
+            for sign in (1, -1):
+                best, s = -np.inf, 1
+                while cell * np.hypot(da, db) * s <= reach * (1 + 1e-12):
+                    j = (k[0] + sign * s * da, k[1] + sign * s * db)
+                    if j in low and level(j):
+                        best = max(best, low[j] - rise * cell * np.hypot(da, db) * s)
+                    s += 1
+                sides.append(best)
+            out[k] = out[k] or min(sides) > low[k]
+    return np.array([out[(a, b)] for a, b in zip(iu, iv)])

@@ -18,6 +18,7 @@ from tt3d.engine.ground import estimate_up
 from tt3d.engine.score import score_cloud
 from tt3d.engine.terrain import (
     ground_axes,
+    ground_envelope,
     grown_support,
     step_height,
     support_normals,
@@ -34,7 +35,23 @@ def _clouds():
     sparse = rough_ground(120, size=4.0, seed=5)  # balls must grow
     multipath = np.concatenate([rough_ground(300, seed=6),  # returns far under the ground
                                 [[0.3, 0.2, -8.0], [0.31, 0.2, -0.2], [-0.5, 0.4, -3.0]]])
-    return {"box": pts, "lattice": lattice, "sparse": sparse, "multipath": multipath}
+    return {"box": pts, "lattice": lattice, "sparse": sparse, "multipath": multipath,
+            "ditch": _ditch(600, seed=5)}
+
+
+def _ditch(n, seed, hidden_floor=False, depth=0.4):
+    """Flat ground 4 m x 4 m with a ditch 0.5 m wide across x = 0 (``depth`` deep); with
+    ``hidden_floor`` the floor and the lower part of the near wall are not seen (a sensor
+    at x < 0 looking over the rim): only the far wall's upper 0.25 m and the two banks.
+    Returns (N, 3) points."""
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(-2, 2, (n, 2))
+    inside = np.abs(xy[:, 0]) < 0.25
+    z = np.where(inside, -depth, 0.0) + 0.003 * rng.normal(size=n)
+    ground = np.c_[xy, z][~(inside & hidden_floor)]
+    wall = np.c_[np.full(n // 4, 0.25), rng.uniform(-2, 2, n // 4),
+                 -rng.uniform(0.0, 0.25 if hidden_floor else depth, n // 4)]
+    return np.concatenate([ground, wall])
 
 
 @pytest.mark.parametrize("name", ["box", "lattice", "sparse"])
@@ -65,8 +82,8 @@ def test_slope_is_the_smaller_of_two_balls_folded_to_90(name):
 
 
 @pytest.mark.parametrize("grid", ["dense", "sorted"])
-@pytest.mark.parametrize("name", ["box", "lattice", "sparse", "multipath"])
-def test_step_height_matches_brute_force(name, grid, monkeypatch):
+@pytest.mark.parametrize("name", ["box", "lattice", "sparse", "multipath", "ditch"])
+def test_step_and_hollows_match_brute_force(name, grid, monkeypatch):
     """Both envelope kernels: a dense grid of cells, and sorted cell keys (a survey's)."""
     from tt3d.engine import terrain
 
@@ -75,11 +92,32 @@ def test_step_height_matches_brute_force(name, grid, monkeypatch):
     pts = _clouds()[name]
     up = np.array([0.1, -0.2, 1.0]) / np.linalg.norm([0.1, -0.2, 1.0])
     e1, e2 = ground_axes(up)
-    got = step_height(pts, up, 0.2, 1.0, math.tan(math.radians(10)))
-    want = bf.step_height(pts, up, e1, e2, 0.2, 1.0, math.tan(math.radians(10)))
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
-    below = got < 0  # only the lone lows lie below the ground
+    rise = math.tan(math.radians(10))
+    got = ground_envelope(pts, up, 0.2, 1.0, rise)
+    np.testing.assert_allclose(got.step, bf.step_height(pts, up, e1, e2, 0.2, 1.0, rise),
+                               rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(got.step, step_height(pts, up, 0.2, 1.0, rise))
+    below = got.step < 0  # only the lone lows lie below the ground
     assert below.sum() == (2 if name == "multipath" else 0)
+    np.testing.assert_array_equal(got.hollow, bf.hollow(pts, up, e1, e2, 0.2, 1.0, rise))
+    if name in ("box", "ditch"):  # a box's foot is open on one side; a ditch is a hollow
+        assert got.hollow.any() == (name == "ditch")
+
+
+def test_the_foot_of_a_ditch_wall_whose_floor_is_hidden_is_an_obstacle():
+    """A sensor looking over a ditch's near rim sees no floor: the lowest returns are on
+    the far wall, 0.25 m under the banks. Before the hollow rule the gate called that
+    foot ground ("the lowest points are the ground"): 17 % of the wall, 38 % of its lower
+    0.1 m, was traversable. A hollow's lowest points are its own wall. The banks stay
+    traversable."""
+    pts = _ditch(8000, seed=3, hidden_floor=True)
+    r = score_cloud(Cloud.from_xyz(pts, origin=[-3.0, 0.0, 1.0]), ScoreParams(up=(0, 0, 1)))
+    wall = (pts[:, 0] == 0.25) & (pts[:, 2] < -0.03)
+    assert wall.sum() > 1000
+    assert (r.label[wall] == 1).mean() > 0.97
+    bank = (np.abs(pts[:, 0]) > 1.4) & (np.abs(pts[:, 1]) < 1.6)
+    assert bank.sum() > 500
+    assert (r.label[bank] == 0).all()
 
 
 def test_a_return_far_below_the_road_is_not_the_ground():

@@ -67,10 +67,23 @@ def test_a_sensor_cloud_with_estimated_up_tiles_the_same():
     cloud = Cloud.from_xyz(pts @ rot.T + [0.3, -0.2, 0.0], origin=[0, 0, 1.5])
     want = tt3d.score(cloud, support_radius=0.1, max_support_radius=0.8)
     got = score_tiled(cloud, ScoreParams(support_radius=0.1, max_support_radius=0.8),
-                      tile_m=2.5)
+                      tile_m=2.7)
     assert want.up_from.startswith("ground plane")
     np.testing.assert_array_equal(got.up, want.up)
     assert_same_result(got, want)
+
+
+def test_a_ditch_across_a_tile_border_tiles_the_same():
+    """Hollows (tt3d.engine.terrain.hollow_cells) near tile borders: the same labels and
+    parts as the whole cloud."""
+    from tests.test_terrain import _ditch
+
+    pts = _ditch(6000, seed=4, hidden_floor=True) * [2.0, 2.0, 1.0]  # 8 m x 8 m
+    cloud = Cloud.from_xyz(pts, origin=[-6.0, 0.0, 1.0])
+    params = ScoreParams(up=(0.0, 0.0, 1.0), support_radius=0.1, max_support_radius=0.8)
+    want = score_cloud(cloud, params)
+    assert (want.label == 1).any()
+    assert_same_result(score_tiled(cloud, params, tile_m=2.7), want)
 
 
 @pytest.mark.parametrize("method", ["paper", "slope"])
@@ -267,7 +280,7 @@ def test_an_npy_cloud_tiles_from_its_memory_map(tmp_path):
     params = ScoreParams(up=(0.0, 0.0, 1.0), support_radius=0.1, max_support_radius=0.8)
     want = score_cloud(Cloud.from_xyz(pts), params)
     rec = run_tiles(TilesConfig(inputs=(tmp_path / "cloud.npy",), out_dir=tmp_path / "o",
-                                params=params, tile_m=2.5, to=".npz", workers=1))
+                                params=params, tile_m=2.7, to=".npz", workers=1))
     got = tt3d.read(Path(rec["written"][0]))
     np.testing.assert_array_equal(got.fields["tt3d_label"], want.label)
     np.testing.assert_allclose(got.fields["tt3d_score"], want.score.astype(np.float32),

@@ -26,8 +26,12 @@ above 1 (either limit crossed). The slope counts only where the point stands abo
 ground by more than the ground itself may rise within one cell (``on_ground``:
 ``cell x tan(ground_slope)``, 3.5 cm): a point on the lower envelope *is* the ground, and
 a steep ball there is tilted by the obstacle beside it (the foot of a rock, a box, a
-trunk), not by its own surface. A point whose ball never qualified (a lone ring far away,
-an isolated return, a degenerate cloud) has no surface and is unknown (NaN).
+trunk), not by its own surface. Except in a hollow (``hollow_cells``: level ground higher
+on two opposite sides than ground may rise): there the lowest points are the hollow's own
+floor and walls (a ditch, whose floor the sensor often cannot see, so that the foot of its
+far wall is the lowest return), and their slope counts. A point whose ball never qualified
+(a lone ring far away, an isolated return, a degenerate cloud) has no surface and is
+unknown (NaN).
 """
 
 from __future__ import annotations
@@ -168,9 +172,26 @@ def slope_degrees(normals: np.ndarray, up: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.minimum(c, 1.0)))
 
 
+class Envelope(NamedTuple):
+    """Per point (M,): ``step`` metres above the slope-limited lower envelope
+    (``ground_envelope``); ``hollow`` True where the point's cell is a hollow
+    (``hollow_cells``)."""
+
+    step: np.ndarray
+    hollow: np.ndarray
+
+
 def step_height(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
                 rise: float, anchor: np.ndarray | None = None) -> np.ndarray:
-    """Height (M,) in metres of each point above the slope-limited lower envelope.
+    """Height (M,) in metres of each point above the slope-limited lower envelope: the
+    ``step`` of ``ground_envelope`` (see there)."""
+    return ground_envelope(points, up, cell, reach, rise, anchor).step
+
+
+def ground_envelope(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
+                    rise: float, anchor: np.ndarray | None = None) -> Envelope:
+    """Each point's step above the slope-limited lower envelope, and whether it lies in a
+    hollow.
 
     points : (M, 3) float64. up : (3,) unit vector. The plane normal to ``up`` is cut into
     square cells of ``cell`` metres (axes ``ground_axes(up)``, corner at ``anchor`` (2,) along
@@ -179,7 +200,8 @@ def step_height(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
     lowest height. The envelope at a cell is the minimum, over occupied cells whose centres
     lie within ``reach`` metres of its centre, of that cell's lowest height plus ``rise`` x
     the centre distance; a point's step is its height minus its own cell's envelope (>= 0,
-    except below a lone low: ``lone_lows``, with drop = ``reach``).
+    except below a lone low: ``lone_lows``, with drop = ``reach``). The hollows are
+    ``hollow_cells`` of the same lowest heights.
     """
     up = np.asarray(up, np.float64)
     e1, e2 = ground_axes(up)
@@ -190,11 +212,7 @@ def step_height(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
     iv = np.floor((v - anchor[1]) / cell).astype(np.int64)
     iu -= iu.min()  # the cells' numbering, not their place: the same cells
     iv -= iv.min()
-    k = int(math.floor(reach / cell))
-    du, dv = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1), indexing="ij")
-    dist = cell * np.hypot(du, dv)
-    sel = dist <= reach * (1 + 1e-12)
-    du, dv, raise_by = du[sel].ravel(), dv[sel].ravel(), rise * dist[sel].ravel()
+    du, dv, dist = _offsets_within(reach, cell)
     nu, nv = int(iu.max()) + 1, int(iv.max()) + 1
     away = (du != 0) | (dv != 0)  # the other cells: every offset but the cell's own
     du_o, dv_o, zero = du[away], dv[away], np.zeros(int(away.sum()))
@@ -202,8 +220,11 @@ def step_height(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
         low = _lowest_dense(iu, iv, h, nu, nv)
         others = _envelope_dense(low, du_o, dv_o, zero)
         lone_lows(low.reshape(-1), others.reshape(-1), iu * nv + iv, h, reach)
-        env = _envelope_dense(low, du, dv, raise_by)
-        return h - env[iu, iv]
+        env = _envelope_dense(low, du, dv, rise * dist)
+        flat = low.reshape(-1)
+        hollow = hollow_cells(np.flatnonzero(np.isfinite(flat)), flat, nv, True, reach, cell,
+                              rise)
+        return Envelope(h - env[iu, iv], hollow[iu * nv + iv])
     key = iu * nv + iv  # a survey's sparse cells: sorted keys, binary searches
     cells, inverse = np.unique(key, return_inverse=True)
     inverse = inverse.ravel()
@@ -211,8 +232,101 @@ def step_height(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
     np.minimum.at(low, inverse, h)
     others = _envelope(cells, low, nv, du_o, dv_o, zero)
     lone_lows(low, others, inverse, h, reach)
-    env = _envelope(cells, low, nv, du, dv, raise_by)
-    return h - env[inverse]
+    env = _envelope(cells, low, nv, du, dv, rise * dist)
+    hollow = hollow_cells(cells, low, nv, False, reach, cell, rise)
+    return Envelope(h - env[inverse], hollow[inverse])
+
+
+def _offsets_within(reach: float, cell: float):
+    """Cell offsets (du, dv) (K,) int64 whose centres lie within ``reach`` metres of the
+    origin cell's (the origin included), and their distances (K,) in metres."""
+    k = int(math.floor(reach / cell))
+    du, dv = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1), indexing="ij")
+    dist = cell * np.hypot(du, dv)
+    sel = dist <= reach * (1 + 1e-12)
+    return du[sel].ravel(), dv[sel].ravel(), dist[sel].ravel()
+
+
+#: the four lines through a cell along which a hollow is sought: the two axes, the diagonals
+HOLLOW_LINES = np.array([(1, 0), (0, 1), (1, 1), (1, -1)])
+#: a cell's 8 neighbours
+RING = np.array([(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1) if a or b])
+
+
+def hollow_cells(cells: np.ndarray, low: np.ndarray, span: int, dense: bool, reach: float,
+                 cell: float, rise: float) -> np.ndarray:
+    """Which occupied cells lie in a hollow: along one of ``HOLLOW_LINES``, level ground
+    on *both* sides within ``reach`` metres stands higher than the cell's lowest height by
+    more than ground may rise over that distance (``rise`` x distance). Level ground: an
+    occupied cell no higher than its lowest occupied 8-neighbour plus the rise over a
+    diagonal, and not a lone low (a cell that sees only tree tops or a wall top is not
+    ground). A ditch's floor, and the foot of its far wall where the floor is hidden, lie
+    in a hollow; the ground at a rock's or a box's foot does not (open on one side).
+
+    cells : (C,) sorted int64 keys u x span + v of the occupied cells. low : their lowest
+    heights: (C,) in the order of ``cells``, or with ``dense`` a flat grid (nu x span,) of
+    every cell, inf where empty. Returns bool, low's shape.
+    """
+    steps = int(math.floor(reach / cell))
+    return _hollows(cells, low, span, dense, HOLLOW_LINES, RING, steps, reach, cell, rise)
+
+
+@njit(cache=True, nogil=True)
+def _slot(cells, low, span, dense, u, v):
+    """Index into ``low`` of the occupied cell (u, v), -1 if none (see ``hollow_cells``)."""
+    if u < 0 or v < 0 or v >= span:
+        return -1
+    key = u * span + v
+    if dense:
+        return key if key < low.shape[0] and low[key] < np.inf else -1
+    lo = 0
+    hi = cells.shape[0]
+    while lo < hi:  # binary search of the sorted cell keys
+        mid = (lo + hi) // 2
+        if cells[mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo if lo < cells.shape[0] and cells[lo] == key else -1
+
+
+@njit(cache=True, parallel=True)
+def _hollows(cells, low, span, dense, lines, ring, steps, reach, cell, rise):
+    """``hollow_cells``: a pass for level ground, a pass along the lines."""
+    n = cells.shape[0]
+    level = np.zeros(low.shape[0], np.bool_)
+    for i in prange(n):
+        own = cells[i] if dense else np.int64(i)
+        cu = cells[i] // span
+        cv = cells[i] % span
+        lowest = np.inf
+        for r in range(ring.shape[0]):
+            j = _slot(cells, low, span, dense, cu + ring[r, 0], cv + ring[r, 1])
+            if j >= 0 and low[j] < lowest:
+                lowest = low[j]
+        level[own] = low[own] < NO_GROUND and low[own] <= lowest + rise * cell * math.sqrt(2.0)
+    out = np.zeros(low.shape[0], np.bool_)
+    for i in prange(n):
+        own = cells[i] if dense else np.int64(i)
+        cu = cells[i] // span
+        cv = cells[i] % span
+        for a in range(lines.shape[0]):
+            length = cell * math.sqrt(float(lines[a, 0] ** 2 + lines[a, 1] ** 2))
+            lower_side = np.inf
+            for sign in (1, -1):
+                side = -np.inf  # the highest level rim, less the rise to it
+                for s in range(1, steps + 1):
+                    if length * s > reach * (1 + 1e-12):
+                        break
+                    j = _slot(cells, low, span, dense, cu + sign * s * lines[a, 0],
+                              cv + sign * s * lines[a, 1])
+                    if j >= 0 and level[j] and low[j] - rise * length * s > side:
+                        side = low[j] - rise * length * s
+                lower_side = min(lower_side, side)
+            if lower_side > low[own]:
+                out[own] = True
+                break
+    return out
 
 
 #: the lowest height of an occupied cell that holds no ground of its own (``lone_lows``):
@@ -298,21 +412,9 @@ def _envelope(cells, low, span, du, dv, raise_by):
         cv = cells[i] % span
         best = np.inf
         for s in range(du.shape[0]):
-            u = cu + du[s]
-            v = cv + dv[s]
-            if u < 0 or v < 0 or v >= span:
-                continue
-            key = u * span + v
-            lo = 0
-            hi = n
-            while lo < hi:  # binary search of the sorted cell keys
-                mid = (lo + hi) // 2
-                if cells[mid] < key:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            if lo < n and cells[lo] == key:
-                cand = low[lo] + raise_by[s]
+            j = _slot(cells, low, span, False, cu + du[s], cv + dv[s])
+            if j >= 0:
+                cand = low[j] + raise_by[s]
                 if cand < best:
                     best = cand
         out[i] = best
@@ -354,9 +456,9 @@ def terrain_parts(tree: kdtree.KDTree, up: np.ndarray, *, r0: float, r_max: floa
     slope = np.fmin(slope_degrees(normals, up),
                     slope_degrees(support_normals(tree, wider, up), up))
     rise = math.tan(math.radians(ground_slope))
-    step = step_height(tree.points, up, cell, reach, rise, anchor)
-    score = np.fmax(np.where(on_ground(step, cell, rise), 0.0, slope / slope_limit),
-                    step / step_limit)
+    step, hollow = ground_envelope(tree.points, up, cell, reach, rise, anchor)
+    ground = on_ground(step, cell, rise) & ~hollow
+    score = np.fmax(np.where(ground, 0.0, slope / slope_limit), step / step_limit)
     score[~np.isfinite(slope)] = np.nan  # no surface: unknown, never an obstacle
     return TerrainParts(score, slope, step, normals, support.radius)
 

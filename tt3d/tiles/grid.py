@@ -27,15 +27,18 @@ def reach(params: ScoreParams, size: int) -> float:
     """Metres: every point that can change a point's score lies within this distance of it
     (in 3D, hence also on the ground plane), for a cloud of ``size`` points.
 
-    terrain: the largest support ball, or the step envelope's reach plus a cell's diagonal
-    (the cells within reach hold points up to a diagonal farther). paper: a point's ball of
+    terrain: the largest support ball, or twice the step envelope's reach plus two cells'
+    diagonals: a point's cell looks ``REACH`` for its envelope and for the rims of a hollow,
+    each rim cell one cell around it, each cell's lowest height ``REACH`` farther for a lone
+    low, and a cell's points lie within half a diagonal of its centre. paper: a point's ball of
     the coarse radius, whose points each take their normal from a ball of that radius
     (twice the radius); slope and don: the point's own balls. Base normals from k nearest
     neighbours have no bounded reach: a tiled run needs ``normal_radius`` with them.
     """
     p = params.validate()
     if p.method == "terrain":
-        far = max(p.max_support_radius, terrain.REACH + terrain.CELL * math.sqrt(2.0))
+        far = max(p.max_support_radius,
+                  2.0 * terrain.REACH + 2.0 * terrain.CELL * math.sqrt(2.0))
     else:
         fine, coarse = p.radii_for(size)
         if p.method in ("slope", "don"):
