@@ -3,6 +3,8 @@
 import math
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tt3d.engine.ground import estimate_up
 
@@ -38,3 +40,20 @@ def test_the_coordinate_order_is_lexsorts_with_and_without_ties():
         pts = np.round(rng.normal(size=(n, 3)) * scale) / rng.choice([1.0, 2.0, 10.0])
         want = np.lexsort((pts[:, 2], pts[:, 1], pts[:, 0]))
         assert np.array_equal(_coordinate_order(pts), want), trial
+
+
+@settings(max_examples=30, deadline=None)
+@given(p=st.integers(1, 300), h=st.integers(1, 40), seed=st.integers(0, 2**31),
+       tol=st.floats(0.0, 2.0))
+def test_plane_counts_are_numpys_counts(p, h, seed, tol):
+    """The fused kernel against the plain numpy of its definition, on heights with ties
+    at +-tol (a lattice of quarter steps)."""
+    from tt3d.engine.ground import plane_counts
+
+    rng = np.random.default_rng(seed)
+    dots = np.round(rng.normal(size=(p, h)) * 4) / 4
+    offset = np.round(rng.normal(size=h) * 4) / 4
+    inside, below = plane_counts(dots, offset, tol)
+    height = dots - offset
+    np.testing.assert_array_equal(inside, (np.abs(height) < tol).sum(axis=0))
+    np.testing.assert_array_equal(below, (height < -tol).sum(axis=0))

@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit, prange
 
 GEO_OFFSET = 10_000.0  # metres
 CONE_DEG = 35.0
@@ -95,15 +96,41 @@ def estimate_up(points: np.ndarray, origin: np.ndarray, tol: float | None = None
     probe = sample if len(sample) <= _PROBE else sample[rng.choice(len(sample), _PROBE,
                                                                     replace=False)]
     offset = np.einsum("ij,ij->i", a, n)
-    height = probe @ n.T - offset
-    inlying = (np.abs(height) < tol).sum(axis=0)
-    best = int(np.argmax(inlying - (height < -tol).sum(axis=0)))
+    inlying, below = plane_counts(probe @ n.T, offset, tol)
+    best = int(np.argmax(inlying - below))
     if inlying[best] < MIN_INLIERS * len(probe):
         return prior, f"{name} (no ground plane found)"
     up = _refine(sample, n[best], offset[best], tol, prior)
     if up @ prior < math.cos(math.radians(CONE_DEG)):
         up = n[best]
     return up / np.linalg.norm(up), f"ground plane (RANSAC near {name})"
+
+
+def plane_counts(dots: np.ndarray, offset: np.ndarray, tol: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Per plane (H,): how many probe points lie within ``tol`` metres of it, and how many
+    more than ``tol`` below it. ``dots`` (P, H): each probe point's coordinate along each
+    plane's normal; ``offset`` (H,): the planes' offsets (height = dots - offset). One pass,
+    no (P, H) temporaries; the same comparisons as numpy's on the same heights."""
+    return _plane_counts(np.ascontiguousarray(dots, np.float64),
+                         np.ascontiguousarray(offset, np.float64), float(tol))
+
+
+@njit(cache=True, parallel=True)
+def _plane_counts(dots, offset, tol):
+    p, h = dots.shape
+    chunks = min(p, 64)
+    inside = np.zeros((chunks, h), np.int64)
+    under = np.zeros((chunks, h), np.int64)
+    for c in prange(chunks):
+        for i in range(c * p // chunks, (c + 1) * p // chunks):
+            for j in range(h):
+                height = dots[i, j] - offset[j]
+                if abs(height) < tol:
+                    inside[c, j] += 1
+                if height < -tol:
+                    under[c, j] += 1
+    return inside.sum(axis=0), under.sum(axis=0)
 
 
 def _hypotheses(sample: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray,
