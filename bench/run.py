@@ -1,10 +1,15 @@
-"""tt3d benchmark: medians of the full score and its stages, with Open3D references measured
-in the same run. Each cloud runs in a child process so its peak memory is its own.
+"""tt3d benchmark: medians of the full score and its stages, with the peers measured in the
+same run (Open3D's normals on the frame, Patchwork++ on the lidar scan). Each cloud runs in a
+child process so its peak memory is its own.
 
-    .venv/bin/python bench/run.py --out bench/results.json [--quick]
+    .venv/bin/python bench/run.py --out bench/results.json [--profile] [--no-sweeps]
 
 Writes JSON (cloud, stage, median, min, max seconds, repeats, peak memory, workers, machine)
-and prints a table. Speed is measured here, never asserted in tests.
+and prints a table, the ratios to the peers, and issue 26's goals as a markdown table (each
+case's median, its goal, met or not, the peer in this run). ``--profile`` prints each case's
+stage shares. The lidar scan (RELLIS-3D OS1 000104) needs ../shared/data; without it the row
+is skipped. The sequence row (frames/s of ``tt3d batch``) is bench/sequence.py's. Speed is
+measured here, never asserted in tests.
 """
 
 from __future__ import annotations
@@ -24,12 +29,28 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+SCAN = ROOT.parent / "shared" / "data" / "rellis3d_offroad" / "000104.bin"
 
 CLOUDS = {
     "camcube_204x204": "simulated CamCube frame, organized 204 x 204 (default scene, seed 0)",
+    "rellis_os1_scan": "RELLIS-3D OS1-64 scan 000104, 64 x 2048 (131,072 points; "
+                       "../shared/data)",
     "vga_640x480": "simulated 640 x 480 organized frame, same scene and pose",
     "terrain_1M": "1,000,000 unorganized points, random 20 x 20 m terrain patch with obstacles",
 }
+FULL = "full score (default: --method terrain)"
+PAPER = "full score, --method paper"
+PATCHWORK = "Patchwork++ estimateGround (default parameters)"
+PROCESS = "process: tt3d score frame.npy -o out.npz --no-map"
+#: issue 26's goals: (case, cloud, stage, goal seconds, the peer's stage in this run)
+GOALS = (
+    ("204 x 204 CamCube frame", "camcube_204x204", FULL, 0.040, "Open3D estimate_normals "
+     "radius"),
+    ("131,072-point lidar scan (RELLIS OS1)", "rellis_os1_scan", FULL, 0.100, PATCHWORK),
+    ("10^6 unorganized points", "terrain_1M", FULL, 1.5, None),
+    ("`--method paper`, 10^6 points", "terrain_1M", PAPER, 4.0, None),
+    ("`tt3d score f.npy -o o.npz` whole process", "camcube_204x204", PROCESS, 0.6, None),
+)
 
 
 def make_cloud(name: str):
@@ -42,6 +63,10 @@ def make_cloud(name: str):
         return Cloud.from_xyz(simulate(seed=0).xyz)
     if name == "vga_640x480":
         return Cloud.from_xyz(simulate(camera=Camera(width=640, height=480), seed=0).xyz)
+    if name == "rellis_os1_scan":
+        from tt3d import io
+
+        return io.load(SCAN)
     if name == "terrain_1M":
         rng = np.random.default_rng(0)
         n = 1_000_000
@@ -82,6 +107,8 @@ def run_cloud(name: str, repeats: int, workers: int) -> list[dict]:
     configs = {"default": ScoreParams(threads=workers),
                "paper": ScoreParams(method="paper", threads=workers),
                "paper-base": ScoreParams(method="paper", normals="base", threads=workers)}
+    if name == "rellis_os1_scan":  # the paper's radius rule gives one-ring balls on lidar
+        configs = {"default": configs["default"]}
     labels = {"default": "full score (default: --method terrain)",
               "paper": "full score, --method paper",
               "paper-base": "full score, --method paper --normals base"}
@@ -109,10 +136,35 @@ def run_cloud(name: str, repeats: int, workers: int) -> list[dict]:
                               o3d.geometry.KDTreeSearchParamKNN(30))):
             row(stage, _time(lambda p=param: pc.estimate_normals(p),
                              max(3, repeats // 3) if "radius" in stage else repeats))
+    if name == "rellis_os1_scan":
+        peer = patchworkpp_times(cloud.xyz[cloud.valid], repeats)
+        if peer is not None:
+            row(PATCHWORK, peer)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     for r in rows:
         r["peak_mb"] = round(peak, 1)
     return rows
+
+
+def patchworkpp_times(xyz: np.ndarray, repeats: int) -> list[float] | None:
+    """Seconds of Patchwork++'s ground segmentation of (N, 3) points, ``repeats`` warm runs
+    (None without pypatchworkpp). Its console lines go to stderr: stdout carries the JSON."""
+    try:
+        import pypatchworkpp
+    except ImportError:
+        print("pypatchworkpp not installed (pip install '.[bench]'): Patchwork++ skipped",
+              file=sys.stderr)
+        return None
+    pts = np.c_[xyz, np.zeros(len(xyz))].astype(np.float64)
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)  # the C++ library prints to the process's stdout
+    try:
+        pp = pypatchworkpp.patchworkpp(pypatchworkpp.Parameters())
+        return _time(lambda: pp.estimateGround(pts), repeats)
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def run_startup(repeats: int) -> list[dict]:
@@ -258,6 +310,41 @@ def ratios(rows: list[dict]) -> list[str]:
     return out
 
 
+def goals_table(rows: list[dict]) -> list[str]:
+    """Issue 26's goals against this run's medians: markdown lines."""
+    med = {(r["cloud"], r["stage"]): r["median_s"] for r in rows}
+    out = ["| case | tt3d (median s) | goal (s) | met | peer, same run (median s) | "
+           "tt3d / peer |", "|---|---|---|---|---|---|"]
+    for case, cloud, stage, goal, peer in GOALS:
+        mine = med.get((cloud, stage))
+        if mine is None:
+            continue
+        theirs = next(((s, v) for (c, s), v in med.items()
+                       if peer and c == cloud and s.startswith(peer)), None)
+        peer_cell = f"{theirs[0]}: {theirs[1]:.4f}" if theirs else "-"
+        ratio = f"{mine / theirs[1]:.2f}" if theirs else "-"
+        out.append(f"| {case} | {mine:.4f} | {goal:g} | {'yes' if mine <= goal else 'no'} | "
+                   f"{peer_cell} | {ratio} |")
+    return out
+
+
+def stage_profile(rows: list[dict]) -> list[str]:
+    """Each case's stages as shares of its full score's median."""
+    out = []
+    full = {(r["cloud"], r["stage"]): r["median_s"] for r in rows
+            if r["stage"].startswith("full score")}
+    modes = {"default": FULL, "paper": PAPER,
+             "paper-base": "full score, --method paper --normals base"}
+    for r in rows:
+        stage = r["stage"].strip()
+        mode, _, part = stage.partition(": ")
+        total = full.get((r["cloud"], modes.get(mode, "")))
+        if part and total and r["stage"].startswith("  "):
+            out.append(f"profile: {r['cloud']:16} {mode:10} {part:10} "
+                       f"{100 * r['median_s'] / total:5.1f} %")
+    return out
+
+
 def machine() -> dict:
     model = platform.processor()
     try:
@@ -278,6 +365,8 @@ def main():
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--workers", type=int, default=0)
     ap.add_argument("--no-sweeps", action="store_true", help="skip time against N and radius")
+    ap.add_argument("--profile", action="store_true",
+                    help="print each case's stage shares of its full score")
     ap.add_argument("--plots", default=str(ROOT / "docs" / "images"),
                     help="folder for the sweep plots")
     ap.add_argument("--child", help=argparse.SUPPRESS)
@@ -302,6 +391,9 @@ def main():
 
     rows = []
     for name in args.clouds.split(","):
+        if name == "rellis_os1_scan" and not SCAN.exists():
+            print(f"# {name}: skipped ({SCAN} not found)", file=sys.stderr)
+            continue
         rows += child(name, args.repeats if name != "terrain_1M" else max(3, args.repeats // 5))
     rows += child("startup", max(3, args.repeats // 3))
     result = {"machine": machine(), "clouds": CLOUDS, "rows": rows}
@@ -316,6 +408,12 @@ def main():
         print(f"{r['cloud']:17} {r['stage']:52} {r['median_s']:9.4f} {r['min_s']:8.4f} "
               f"{r['max_s']:8.4f} {peak:>8}")
     for line in ratios(rows):
+        print(line)
+    if args.profile:
+        for line in stage_profile(rows):
+            print(line)
+    print("\nissue 26's goals, this run:")
+    for line in goals_table(rows):
         print(line)
     print(f"machine: {result['machine']['cpu']}, {result['machine']['cores']} cores; "
           f"wrote {args.out}")
