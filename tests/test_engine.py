@@ -15,8 +15,11 @@ from tt3d.params import ScoreParams
 ORIGIN = np.array([0.3, -0.2, 1.5])
 
 
-def test_tree_partitions_points_and_boxes_hold_them():
+@pytest.mark.parametrize("lattice", [False, True])
+def test_tree_partitions_points_and_boxes_hold_them(lattice):
     pts = rough_ground(1000, seed=1)
+    if lattice:  # many equal coordinates: the partition's ties
+        pts = np.round(pts * 10) / 10
     tree = kdtree.build_tree(pts, leaf_size=8)
     assert sorted(tree.perm) == list(range(1000))
     assert np.array_equal(tree.points, pts[tree.perm])
@@ -29,6 +32,9 @@ def test_tree_partitions_points_and_boxes_hold_them():
             a, b = tree.left[node], tree.right[node]
             assert tree.start[a] == tree.start[node] and tree.end[b] == tree.end[node]
             assert tree.end[a] == tree.start[b]
+            dim = int(np.argmax(hi - lo))  # split on the widest axis, left below right
+            assert (tree.points[tree.start[a]:tree.end[a], dim].max()
+                    <= tree.points[tree.start[b]:tree.end[b], dim].min())
         else:
             assert len(p) <= 8
 

@@ -100,10 +100,9 @@ def build_tree(points: np.ndarray, leaf_size: int = LEAF_SIZE) -> KDTree:
         raise ValueError(f"points must be (M >= 1, 3), got {points.shape}")
     if not np.isfinite(points).all():
         raise ValueError("points must be finite (leave invalid points out)")
-    perm, start, end, left, right, box = _build(points, leaf_size)
+    perm, start, end, left, right, box, tp = _build(points, leaf_size)
     if tree_depth(left, right) + 2 > _STACK:
         raise ValueError(f"tree deeper than the walk stack ({_STACK})")
-    tp = np.ascontiguousarray(points[perm])
     return KDTree(tp, np.ascontiguousarray(tp.T), perm, start, end, left, right, box)
 
 
@@ -174,15 +173,17 @@ def knn(tree: KDTree, k: int, queries: np.ndarray | None = None) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def _select(perm, points, dim, s, e, k):
-    """Reorder perm[s:e] so perm[k] is the k-th smallest by points[:, dim] (quickselect)."""
+def _select(perm, coords, dim, s, e, k):
+    """Reorder perm[s:e] so perm[k] is the k-th smallest by its coordinate ``dim``
+    (quickselect). ``coords`` (M, 3) holds the points in perm's order and moves with it:
+    the partition reads memory in order instead of gathering through perm."""
     lo = s
     hi = e - 1
     while hi > lo:
         mid = (lo + hi) >> 1
-        a = points[perm[lo], dim]
-        b = points[perm[mid], dim]
-        c = points[perm[hi], dim]
+        a = coords[lo, dim]
+        b = coords[mid, dim]
+        c = coords[hi, dim]
         if a > b:
             a, b = b, a
         if b > c:
@@ -191,14 +192,18 @@ def _select(perm, points, dim, s, e, k):
         i = lo
         j = hi
         while i <= j:
-            while points[perm[i], dim] < pivot:
+            while coords[i, dim] < pivot:
                 i += 1
-            while points[perm[j], dim] > pivot:
+            while coords[j, dim] > pivot:
                 j -= 1
             if i <= j:
                 t = perm[i]
                 perm[i] = perm[j]
                 perm[j] = t
+                for d in range(3):
+                    x = coords[i, d]
+                    coords[i, d] = coords[j, d]
+                    coords[j, d] = x
                 i += 1
                 j -= 1
         if k <= j:
@@ -213,6 +218,7 @@ def _select(perm, points, dim, s, e, k):
 def _build(points, leaf_size):
     n = points.shape[0]
     perm = np.arange(n)
+    coords = points.copy()  # the points in perm's order, moved with it
     cap = 4 * (n // max(leaf_size // 2, 1)) + 8
     start = np.empty(cap, np.int64)
     end = np.empty(cap, np.int64)
@@ -234,9 +240,8 @@ def _build(points, leaf_size):
             box[node, 2 * d] = np.inf
             box[node, 2 * d + 1] = -np.inf
         for t in range(s, e):
-            p = perm[t]
             for d in range(3):
-                v = points[p, d]
+                v = coords[t, d]
                 if v < box[node, 2 * d]:
                     box[node, 2 * d] = v
                 if v > box[node, 2 * d + 1]:
@@ -254,7 +259,7 @@ def _build(points, leaf_size):
         # split so that the left side holds whole leaves: leaves come out full
         nleaves = (e - s + leaf_size - 1) // leaf_size
         mid = s + ((nleaves + 1) // 2) * leaf_size
-        _select(perm, points, dim, s, e, mid)
+        _select(perm, coords, dim, s, e, mid)
         lc = count
         rc = count + 1
         count += 2
@@ -267,7 +272,8 @@ def _build(points, leaf_size):
         stack[sp] = rc
         stack[sp + 1] = lc
         sp += 2
-    return perm, start[:count], end[:count], left[:count], right[:count], box[:count]
+    return (perm, start[:count], end[:count], left[:count], right[:count], box[:count],
+            coords)
 
 
 @njit(cache=True, nogil=True)
