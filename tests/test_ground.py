@@ -31,6 +31,8 @@ def test_an_indoor_camera_finds_the_table_it_stands_on_not_a_plane_through_the_w
 
 
 def test_the_coordinate_order_is_lexsorts_with_and_without_ties():
+    """The points in the order given equal them in np.lexsort's, value for value (only
+    identical points may change places), and the order is a permutation."""
     from tt3d.engine.ground import _coordinate_order
 
     rng = np.random.default_rng(5)
@@ -39,7 +41,9 @@ def test_the_coordinate_order_is_lexsorts_with_and_without_ties():
         scale = rng.choice([1.0, 3.0, 100.0])
         pts = np.round(rng.normal(size=(n, 3)) * scale) / rng.choice([1.0, 2.0, 10.0])
         want = np.lexsort((pts[:, 2], pts[:, 1], pts[:, 0]))
-        assert np.array_equal(_coordinate_order(pts), want), trial
+        got = _coordinate_order(pts)
+        assert np.array_equal(np.sort(got), np.arange(n)), trial
+        assert np.array_equal(pts[got], pts[want]), trial
 
 
 @settings(max_examples=30, deadline=None)

@@ -49,10 +49,12 @@ def prior_up(points: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, str]:
 
 
 def _coordinate_order(points: np.ndarray) -> np.ndarray:
-    """The order of (M, 3) points by x, then y, then z (``np.lexsort``'s): one stable sort
-    by x, then only the runs of equal x sorted again by y and z (a lidar scan has few: a
-    full lexsort took 3.5 times as long on the RELLIS-3D OS1 scan)."""
-    order = np.argsort(points[:, 0], kind="stable")
+    """An order of (M, 3) points by x, then y, then z: ``np.lexsort``'s, but for the order
+    among identical points (the same values, so the ordered points are the same array).
+    One sort by x (numpy's quicksort, 2.7 times as fast as its stable sort at 10^6), then
+    only the runs of equal x sorted again by y and z (a lidar scan has few: a full lexsort
+    took 3.5 times as long on the RELLIS-3D OS1 scan)."""
+    order = np.argsort(points[:, 0])
     x = points[order, 0]
     if len(x) < 2:
         return order
