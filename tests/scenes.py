@@ -36,3 +36,18 @@ def box_on_ground(n_ground=400, n_box=200, size=2.0, box=0.5, seed=0):
     b = np.concatenate(faces) + rng.normal(0, 0.002, (5 * per, 3))
     pts = np.concatenate([g, b])
     return pts, np.r_[np.zeros(len(g), bool), np.ones(len(b), bool)]
+
+
+def ditch(n, seed, hidden_floor=False, depth=0.4):
+    """Flat ground 4 m x 4 m with a ditch 0.5 m wide across x = 0 (``depth`` deep); with
+    ``hidden_floor`` the floor and the lower part of the near wall are not seen (a sensor
+    at x < 0 looking over the rim): only the far wall's upper 0.25 m and the two banks.
+    Returns (N, 3) points."""
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(-2, 2, (n, 2))
+    inside = np.abs(xy[:, 0]) < 0.25
+    z = np.where(inside, -depth, 0.0) + 0.003 * rng.normal(size=n)
+    ground = np.c_[xy, z][~(inside & hidden_floor)]
+    wall = np.c_[np.full(n // 4, 0.25), rng.uniform(-2, 2, n // 4),
+                 -rng.uniform(0.0, 0.25 if hidden_floor else depth, n // 4)]
+    return np.concatenate([ground, wall])

@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests import bruteforce as bf
-from tests.scenes import box_on_ground, rough_ground
+from tests.scenes import box_on_ground, ditch, rough_ground
 from tt3d.cloud import Cloud
 from tt3d.engine import kdtree
 from tt3d.engine.ground import estimate_up
@@ -36,22 +36,7 @@ def _clouds():
     multipath = np.concatenate([rough_ground(300, seed=6),  # returns far under the ground
                                 [[0.3, 0.2, -8.0], [0.31, 0.2, -0.2], [-0.5, 0.4, -3.0]]])
     return {"box": pts, "lattice": lattice, "sparse": sparse, "multipath": multipath,
-            "ditch": _ditch(600, seed=5)}
-
-
-def _ditch(n, seed, hidden_floor=False, depth=0.4):
-    """Flat ground 4 m x 4 m with a ditch 0.5 m wide across x = 0 (``depth`` deep); with
-    ``hidden_floor`` the floor and the lower part of the near wall are not seen (a sensor
-    at x < 0 looking over the rim): only the far wall's upper 0.25 m and the two banks.
-    Returns (N, 3) points."""
-    rng = np.random.default_rng(seed)
-    xy = rng.uniform(-2, 2, (n, 2))
-    inside = np.abs(xy[:, 0]) < 0.25
-    z = np.where(inside, -depth, 0.0) + 0.003 * rng.normal(size=n)
-    ground = np.c_[xy, z][~(inside & hidden_floor)]
-    wall = np.c_[np.full(n // 4, 0.25), rng.uniform(-2, 2, n // 4),
-                 -rng.uniform(0.0, 0.25 if hidden_floor else depth, n // 4)]
-    return np.concatenate([ground, wall])
+            "ditch": ditch(600, seed=5)}
 
 
 @pytest.mark.parametrize("name", ["box", "lattice", "sparse"])
@@ -110,7 +95,7 @@ def test_the_foot_of_a_ditch_wall_whose_floor_is_hidden_is_an_obstacle():
     foot ground ("the lowest points are the ground"): 17 % of the wall, 38 % of its lower
     0.1 m, was traversable. A hollow's lowest points are its own wall. The banks stay
     traversable."""
-    pts = _ditch(8000, seed=3, hidden_floor=True)
+    pts = ditch(8000, seed=3, hidden_floor=True)
     r = score_cloud(Cloud.from_xyz(pts, origin=[-3.0, 0.0, 1.0]), ScoreParams(up=(0, 0, 1)))
     wall = (pts[:, 0] == 0.25) & (pts[:, 2] < -0.03)
     assert wall.sum() > 1000

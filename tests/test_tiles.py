@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 import tt3d
 from tests.cli import tt3d as tt3d_cli
-from tests.scenes import box_on_ground
+from tests.scenes import box_on_ground, ditch
 from tt3d.cloud import Cloud
 from tt3d.engine.score import score_cloud
 from tt3d.engine.whole import CloudStats, exact_centre, exact_centre_of_bounds
@@ -76,9 +76,7 @@ def test_a_sensor_cloud_with_estimated_up_tiles_the_same():
 def test_a_ditch_across_a_tile_border_tiles_the_same():
     """Hollows (tt3d.engine.terrain.hollow_cells) near tile borders: the same labels and
     parts as the whole cloud."""
-    from tests.test_terrain import _ditch
-
-    pts = _ditch(6000, seed=4, hidden_floor=True) * [2.0, 2.0, 1.0]  # 8 m x 8 m
+    pts = ditch(6000, seed=4, hidden_floor=True) * [2.0, 2.0, 1.0]  # 8 m x 8 m
     cloud = Cloud.from_xyz(pts, origin=[-6.0, 0.0, 1.0])
     params = ScoreParams(up=(0.0, 0.0, 1.0), support_radius=0.1, max_support_radius=0.8)
     want = score_cloud(cloud, params)
