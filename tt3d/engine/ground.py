@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 GEO_OFFSET = 10_000.0  # metres
 CONE_DEG = 35.0
@@ -118,21 +118,21 @@ def plane_counts(dots: np.ndarray, offset: np.ndarray, tol: float
                          np.ascontiguousarray(offset, np.float64), float(tol))
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True)
 def _plane_counts(dots, offset, tol):
+    """Serial: a few milliseconds, and a parallel kernel would cost seconds of compiling
+    on the first run after an install."""
     p, h = dots.shape
-    chunks = min(p, 64)
-    inside = np.zeros((chunks, h), np.int64)
-    under = np.zeros((chunks, h), np.int64)
-    for c in prange(chunks):
-        for i in range(c * p // chunks, (c + 1) * p // chunks):
-            for j in range(h):
-                height = dots[i, j] - offset[j]
-                if abs(height) < tol:
-                    inside[c, j] += 1
-                if height < -tol:
-                    under[c, j] += 1
-    return inside.sum(axis=0), under.sum(axis=0)
+    inside = np.zeros(h, np.int64)
+    under = np.zeros(h, np.int64)
+    for i in range(p):
+        for j in range(h):
+            height = dots[i, j] - offset[j]
+            if abs(height) < tol:
+                inside[j] += 1
+            if height < -tol:
+                under[j] += 1
+    return inside, under
 
 
 def _hypotheses(sample: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray,

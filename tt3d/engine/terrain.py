@@ -290,12 +290,14 @@ def _slot(cells, low, span, dense, u, v):
     return lo if lo < cells.shape[0] and cells[lo] == key else -1
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True)
 def _hollows(cells, low, span, dense, lines, ring, steps, reach, cell, rise):
-    """``hollow_cells``: a pass for level ground, a pass along the lines."""
+    """``hollow_cells``: a pass for level ground, a pass along the lines. Serial: a few
+    milliseconds a scan, and a parallel kernel would cost seconds of compiling on the first
+    run after an install."""
     n = cells.shape[0]
     level = np.zeros(low.shape[0], np.bool_)
-    for i in prange(n):
+    for i in range(n):
         own = cells[i] if dense else np.int64(i)
         cu = cells[i] // span
         cv = cells[i] % span
@@ -306,7 +308,7 @@ def _hollows(cells, low, span, dense, lines, ring, steps, reach, cell, rise):
                 lowest = low[j]
         level[own] = low[own] < NO_GROUND and low[own] <= lowest + rise * cell * math.sqrt(2.0)
     out = np.zeros(low.shape[0], np.bool_)
-    for i in prange(n):
+    for i in range(n):
         own = cells[i] if dense else np.int64(i)
         cu = cells[i] // span
         cv = cells[i] % span
