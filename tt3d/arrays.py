@@ -21,6 +21,17 @@ def largest_coordinate(xyz: np.ndarray) -> float:
     return float(max(xyz.max(where=finite, initial=0.0), -xyz.min(where=finite, initial=0.0)))
 
 
+def magnitude_problem(xyz: np.ndarray) -> str | None:
+    """What is wrong with the size of ``xyz``'s coordinates ("a coordinate of 1e+12 m,
+    beyond 1e+09 m: ..."), None when nothing: the one rule of the API, ``io.load`` and the
+    tiled reader."""
+    big = largest_coordinate(xyz)
+    if big > MAX_COORDINATE:
+        return (f"a coordinate of {big:.3g} m, beyond {MAX_COORDINATE:g} m: corrupt data, "
+                f"or not metres")
+    return None
+
+
 def cloud_of(points, origin=None, *, name: str = "points", method: str | None = None,
              max_memory: int | None = None) -> Cloud:
     """A Cloud of ``points`` (a Cloud is checked, not copied), or ParameterError naming
@@ -51,10 +62,9 @@ def cloud_of(points, origin=None, *, name: str = "points", method: str | None = 
             cloud = Cloud.from_xyz(arr, origin=origin)
         except (ValueError, TypeError) as e:
             raise ParameterError("origin", f"must be three numbers: {e}") from None
-    big = largest_coordinate(cloud.xyz)
-    if big > MAX_COORDINATE:
-        raise ParameterError(name, f"hold a coordinate of {big:.3g} m, beyond "
-                                   f"{MAX_COORDINATE:g} m: corrupt data, or not metres")
+    problem = magnitude_problem(cloud.xyz)
+    if problem:
+        raise ParameterError(name, f"hold {problem}")
     if not np.isfinite(cloud.origin).all():
         raise ParameterError("origin", f"must be finite, got {cloud.origin.tolist()}")
     return cloud

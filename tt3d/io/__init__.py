@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from tt3d.arrays import MAX_COORDINATE, largest_coordinate
+from tt3d.arrays import magnitude_problem
 from tt3d.cloud import Cloud
 from tt3d.errors import InputError, OutputError
 from tt3d.io import depth, h5seq, kitti, las, npy, pcd, ply, rosbag, text
@@ -157,10 +157,9 @@ def finish(path, cloud: Cloud, opts: ReadOptions) -> Cloud:
 
 
 def _check_magnitude(path, cloud: Cloud) -> None:
-    big = largest_coordinate(cloud.xyz)
-    if big > MAX_COORDINATE:
-        raise InputError(path, f"a coordinate of {big:.3g} m is beyond {MAX_COORDINATE:g} m: "
-                               "corrupt data, or not metres")
+    problem = magnitude_problem(cloud.xyz)
+    if problem:
+        raise InputError(path, problem)
 
 
 def organize(path, cloud: Cloud, shape: tuple[int, int]) -> Cloud:

@@ -23,6 +23,14 @@ def check_positive(name: str, value) -> None:
         raise ParameterError(name, f"must be positive metres, got {value!r}")
 
 
+def check_tile_fits(side: float, halo: float) -> None:
+    """ParameterError naming tile_m when a tile of ``side`` metres is narrower than its
+    ``halo``: a halo reaches the 8 neighbour tiles, no farther."""
+    if side < halo:
+        raise ParameterError("tile_m", f"{side:g} m is less than the halo ({halo:.3g} m): "
+                                       "use larger tiles")
+
+
 def reach(params: ScoreParams, size: int) -> float:
     """Metres: every point that can change a point's score lies within this distance of it
     (in 3D, hence also on the ground plane), for a cloud of ``size`` points.
@@ -77,9 +85,7 @@ class TileGrid:
     def __post_init__(self):
         check_positive("tile_m", self.side)
         check_positive("halo_m", self.halo)
-        if self.side < self.halo:  # a halo reaches the 8 neighbour tiles, no farther
-            raise ParameterError("tile_m", f"{self.side:g} m is less than the halo "
-                                 f"({self.halo:.3g} m): use larger tiles")
+        check_tile_fits(self.side, self.halo)
 
     def ground(self, centred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(K,), (K,) ground coordinates of (K, 3) centred points."""

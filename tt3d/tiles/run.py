@@ -25,12 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
-from tt3d.arrays import MAX_COORDINATE, largest_coordinate
+from tt3d.arrays import magnitude_problem
 from tt3d.engine.classify import auto_threshold
 from tt3d.engine.whole import CloudStats, WholeCloud, given_up
 from tt3d.errors import InputError, ParameterError
 from tt3d.params import ScoreParams
-from tt3d.tiles.grid import TileGrid, check_positive, grouped, lattice, reach
+from tt3d.tiles.grid import TileGrid, check_positive, check_tile_fits, grouped, lattice, reach
 from tt3d.tiles.score import TileJob
 from tt3d.tiles.sources import CHUNK, Source, open_source
 from tt3d.tiles.work import NAME, RECORD, WorkFolder, result_dtype
@@ -98,9 +98,8 @@ def check_options(cfg: TilesConfig, params: ScoreParams) -> None:
     halo = cfg.halo_m
     if halo is None and (params.method == "terrain" or params.radii is not None):
         halo = reach(params, 1)  # these reaches do not depend on the point count
-    if halo is not None and cfg.tile_m < halo:
-        raise ParameterError("tile_m", f"{cfg.tile_m:g} m is less than the halo "
-                                       f"({halo:.3g} m): use larger tiles")
+    if halo is not None:
+        check_tile_fits(cfg.tile_m, halo)
 
 
 def plan(cfg: TilesConfig, params: ScoreParams) -> tuple[list[Source], list[Path]]:
@@ -220,10 +219,9 @@ def gather_stats(sources, params: ScoreParams, chunk: int, keep_first: bool = Fa
         for _, xyz in src.chunks(chunk):
             if keep_first and first_chunk is None:
                 first_chunk = xyz[np.isfinite(xyz).all(axis=1)]
-            big = largest_coordinate(xyz)
-            if big > MAX_COORDINATE:  # what io.load refuses, refused before any work
-                raise InputError(src.path, f"a coordinate of {big:.3g} m is beyond "
-                                           f"{MAX_COORDINATE:g} m: corrupt data, or not metres")
+            problem = magnitude_problem(xyz)
+            if problem:  # what io.load refuses, refused before any work
+                raise InputError(src.path, problem)
             read += len(xyz)
             stats.add(xyz)
             if need_sample:
