@@ -1,6 +1,7 @@
 """Whether numba must compile the engine's kernels in this process (none cached yet): the
-first run after an install compiles them once (10-20 s on 2 cores) and caches the machine
-code; every later run loads it (0.07 s). The score says so, once, before it starts."""
+first run after an install compiles them once (25-35 s on 2 cores, kernel by kernel in
+``bench/compile_times.py``) and caches the machine code; every later run loads it. The
+score says so, once, before it starts."""
 
 from __future__ import annotations
 
@@ -37,5 +38,5 @@ def tell_if_compiling() -> None:
     _TOLD = True
     if nothing_cached(kernels()):
         logging.getLogger("tt3d").warning(
-            "compiling the engine's kernels for this machine, once (10-20 s; later runs "
-            "load them from numba's cache)")
+            "compiling the engine's kernels for this machine, once (about half a minute; "
+            "later runs load them from numba's cache)")

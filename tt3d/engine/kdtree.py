@@ -53,7 +53,6 @@ MEAN = slice(1, 4)
 COMOMENT = slice(4, 10)
 #: the variances xx, yy, zz within a co-moment (6,)
 DIAGONAL = [0, 3, 5]
-_CHUNK = 64  # queries per parallel task: neighbours in tree order share cache
 
 
 class KDTree(NamedTuple):
@@ -598,67 +597,65 @@ def _query_groups(start, end, left, right, lanes):
     return out[:g]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True)
 def _knn(xyz, start, end, left, right, box, k, queries):
+    """Serial: its few hundred queries (the ground fit's local planes) take ~2 ms, and a
+    parallel loop cost ~3 s more of compiling on a first run."""
     m = xyz.shape[1]
     nq = len(queries)
     out = np.empty((nq, k), np.int64)
-    nchunks = (nq + _CHUNK - 1) // _CHUNK
-    stride = _coprime_stride(nchunks)
-    for it in prange(nchunks):
-        c = (it * stride) % nchunks  # spread each thread's run over the cloud
-        stack = np.empty(_STACK, np.int64)
-        best_d = np.empty(k)
-        best_i = np.empty(k, np.int64)
-        for i in range(c * _CHUNK, min(nq, (c + 1) * _CHUNK)):
-            q0 = xyz[0, queries[i]]
-            q1 = xyz[1, queries[i]]
-            q2 = xyz[2, queries[i]]
-            for j in range(k):
-                best_d[j] = np.inf
-                best_i[j] = m
-            stack[0] = 0
-            sp = 1
-            while sp > 0:
-                sp -= 1
-                node = stack[sp]
-                nx = max(box[node, 0] - q0, q0 - box[node, 1], 0.0)
-                ny = max(box[node, 2] - q1, q1 - box[node, 3], 0.0)
-                nz = max(box[node, 4] - q2, q2 - box[node, 5], 0.0)
-                if (nx * nx + ny * ny) + nz * nz > best_d[k - 1]:
-                    continue
-                if right[node] >= 0:
-                    a = left[node]
-                    b = right[node]
-                    # visit the child nearer to q first (pushed last)
-                    ca = max(box[a, 0] - q0, q0 - box[a, 1], 0.0) ** 2 + \
-                        max(box[a, 2] - q1, q1 - box[a, 3], 0.0) ** 2 + \
-                        max(box[a, 4] - q2, q2 - box[a, 5], 0.0) ** 2
-                    cb = max(box[b, 0] - q0, q0 - box[b, 1], 0.0) ** 2 + \
-                        max(box[b, 2] - q1, q1 - box[b, 3], 0.0) ** 2 + \
-                        max(box[b, 4] - q2, q2 - box[b, 5], 0.0) ** 2
-                    if ca <= cb:
-                        stack[sp] = b
-                        stack[sp + 1] = a
-                    else:
-                        stack[sp] = a
-                        stack[sp + 1] = b
-                    sp += 2
-                    continue
-                for t in range(start[node], end[node]):
-                    dx = xyz[0, t] - q0
-                    dy = xyz[1, t] - q1
-                    dz = xyz[2, t] - q2
-                    d = (dx * dx + dy * dy) + dz * dz
-                    if d < best_d[k - 1] or (d == best_d[k - 1] and t < best_i[k - 1]):
-                        j = k - 1  # insertion into the sorted list of the k best
-                        while j > 0 and (best_d[j - 1] > d or
-                                         (best_d[j - 1] == d and best_i[j - 1] > t)):
-                            best_d[j] = best_d[j - 1]
-                            best_i[j] = best_i[j - 1]
-                            j -= 1
-                        best_d[j] = d
-                        best_i[j] = t
-            for j in range(k):
-                out[i, j] = best_i[j]
+    stack = np.empty(_STACK, np.int64)
+    best_d = np.empty(k)
+    best_i = np.empty(k, np.int64)
+    for i in range(nq):
+        q0 = xyz[0, queries[i]]
+        q1 = xyz[1, queries[i]]
+        q2 = xyz[2, queries[i]]
+        for j in range(k):
+            best_d[j] = np.inf
+            best_i[j] = m
+        stack[0] = 0
+        sp = 1
+        while sp > 0:
+            sp -= 1
+            node = stack[sp]
+            nx = max(box[node, 0] - q0, q0 - box[node, 1], 0.0)
+            ny = max(box[node, 2] - q1, q1 - box[node, 3], 0.0)
+            nz = max(box[node, 4] - q2, q2 - box[node, 5], 0.0)
+            if (nx * nx + ny * ny) + nz * nz > best_d[k - 1]:
+                continue
+            if right[node] >= 0:
+                a = left[node]
+                b = right[node]
+                # visit the child nearer to q first (pushed last)
+                ca = max(box[a, 0] - q0, q0 - box[a, 1], 0.0) ** 2 + \
+                    max(box[a, 2] - q1, q1 - box[a, 3], 0.0) ** 2 + \
+                    max(box[a, 4] - q2, q2 - box[a, 5], 0.0) ** 2
+                cb = max(box[b, 0] - q0, q0 - box[b, 1], 0.0) ** 2 + \
+                    max(box[b, 2] - q1, q1 - box[b, 3], 0.0) ** 2 + \
+                    max(box[b, 4] - q2, q2 - box[b, 5], 0.0) ** 2
+                if ca <= cb:
+                    stack[sp] = b
+                    stack[sp + 1] = a
+                else:
+                    stack[sp] = a
+                    stack[sp + 1] = b
+                sp += 2
+                continue
+            for t in range(start[node], end[node]):
+                dx = xyz[0, t] - q0
+                dy = xyz[1, t] - q1
+                dz = xyz[2, t] - q2
+                d = (dx * dx + dy * dy) + dz * dz
+                if d < best_d[k - 1] or (d == best_d[k - 1] and t < best_i[k - 1]):
+                    j = k - 1  # insertion into the sorted list of the k best
+                    while j > 0 and (best_d[j - 1] > d or
+                                     (best_d[j - 1] == d and best_i[j - 1] > t)):
+                        best_d[j] = best_d[j - 1]
+                        best_i[j] = best_i[j - 1]
+                        j -= 1
+                    best_d[j] = d
+                    best_i[j] = t
+        for j in range(k):
+            out[i, j] = best_i[j]
     return out

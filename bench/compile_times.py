@@ -1,0 +1,57 @@
+"""Seconds numba spends compiling each engine kernel on a first run (issue 26's goal: the
+whole first run <= 10 s). Runs the default score of the demo frame in a child process with
+an empty numba cache, and lists the kernels by compile time (a kernel's figure includes the
+kernels it calls that were not compiled yet).
+
+    .venv/bin/python bench/compile_times.py
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CHILD = r"""
+import time
+from numba.core import event
+
+spent, started = {}, {}
+
+
+class Listener(event.Listener):
+    def on_start(self, ev):
+        started[id(ev.data["dispatcher"])] = time.perf_counter()
+
+    def on_end(self, ev):
+        f = ev.data["dispatcher"].py_func
+        name = f.__module__.rsplit(".", 1)[-1] + "." + f.__qualname__
+        t0 = started.pop(id(ev.data["dispatcher"]), time.perf_counter())
+        spent[name] = spent.get(name, 0.0) + time.perf_counter() - t0
+
+
+event.register("numba:compile", Listener())
+t0 = time.perf_counter()
+from tt3d.api import score
+from tt3d.sim import simulate
+
+score(simulate(seed=0).xyz)
+print(f"first run, score of the demo frame: {time.perf_counter() - t0:.1f} s")
+for name, s in sorted(spent.items(), key=lambda kv: -kv[1]):
+    if name.split(".")[0] in ("kdtree", "normals", "terrain", "ground") and s >= 0.05:
+        print(f"{s:6.2f} s  {name}")
+"""
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONWARNINGS="ignore")
+        subprocess.run([sys.executable, "-c", CHILD], cwd=ROOT, env=env, check=True)
+
+
+if __name__ == "__main__":
+    main()
