@@ -76,10 +76,28 @@ def score(pts, origin, radii, normals="scale", k=16, min_points=3):
 
 # ---------------------------------------------------------------- method "terrain"
 
-def grown_support(pts, r0, r_max, min_count, spread):
+def cells_of(pts, edge, corner):
+    """Each point's cell (cubes of ``edge`` metres, the grid's first corner at ``corner``)
+    as an index (N,), and each cell's centroid (C, 3)."""
+    keys = np.floor((pts - corner) / edge).astype(np.int64)
+    _, cell = np.unique(keys, axis=0, return_inverse=True)
+    cell = cell.reshape(-1)
+    return cell, np.array([pts[cell == c].mean(axis=0) for c in range(cell.max() + 1)])
+
+
+def cell_ball(pts, i, r, cells):
+    """Mask of the points whose cell (``cells_of``) has its centroid within r of point i."""
+    cell, centroid = cells
+    return (((centroid - pts[i]) ** 2).sum(axis=1) <= r * r)[cell]
+
+
+def grown_support(pts, r0, r_max, min_count, spread, cell_rungs=0, cell_edge=0.0):
     """Per point: the first radius of r0 * sqrt(2)^k (<= r_max) whose ball holds
     >= min_count points with middle covariance eigenvalue >= spread x largest, that ball's
-    covariance (3, 3) and the next radius's (the same where the ladder ends); NaN if none."""
+    covariance (3, 3) and the next radius's (the same where the ladder ends); NaN if none.
+    The first ``cell_rungs`` radii r take the points of the cells of ``cell_edge`` x r
+    (grid corner at the points' smallest coordinates) whose centroid is within r
+    (``cell_ball``) instead of the ball."""
     ladder = []
     k = 0
     while r0 * np.sqrt(2.0) ** k <= r_max * (1 + 1e-9):
@@ -89,10 +107,12 @@ def grown_support(pts, r0, r_max, min_count, spread):
     radius = np.full(n, np.nan)
     cov = np.full((n, 3, 3), np.nan)
     wider = np.full((n, 3, 3), np.nan)
+    cells = [cells_of(pts, cell_edge * r, pts.min(axis=0)) for r in ladder[:cell_rungs]]
     for i in range(n):
         covs = []
-        for r in ladder:
-            nb = pts[in_ball(pts, i, r)]
+        for k, r in enumerate(ladder):
+            nb = pts[cell_ball(pts, i, r, cells[k]) if k < cell_rungs
+                     else in_ball(pts, i, r)]
             c = nb - nb.mean(axis=0)
             covs.append((len(nb), c.T @ c / len(nb)))
         for k, (cnt, c) in enumerate(covs):

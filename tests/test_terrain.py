@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from tests import bruteforce as bf
 from tests.scenes import box_on_ground, ditch, rough_ground
 from tt3d.cloud import Cloud
-from tt3d.engine import kdtree
+from tt3d.engine import kdtree, terrain
 from tt3d.engine.ground import estimate_up
 from tt3d.engine.score import score_cloud
 from tt3d.engine.terrain import (
@@ -27,6 +27,9 @@ from tt3d.engine.terrain import (
 from tt3d.params import ScoreParams
 
 UP = np.array([0.0, 0.0, 1.0])
+
+
+CELLS = (terrain.CELL_RUNGS, terrain.CELL_EDGE)  # the support's cell rungs
 
 
 def _clouds():
@@ -44,7 +47,7 @@ def test_grown_support_matches_brute_force(name):
     pts = _clouds()[name]
     tree = kdtree.build_tree(pts)
     chosen, wider = grown_support(tree, 0.1, 1.6, 10, 0.05)
-    radius, cov, wide = bf.grown_support(tree.points, 0.1, 1.6, 10, 0.05)
+    radius, cov, wide = bf.grown_support(tree.points, 0.1, 1.6, 10, 0.05, *CELLS)
     np.testing.assert_array_equal(chosen.radius, radius)
     ok = np.isfinite(radius)
     assert ok.mean() > 0.5
@@ -59,7 +62,7 @@ def test_slope_is_the_smaller_of_two_balls_folded_to_90(name):
     tree = kdtree.build_tree(pts)
     parts = terrain_parts(tree, UP, r0=0.1, r_max=1.6, min_count=10, slope_limit=30.0,
                           step_limit=0.2)
-    _, cov, wide = bf.grown_support(tree.points, 0.1, 1.6, 10, 0.05)
+    _, cov, wide = bf.grown_support(tree.points, 0.1, 1.6, 10, 0.05, *CELLS)
     want = np.array([np.fmin(bf.slope_of(a, UP), bf.slope_of(b, UP))
                      for a, b in zip(cov, wide)])
     np.testing.assert_allclose(parts.slope, want, rtol=0, atol=1e-7)
@@ -70,7 +73,7 @@ def test_slope_is_the_smaller_of_two_balls_folded_to_90(name):
 @pytest.mark.parametrize("name", ["box", "lattice", "sparse", "multipath", "ditch"])
 def test_step_and_hollows_match_brute_force(name, grid, monkeypatch):
     """Both envelope kernels: a dense grid of cells, and sorted cell keys (a survey's)."""
-    from tt3d.engine import terrain
+
 
     if grid == "sorted":
         monkeypatch.setattr(terrain, "DENSE_CELLS_PER_POINT", -(2**40))

@@ -14,9 +14,9 @@ def kernels() -> list:
     """Every numba kernel of the engine (dispatchers compiled with ``cache=True``)."""
     from numba.core.registry import CPUDispatcher
 
-    from tt3d.engine import ground, kdtree, normals, terrain
+    from tt3d.engine import cells, ground, kdtree, normals, terrain
 
-    return [v for m in (ground, kdtree, normals, terrain) for v in vars(m).values()
+    return [v for m in (cells, ground, kdtree, normals, terrain) for v in vars(m).values()
             if isinstance(v, CPUDispatcher)]
 
 

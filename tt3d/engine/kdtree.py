@@ -659,3 +659,254 @@ def _knn(xyz, start, end, left, right, box, k, queries):
         for j in range(k):
             out[i, j] = best_i[j]
     return out
+
+
+# ------------------------------------------------ balls over items that carry moments
+
+
+def item_node_moments(tree: KDTree, items: np.ndarray) -> np.ndarray:
+    """Per-node moments (K, 10) of a tree over items (a grid's cells) that each carry
+    packed moments ``items`` (C, 10, tree order: count, mean, co-moment), merged exactly
+    (Chan et al.) from the leaves up."""
+    return _item_node_moments(tree.start, tree.end, tree.left, tree.right,
+                              np.ascontiguousarray(items, np.float64))
+
+
+def item_balls(tree: KDTree, nodes: np.ndarray, items: np.ndarray, queries: np.ndarray,
+               groups: np.ndarray, radius: float) -> np.ndarray:
+    """Packed moments (M, 10: count, mean, population covariance) of the items of ``tree``
+    (positions: their centroids; ``items`` (C, 10) their moments in tree order, ``nodes``
+    from ``item_node_moments``) whose position lies within ``radius`` metres of each query
+    point: ``queries`` (3, M) as rows x, y, z, answered for the rows of ``groups`` ((G, 2)
+    ranges of spatially close queries, ``query_groups`` of the queries' own tree); other
+    rows are left undefined. An item in the ball adds all its points."""
+    return _item_balls(tree.xyz, float(radius) * float(radius), tree.start, tree.end,
+                       tree.left, tree.right, tree.box, np.ascontiguousarray(items), nodes,
+                       np.ascontiguousarray(queries), np.ascontiguousarray(groups))
+
+
+@njit(cache=True, nogil=True)
+def _item_node_moments(start, end, left, right, items):
+    k = start.shape[0]
+    out = np.zeros((k, 10))
+    for node in range(k - 1, -1, -1):  # children always have larger indices than parents
+        if right[node] < 0:
+            n = 0.0
+            s0 = s1 = s2 = 0.0
+            for t in range(start[node], end[node]):
+                n += items[t, 0]
+                s0 += items[t, 0] * items[t, 1]
+                s1 += items[t, 0] * items[t, 2]
+                s2 += items[t, 0] * items[t, 3]
+            out[node, 0] = n
+            if n == 0.0:
+                continue
+            m0 = s0 / n
+            m1 = s1 / n
+            m2 = s2 / n
+            out[node, 1] = m0
+            out[node, 2] = m1
+            out[node, 3] = m2
+            for t in range(start[node], end[node]):
+                c = items[t, 0]
+                d0 = items[t, 1] - m0
+                d1 = items[t, 2] - m1
+                d2 = items[t, 3] - m2
+                out[node, 4] += items[t, 4] + c * d0 * d0
+                out[node, 5] += items[t, 5] + c * d0 * d1
+                out[node, 6] += items[t, 6] + c * d0 * d2
+                out[node, 7] += items[t, 7] + c * d1 * d1
+                out[node, 8] += items[t, 8] + c * d1 * d2
+                out[node, 9] += items[t, 9] + c * d2 * d2
+        else:
+            a = left[node]
+            b = right[node]
+            na = out[a, 0]
+            nb = out[b, 0]
+            n = na + nb
+            out[node, 0] = n
+            if n == 0.0:
+                continue
+            d0 = out[b, 1] - out[a, 1]
+            d1 = out[b, 2] - out[a, 2]
+            d2 = out[b, 3] - out[a, 3]
+            f = nb / n
+            out[node, 1] = out[a, 1] + d0 * f
+            out[node, 2] = out[a, 2] + d1 * f
+            out[node, 3] = out[a, 3] + d2 * f
+            g = na * nb / n
+            out[node, 4] = out[a, 4] + out[b, 4] + d0 * d0 * g
+            out[node, 5] = out[a, 5] + out[b, 5] + d0 * d1 * g
+            out[node, 6] = out[a, 6] + out[b, 6] + d0 * d2 * g
+            out[node, 7] = out[a, 7] + out[b, 7] + d1 * d1 * g
+            out[node, 8] = out[a, 8] + out[b, 8] + d1 * d2 * g
+            out[node, 9] = out[a, 9] + out[b, 9] + d2 * d2 * g
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _item_balls(xyz, r2, start, end, left, right, box, items, nodes, queries, groups):
+    """The grouped walk of ``_ball_moments_grouped`` over a tree of items (a node is whole
+    inside, outside, or cut; in a cut leaf each item is in or out by its position), the
+    lanes being query points that are not in the tree. Sums are shifted by the query point.
+    Returns (M, 10) count, mean, population covariance (NaN where the count is 0)."""
+    m = queries.shape[1]
+    out = np.empty((m, 10))
+    L = _LANES
+    ng = groups.shape[0]
+    nb = (ng + _BLOCK - 1) // _BLOCK
+    stride = _coprime_stride(nb)
+    for it in prange(nb):
+        blk = (it * stride) % nb  # see _ball_moments_grouped
+        q0 = np.empty(L)
+        q1 = np.empty(L)
+        q2 = np.empty(L)
+        acc = np.empty((10, L))
+        inside = np.empty(L)
+        amb = np.empty(L)
+        stack = np.empty(_STACK, np.int64)
+        masks = np.empty((_STACK, L))
+        gbox = np.empty(6)
+        for g in range(blk * _BLOCK, min(ng, (blk + 1) * _BLOCK)):
+            g0 = groups[g, 0]
+            g1 = groups[g, 1]
+            acc[:] = 0.0
+            gbox[0] = gbox[2] = gbox[4] = np.inf
+            gbox[1] = gbox[3] = gbox[5] = -np.inf
+            for i in range(g0, g1):
+                for d in range(3):
+                    gbox[2 * d] = min(gbox[2 * d], queries[d, i])
+                    gbox[2 * d + 1] = max(gbox[2 * d + 1], queries[d, i])
+            for j in range(L):
+                i = min(g0 + j, g1 - 1)
+                q0[j] = queries[0, i]
+                q1[j] = queries[1, i]
+                q2[j] = queries[2, i]
+                masks[0, j] = 1.0 if g0 + j < g1 else 0.0
+            stack[0] = 0
+            sp = 1
+            while sp > 0:
+                sp -= 1
+                node = stack[sp]
+                bx0 = box[node, 0]
+                bx1 = box[node, 1]
+                by0 = box[node, 2]
+                by1 = box[node, 3]
+                bz0 = box[node, 4]
+                bz1 = box[node, 5]
+                n_in = 0
+                n_amb = 0
+                for j in range(L):
+                    lx = bx0 - q0[j]
+                    hx = q0[j] - bx1
+                    ly = by0 - q1[j]
+                    hy = q1[j] - by1
+                    lz = bz0 - q2[j]
+                    hz = q2[j] - bz1
+                    nx = max(max(lx, hx), 0.0)
+                    ny = max(max(ly, hy), 0.0)
+                    nz = max(max(lz, hz), 0.0)
+                    fx = max(-lx, -hx)
+                    fy = max(-ly, -hy)
+                    fz = max(-lz, -hz)
+                    near_ok = (nx * nx + ny * ny) + nz * nz <= r2
+                    far_ok = (fx * fx + fy * fy) + fz * fz <= r2
+                    mk = masks[sp, j]
+                    inside[j] = mk if far_ok else 0.0
+                    amb[j] = mk if (near_ok and not far_ok) else 0.0
+                    n_in += 1 if inside[j] > 0.0 else 0
+                    n_amb += 1 if amb[j] > 0.0 else 0
+                if n_in > 0:
+                    cnt = nodes[node, 0]
+                    m0 = nodes[node, 1]
+                    m1 = nodes[node, 2]
+                    m2 = nodes[node, 3]
+                    c00 = nodes[node, 4]
+                    c01 = nodes[node, 5]
+                    c02 = nodes[node, 6]
+                    c11 = nodes[node, 7]
+                    c12 = nodes[node, 8]
+                    c22 = nodes[node, 9]
+                    for j in range(L):
+                        f = inside[j]
+                        d0 = m0 - q0[j]
+                        d1 = m1 - q1[j]
+                        d2 = m2 - q2[j]
+                        acc[0, j] += f * cnt
+                        acc[1, j] += f * (cnt * d0)
+                        acc[2, j] += f * (cnt * d1)
+                        acc[3, j] += f * (cnt * d2)
+                        acc[4, j] += f * (c00 + cnt * d0 * d0)
+                        acc[5, j] += f * (c01 + cnt * d0 * d1)
+                        acc[6, j] += f * (c02 + cnt * d0 * d2)
+                        acc[7, j] += f * (c11 + cnt * d1 * d1)
+                        acc[8, j] += f * (c12 + cnt * d1 * d2)
+                        acc[9, j] += f * (c22 + cnt * d2 * d2)
+                if n_amb == 0:
+                    continue
+                if right[node] >= 0:
+                    for j in range(L):
+                        masks[sp, j] = amb[j]
+                        masks[sp + 1, j] = amb[j]
+                    stack[sp] = right[node]
+                    stack[sp + 1] = left[node]
+                    sp += 2
+                    continue
+                for t in range(start[node], end[node]):
+                    px = xyz[0, t]
+                    py = xyz[1, t]
+                    pz = xyz[2, t]
+                    ex = max(max(gbox[0] - px, px - gbox[1]), 0.0)
+                    ey = max(max(gbox[2] - py, py - gbox[3]), 0.0)
+                    ez = max(max(gbox[4] - pz, pz - gbox[5]), 0.0)
+                    if (ex * ex + ey * ey) + ez * ez > r2:
+                        continue
+                    cnt = items[t, 0]
+                    m0 = items[t, 1]
+                    m1 = items[t, 2]
+                    m2 = items[t, 3]
+                    c00 = items[t, 4]
+                    c01 = items[t, 5]
+                    c02 = items[t, 6]
+                    c11 = items[t, 7]
+                    c12 = items[t, 8]
+                    c22 = items[t, 9]
+                    for j in range(L):
+                        dx = px - q0[j]
+                        dy = py - q1[j]
+                        dz = pz - q2[j]
+                        f = amb[j] if (dx * dx + dy * dy) + dz * dz <= r2 else 0.0
+                        d0 = m0 - q0[j]
+                        d1 = m1 - q1[j]
+                        d2 = m2 - q2[j]
+                        acc[0, j] += f * cnt
+                        acc[1, j] += f * (cnt * d0)
+                        acc[2, j] += f * (cnt * d1)
+                        acc[3, j] += f * (cnt * d2)
+                        acc[4, j] += f * (c00 + cnt * d0 * d0)
+                        acc[5, j] += f * (c01 + cnt * d0 * d1)
+                        acc[6, j] += f * (c02 + cnt * d0 * d2)
+                        acc[7, j] += f * (c11 + cnt * d1 * d1)
+                        acc[8, j] += f * (c12 + cnt * d1 * d2)
+                        acc[9, j] += f * (c22 + cnt * d2 * d2)
+            for j in range(g1 - g0):
+                i = g0 + j
+                n = acc[0, j]
+                out[i, 0] = n
+                if n == 0.0:
+                    for k in range(1, 10):
+                        out[i, k] = np.nan
+                    continue
+                u0 = acc[1, j] / n
+                u1 = acc[2, j] / n
+                u2 = acc[3, j] / n
+                out[i, 1] = q0[j] + u0
+                out[i, 2] = q1[j] + u1
+                out[i, 3] = q2[j] + u2
+                out[i, 4] = max(acc[4, j] / n - u0 * u0, 0.0)
+                out[i, 7] = max(acc[7, j] / n - u1 * u1, 0.0)
+                out[i, 9] = max(acc[9, j] / n - u2 * u2, 0.0)
+                out[i, 5] = acc[5, j] / n - u0 * u1
+                out[i, 6] = acc[6, j] / n - u0 * u2
+                out[i, 8] = acc[8, j] / n - u1 * u2
+    return out

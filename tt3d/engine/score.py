@@ -183,7 +183,8 @@ def _score_terrain(cloud: Cloud, params: ScoreParams, whole: WholeCloud,
                                   r_max=params.max_support_radius,
                                   min_count=params.support_points,
                                   slope_limit=params.slope_limit,
-                                  step_limit=params.step_limit, anchor=whole.anchor)
+                                  step_limit=params.step_limit, anchor=whole.anchor,
+                                  corner=whole.corner)
         for name in flat:
             flat[name][tree.perm] = getattr(parts, name)
     with watch.stage("classify"):

@@ -42,7 +42,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from tt3d.engine import kdtree
+from tt3d.engine import cells, kdtree
 from tt3d.engine.normals import _normals_from_cov, eigenvalues3
 
 GROWTH = math.sqrt(2.0)
@@ -52,6 +52,10 @@ REACH = 1.0  # metres: how far the envelope looks for lower ground
 GROUND_SLOPE = 10.0  # degrees: ground this steep gives no step
 #: the step envelope uses a dense grid of cells while it has at most this many per point
 DENSE_CELLS_PER_POINT = 16
+#: the ladder's first rungs take whole cells of CELL_EDGE x the radius (a cell's diagonal is
+#: half the radius) by their centroid (``cells.cell_balls``); the wider rungs exact balls
+CELL_RUNGS = 2
+CELL_EDGE = 1.0 / (2.0 * math.sqrt(3.0))
 
 
 class Support(NamedTuple):
@@ -84,7 +88,8 @@ def radius_ladder(r0: float, r_max: float) -> list[float]:
 
 
 def grown_support(tree: kdtree.KDTree, r0: float, r_max: float, min_count: int,
-                  spread: float) -> tuple[Support, Support]:
+                  spread: float, corner: np.ndarray | None = None
+                  ) -> tuple[Support, Support]:
     """Grow each point's ball over ``radius_ladder(r0, r_max)`` until it qualifies (see
     the module doc); returns that ball's moments and the next ball's (radius x sqrt 2, the
     same ball where the ladder ends). Each radius is computed only for the query groups that
@@ -95,10 +100,15 @@ def grown_support(tree: kdtree.KDTree, r0: float, r_max: float, min_count: int,
     groups = kdtree.query_groups(tree)
     nodes = kdtree.position_node_moments(tree)
     ladder = radius_ladder(r0, r_max)
+    if corner is None:  # the grid at the points' own corner: it moves with a translation
+        corner = tree.points.min(axis=0)
     for k, r in enumerate(ladder):
         if not len(groups):
             break
-        packed = kdtree.ball_moments_groups(tree, nodes, r, groups)
+        if k < CELL_RUNGS:
+            packed = cells.cell_balls(tree, r, CELL_EDGE * r, groups, corner)
+        else:
+            packed = kdtree.ball_moments_groups(tree, nodes, r, groups)
         rows = _group_rows(groups)
         nxt = rows[level[rows] == k - 1] if k else rows[:0]
         _store(wider, nxt, packed, r)
@@ -450,10 +460,12 @@ def terrain_parts(tree: kdtree.KDTree, up: np.ndarray, *, r0: float, r_max: floa
                   min_count: int, slope_limit: float, step_limit: float,
                   spread: float = SPREAD, cell: float = CELL, reach: float = REACH,
                   ground_slope: float = GROUND_SLOPE,
-                  anchor: np.ndarray | None = None) -> TerrainParts:
+                  anchor: np.ndarray | None = None,
+                  corner: np.ndarray | None = None) -> TerrainParts:
     """The terrain score's parts for every tree point (see the module doc); ``up`` (3,) is
-    a unit vector, ``anchor`` the step cells' corner (``step_height``)."""
-    support, wider = grown_support(tree, r0, r_max, min_count, spread)
+    a unit vector, ``anchor`` the step cells' corner (``step_height``), ``corner`` (3,) the
+    support cells' (``grown_support``)."""
+    support, wider = grown_support(tree, r0, r_max, min_count, spread, corner)
     normals = support_normals(tree, support, up)
     slope = np.fmin(slope_degrees(normals, up),
                     slope_degrees(support_normals(tree, wider, up), up))

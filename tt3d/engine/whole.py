@@ -7,7 +7,8 @@ cloud. They are these, and nothing else:
 - ``centre``: the exact offset subtracted before any arithmetic (``exact_centre``);
 - ``size``: the point count N of eq. 2's radii r_c = 2**c / sqrt(N);
 - ``up``: the ground's up direction (method terrain);
-- ``anchor``: where the step envelope's cells start along the ground axes (method terrain).
+- ``anchor``: where the step envelope's cells start along the ground axes (method terrain);
+- ``corner``: where the support's cells start (method terrain: ``tt3d.engine.cells``).
 
 ``WholeCloud.of`` computes them from the valid points in memory; ``CloudStats`` gathers the
 same from chunks (any chunking gives the same result: minima, maxima and counts only), so
@@ -60,13 +61,15 @@ class WholeCloud:
     """centre : (3,) metres, subtracted first (exact). size : N, the cloud's point count
     (m * n if organized) for eq. 2. up : (3,) unit vector, or None (methods other than
     terrain). up_from : how up was found. anchor : (2,) metres, the smallest centred
-    coordinates along ``ground_axes(up)``: the step envelope's first cell corner."""
+    coordinates along ``ground_axes(up)``: the step envelope's first cell corner. corner :
+    (3,) metres, the smallest centred coordinates: the support cells' first corner."""
 
     centre: np.ndarray
     size: int
     up: np.ndarray | None = None
     up_from: str | None = None
     anchor: np.ndarray | None = None
+    corner: np.ndarray | None = None
 
     @classmethod
     def of(cls, points: np.ndarray, origin: np.ndarray, size: int,
@@ -83,7 +86,7 @@ class WholeCloud:
         pts = points - centre
         if up is None:
             up, up_from = estimate_up(pts, np.asarray(origin, np.float64) - centre)
-        return cls(centre, size, up, up_from, ground_anchor(pts, up))
+        return cls(centre, size, up, up_from, ground_anchor(pts, up), pts.min(axis=0))
 
     @classmethod
     def from_record(cls, rec: dict) -> WholeCloud:
@@ -92,14 +95,15 @@ class WholeCloud:
             return None if v is None else np.array(v, np.float64)
 
         return cls(arr(rec["centre"]), int(rec["size"]), arr(rec["up"]), rec["up_from"],
-                   arr(rec["anchor"]))
+                   arr(rec["anchor"]), arr(rec.get("corner")))
 
     def record(self) -> dict:
         """JSON-ready, for a run's record (and to check a resumed run's)."""
         return {"centre": [float(v) for v in self.centre], "size": int(self.size),
                 "up": None if self.up is None else [float(v) for v in self.up],
                 "up_from": self.up_from,
-                "anchor": None if self.anchor is None else [float(v) for v in self.anchor]}
+                "anchor": None if self.anchor is None else [float(v) for v in self.anchor],
+                "corner": None if self.corner is None else [float(v) for v in self.corner]}
 
 
 def given_up(params: ScoreParams) -> tuple[np.ndarray | None, str | None]:

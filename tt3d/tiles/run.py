@@ -293,10 +293,11 @@ def index_tiles(work: WorkFolder, sources, whole: WholeCloud, grid: TileGrid,
                 chunk: int) -> tuple[WholeCloud, list[set]]:
     """Append every valid point to its tile's core bucket and to the halo bucket of each
     neighbour tile whose grown box holds it; return ``whole`` with the step anchor (the
-    smallest ground coordinates of all points, method terrain) and, per input, the tiles
-    that hold its points."""
+    smallest ground coordinates of all points, method terrain), the support cells' corner
+    (their smallest centred coordinates) and, per input, the tiles that hold its points."""
     work.start_index()
     low = np.full(2, np.inf)
+    corner = np.full(3, np.inf)
     tiles_of = [set() for _ in sources]
     for k, src in enumerate(sources):
         for start, xyz in src.chunks(chunk):
@@ -305,8 +306,10 @@ def index_tiles(work: WorkFolder, sources, whole: WholeCloud, grid: TileGrid,
                 continue
             rec = np.empty(len(ok), RECORD)
             rec["xyz"], rec["src"], rec["idx"] = xyz[ok], k, start + ok
-            a, b = grid.ground(rec["xyz"] - whole.centre)
+            centred = rec["xyz"] - whole.centre
+            a, b = grid.ground(centred)
             low = np.minimum(low, [a.min(), b.min()])
+            corner = np.minimum(corner, centred.min(axis=0))
             keys, rows, core = grid.assign(a, b)
             for part, sel in (("core", core), ("halo", ~core)):
                 for key, pos in grouped(keys[sel]):
@@ -314,7 +317,7 @@ def index_tiles(work: WorkFolder, sources, whole: WholeCloud, grid: TileGrid,
                     if part == "core":
                         tiles_of[k].add(key)
     if whole.up is not None:
-        whole = replace(whole, anchor=low)
+        whole = replace(whole, anchor=low, corner=corner)
     return whole, tiles_of
 
 

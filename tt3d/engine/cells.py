@@ -1,0 +1,119 @@
+"""Points binned on a cubic grid fixed to the cloud's frame, with each cell's moments.
+
+A cell of edge ``size`` metres holds the points ``p`` with ``floor((p - corner) / size)``
+equal per axis; ``corner`` is the whole cloud's smallest (centred) coordinates
+(``WholeCloud.corner``), so the cells move with the cloud and every tile of one cloud sees
+the same cells. Its moments are the count, the mean and the co-moment about the mean
+(``sum (p - mean)(p - mean)^T``, entries xx xy xz yy yz zz) of its points: the packed
+layout of ``kdtree`` (count, mean (3), co-moment (6)).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from tt3d.engine import kdtree
+
+ONE_KEY = 2.0 ** 62  # cells x points below this: one int64 sort key
+
+
+class Cells(NamedTuple):
+    """C occupied cells. centroid : (C, 3) metres, the mean of each cell's points.
+    packed : (C, 10) count, mean, co-moment. cell_of : (M,) int64, each input point's
+    cell (a row of ``centroid``)."""
+
+    centroid: np.ndarray
+    packed: np.ndarray
+    cell_of: np.ndarray
+
+
+def bin_points(points: np.ndarray, size: float, corner: np.ndarray) -> Cells:
+    """The occupied cells of edge ``size`` (> 0) metres of finite (M >= 1, 3) ``points``,
+    the grid's first corner at ``corner`` (3,); cells in the order of their keys."""
+    pts = np.ascontiguousarray(points, np.float64)
+    keys = np.floor((pts - corner) / size).astype(np.int64)
+    keys -= keys.min(axis=0)
+    span = keys.max(axis=0) + 1
+    m = len(pts)
+    if float(span[0]) * float(span[1]) * float(span[2]) * m < ONE_KEY:
+        # the point's index in the key makes every key distinct: any sort, one order
+        flat = ((keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]) * m
+        order = np.argsort(flat + np.arange(m))
+    else:  # too many cells for one 64-bit key: the same order, sorted by columns
+        order = np.lexsort((np.arange(m), keys[:, 2], keys[:, 1], keys[:, 0]))
+    ordered = keys[order]
+    run = np.zeros(m, np.int64)  # the cell's rank, along the sorted points
+    np.cumsum((ordered[1:] != ordered[:-1]).any(axis=1), out=run[1:])
+    packed, cell_of = _cell_moments(pts, order, run)
+    return Cells(packed[:, 1:4].copy(), packed, cell_of)
+
+
+def cell_balls(tree: kdtree.KDTree, radius: float, edge: float, groups: np.ndarray,
+               corner: np.ndarray) -> np.ndarray:
+    """Packed moments (M, 10: count, mean, population covariance) of the points of
+    ``tree`` that lie in the cells of ``edge`` metres whose centroid is within ``radius``
+    metres of each point, for the points of ``groups`` (rows of ``kdtree.query_groups``;
+    other rows undefined); the grid starts at ``corner`` (3,). Rows are in tree order,
+    like ``kdtree.ball_moments_groups``."""
+    cells = bin_points(tree.points, edge, corner)
+    cell_tree = kdtree.build_tree(cells.centroid)
+    items = cells.packed[cell_tree.perm]
+    nodes = kdtree.item_node_moments(cell_tree, items)
+    return kdtree.item_balls(cell_tree, nodes, items, tree.xyz, groups, radius)
+
+
+@njit(cache=True, nogil=True)
+def _cell_moments(pts, order, key):
+    """Packed moments (C, 10) of the cells of points ``pts[order]`` whose cell keys ``key``
+    (M,) are non-decreasing, and each input point's cell (M,)."""
+    m = pts.shape[0]
+    n_cells = 0
+    for t in range(m):
+        if t == 0 or key[t] != key[t - 1]:
+            n_cells += 1
+    out = np.zeros((n_cells, 10))
+    cell_of = np.empty(m, np.int64)
+    c = -1
+    a = 0
+    while a < m:
+        c += 1
+        b = a
+        s0 = s1 = s2 = 0.0
+        while b < m and key[b] == key[a]:
+            i = order[b]
+            cell_of[i] = c
+            s0 += pts[i, 0]
+            s1 += pts[i, 1]
+            s2 += pts[i, 2]
+            b += 1
+        n = float(b - a)
+        m0 = s0 / n
+        m1 = s1 / n
+        m2 = s2 / n
+        c00 = c01 = c02 = c11 = c12 = c22 = 0.0
+        for t in range(a, b):
+            i = order[t]
+            d0 = pts[i, 0] - m0
+            d1 = pts[i, 1] - m1
+            d2 = pts[i, 2] - m2
+            c00 += d0 * d0
+            c01 += d0 * d1
+            c02 += d0 * d2
+            c11 += d1 * d1
+            c12 += d1 * d2
+            c22 += d2 * d2
+        out[c, 0] = n
+        out[c, 1] = m0
+        out[c, 2] = m1
+        out[c, 3] = m2
+        out[c, 4] = c00
+        out[c, 5] = c01
+        out[c, 6] = c02
+        out[c, 7] = c11
+        out[c, 8] = c12
+        out[c, 9] = c22
+        a = b
+    return out, cell_of
