@@ -304,3 +304,26 @@ def test_inputs_without_a_valid_point_are_refused_and_leave_nothing(tmp_path):
                               workers=1))
     assert not list((tmp_path / "o").glob("*.ply"))
     assert not (tmp_path / "o" / ".tt3d-tiles").exists()  # nothing a resume could keep
+
+
+def test_a_folder_indexed_by_an_older_tt3d_is_refused_on_resume(survey_files, tmp_path):
+    """Its record has no support grid corner: every tile would take its own."""
+    import json
+
+    paths, _ = survey_files
+    cfg = TilesConfig(inputs=tuple(paths[:1]), out_dir=tmp_path / "out", tile_m=15.0,
+                      workers=1)
+
+    def stop(stage, done, total):
+        if stage == "score":
+            raise _Kill
+
+    with pytest.raises(_Kill):
+        run_tiles(cfg, stop)
+    indexed = tmp_path / "out" / ".tt3d-tiles" / "indexed"
+    info = json.loads(indexed.read_text())
+    assert info["whole"]["corner"] is not None
+    del info["whole"]["corner"]
+    indexed.write_text(json.dumps(info))
+    with pytest.raises(OutputError, match="older tt3d"):
+        run_tiles(replace(cfg, resume=True))

@@ -35,6 +35,11 @@ tests/test_kdtree_reference.py):
 - A lane of a grouped query adds exactly the nodes and points a lone query would, in the
   same order (other lanes add +0.0): results per point do not depend on the grouping, and
   a plain Python walk of one query (tests/kdtree_walk.py) gives the same bits.
+
+``item_balls`` walks a tree over items that carry moments (the grid cubes of
+``tt3d.engine.cells``): an item is in a ball when its position (its centroid) is, and then
+adds its whole count, mean and co-moment, as a node does; its queries are points of another
+tree. Its brute-force twin is in tests/test_cells.py.
 """
 
 from __future__ import annotations

@@ -8,7 +8,10 @@ Three parts, each a pure function of (M, 3) float64 points (metres, centred):
    directions (middle covariance eigenvalue >= ``spread`` x largest: not one lidar ring).
    A ball still degenerate at ``r_max`` gives no normal: the point is unknown. The radius
    depends on the point spacing around the point, not on the cloud's size, so dropping NaN
-   points, shuffling or thinning a cloud leaves it (almost) unchanged.
+   points, shuffling or thinning a cloud leaves it (almost) unchanged. The first
+   ``CELL_RUNGS`` radii take whole grid cubes of ``CELL_EDGE`` x r by their centroid
+   (``cells.cell_balls``; the grid's corner is the whole cloud's, ``corner``), the wider
+   ones exact balls.
 2. **A ground reference obstacles cannot tilt** (tt3d.engine.ground): ``up`` given, else
    a RANSAC plane restricted to a cone around the sensor's usual up axis.
 3. **Slope and step** (``slope_degrees``, ``step_height``): slope is the angle between a

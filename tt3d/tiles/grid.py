@@ -38,10 +38,12 @@ def reach(params: ScoreParams, size: int) -> float:
     terrain: the largest support ball, or twice the step envelope's reach plus two cells'
     diagonals: a point's cell looks ``REACH`` for its envelope and for the rims of a hollow,
     each rim cell one cell around it, each cell's lowest height ``REACH`` farther for a lone
-    low, and a cell's points lie within half a diagonal of its centre. paper: a point's ball of
-    the coarse radius, whose points each take their normal from a ball of that radius
-    (twice the radius); slope and don: the point's own balls. Base normals from k nearest
-    neighbours have no bounded reach: a tiled run needs ``normal_radius`` with them.
+    low, and a cell's points lie within half a diagonal of its centre (the support's grid
+    cubes at the two finest rungs reach 1.5 x 0.21 m at most: within the ball's bound).
+    paper: a point's ball of the coarse radius, whose points each take their normal from a
+    ball of that radius (twice the radius); slope and don: the point's own balls. Base
+    normals from k nearest neighbours have no bounded reach: a tiled run needs
+    ``normal_radius`` with them.
     """
     p = params.validate()
     if p.method == "terrain":

@@ -28,7 +28,7 @@ import numpy as np
 from tt3d.arrays import magnitude_problem
 from tt3d.engine.classify import auto_threshold
 from tt3d.engine.whole import CloudStats, WholeCloud, given_up
-from tt3d.errors import InputError, ParameterError
+from tt3d.errors import InputError, OutputError, ParameterError
 from tt3d.params import ScoreParams
 from tt3d.tiles.grid import TileGrid, check_positive, check_tile_fits, grouped, lattice, reach
 from tt3d.tiles.score import TileJob
@@ -177,6 +177,10 @@ def run_tiles(cfg: TilesConfig, progress=None) -> dict:
         if indexed_before:  # a resumed run's --map-cell, against the box its first run found
             mosaic_cell(cfg, None, info["lo"], info["hi"], info.get("map_cell"))
         whole = WholeCloud.from_record(info["whole"])
+        if whole.up is not None and whole.corner is None:  # indexed before the cell grid
+            raise OutputError(work.root, "--resume: indexed by an older tt3d, whose tiles "
+                                         "lack the support grid's corner: remove the folder "
+                                         "and run again")
         t2 = time.perf_counter()
         keys, done = work.tile_keys(), work.done()
         dtype = result_dtype(2 if params.method == "paper" else 0,
