@@ -387,22 +387,12 @@ def _ball_moments_grouped(xyz, r2, start, end, left, right, box, v, w, nodes, sh
         for g in range(blk * _BLOCK, min(ng, (blk + 1) * _BLOCK)):
             g0 = groups[g, 0]
             g1 = groups[g, 1]
-            acc[:] = 0.0
-            gbox[0] = gbox[2] = gbox[4] = np.inf
-            gbox[1] = gbox[3] = gbox[5] = -np.inf
-            for i in range(g0, g1):
-                for d in range(3):
-                    gbox[2 * d] = min(gbox[2 * d], xyz[d, i])
-                    gbox[2 * d + 1] = max(gbox[2 * d + 1], xyz[d, i])
+            _start_group(xyz, g0, g1, acc, gbox, q0, q1, q2, masks)
             for j in range(L):
                 i = min(g0 + j, g1 - 1)
-                q0[j] = xyz[0, i]
-                q1[j] = xyz[1, i]
-                q2[j] = xyz[2, i]
                 s0[j] = shifts[i, 0]
                 s1[j] = shifts[i, 1]
                 s2[j] = shifts[i, 2]
-                masks[0, j] = 1.0 if g0 + j < g1 else 0.0
             stack[0] = 0
             sp = 1
             while sp > 0:
@@ -531,30 +521,58 @@ def _ball_moments_grouped(xyz, r2, start, end, left, right, box, v, w, nodes, sh
                             acc[4, j] += f * (d0 * d0)
                             acc[7, j] += f * (d1 * d1)
                             acc[9, j] += f * (d2 * d2)
-            for j in range(g1 - g0):
-                i = g0 + j
-                n = acc[0, j]
-                out[i, 0] = n
-                if n == 0.0:
-                    for k in range(1, 10):
-                        out[i, k] = np.nan
-                    continue
-                u0 = acc[1, j] / n
-                u1 = acc[2, j] / n
-                u2 = acc[3, j] / n
-                out[i, 1] = s0[j] + u0
-                out[i, 2] = s1[j] + u1
-                out[i, 3] = s2[j] + u2
-                out[i, 4] = max(acc[4, j] / n - u0 * u0, 0.0)
-                out[i, 7] = max(acc[7, j] / n - u1 * u1, 0.0)
-                out[i, 9] = max(acc[9, j] / n - u2 * u2, 0.0)
-                if full:
-                    out[i, 5] = acc[5, j] / n - u0 * u1
-                    out[i, 6] = acc[6, j] / n - u0 * u2
-                    out[i, 8] = acc[8, j] / n - u1 * u2
-                else:
-                    out[i, 5] = out[i, 6] = out[i, 8] = np.nan
+            _finish_group(out, acc, g0, g1, s0, s1, s2, full)
     return out
+
+
+@njit(cache=True, nogil=True)
+def _start_group(pts, g0, g1, acc, gbox, q0, q1, q2, masks):
+    """A grouped walk's start for the queries ``pts[:, g0:g1]`` ((3, M) rows): sums
+    zeroed, the group's box, each lane's query point (the last one repeated in unused
+    lanes) and the root's lane mask (1 for a used lane)."""
+    acc[:] = 0.0
+    gbox[0] = gbox[2] = gbox[4] = np.inf
+    gbox[1] = gbox[3] = gbox[5] = -np.inf
+    for i in range(g0, g1):
+        for d in range(3):
+            gbox[2 * d] = min(gbox[2 * d], pts[d, i])
+            gbox[2 * d + 1] = max(gbox[2 * d + 1], pts[d, i])
+    for j in range(q0.shape[0]):
+        i = min(g0 + j, g1 - 1)
+        q0[j] = pts[0, i]
+        q1[j] = pts[1, i]
+        q2[j] = pts[2, i]
+        masks[0, j] = 1.0 if g0 + j < g1 else 0.0
+
+
+@njit(cache=True, nogil=True)
+def _finish_group(out, acc, g0, g1, s0, s1, s2, full):
+    """Rows g0:g1 of ``out`` (count, mean, population covariance) from a group's sums
+    shifted by ``s`` per lane; NaN where a ball holds no weight; the covariances xy, xz,
+    yz NaN unless ``full``."""
+    for j in range(g1 - g0):
+        i = g0 + j
+        n = acc[0, j]
+        out[i, 0] = n
+        if n == 0.0:
+            for k in range(1, 10):
+                out[i, k] = np.nan
+            continue
+        u0 = acc[1, j] / n
+        u1 = acc[2, j] / n
+        u2 = acc[3, j] / n
+        out[i, 1] = s0[j] + u0
+        out[i, 2] = s1[j] + u1
+        out[i, 3] = s2[j] + u2
+        out[i, 4] = max(acc[4, j] / n - u0 * u0, 0.0)
+        out[i, 7] = max(acc[7, j] / n - u1 * u1, 0.0)
+        out[i, 9] = max(acc[9, j] / n - u2 * u2, 0.0)
+        if full:
+            out[i, 5] = acc[5, j] / n - u0 * u1
+            out[i, 6] = acc[6, j] / n - u0 * u2
+            out[i, 8] = acc[8, j] / n - u1 * u2
+        else:
+            out[i, 5] = out[i, 6] = out[i, 8] = np.nan
 
 
 @njit(cache=True, nogil=True)
@@ -754,7 +772,12 @@ def _item_balls(xyz, r2, start, end, left, right, box, items, nodes, queries, gr
     """The grouped walk of ``_ball_moments_grouped`` over a tree of items (a node is whole
     inside, outside, or cut; in a cut leaf each item is in or out by its position), the
     lanes being query points that are not in the tree. Sums are shifted by the query point.
-    Returns (M, 10) count, mean, population covariance (NaN where the count is 0)."""
+    Returns (M, 10) count, mean, population covariance (NaN where the count is 0).
+
+    The node tests and the node and item sums repeat that kernel's lane loops on purpose:
+    moved into shared numba functions (even inlined ones) those loops ran 1.3x slower in
+    this session's two-radius prototype (bench/prototypes), so only the group's start and
+    finish are shared (``_start_group``, ``_finish_group``)."""
     m = queries.shape[1]
     out = np.empty((m, 10))
     L = _LANES
@@ -775,19 +798,7 @@ def _item_balls(xyz, r2, start, end, left, right, box, items, nodes, queries, gr
         for g in range(blk * _BLOCK, min(ng, (blk + 1) * _BLOCK)):
             g0 = groups[g, 0]
             g1 = groups[g, 1]
-            acc[:] = 0.0
-            gbox[0] = gbox[2] = gbox[4] = np.inf
-            gbox[1] = gbox[3] = gbox[5] = -np.inf
-            for i in range(g0, g1):
-                for d in range(3):
-                    gbox[2 * d] = min(gbox[2 * d], queries[d, i])
-                    gbox[2 * d + 1] = max(gbox[2 * d + 1], queries[d, i])
-            for j in range(L):
-                i = min(g0 + j, g1 - 1)
-                q0[j] = queries[0, i]
-                q1[j] = queries[1, i]
-                q2[j] = queries[2, i]
-                masks[0, j] = 1.0 if g0 + j < g1 else 0.0
+            _start_group(queries, g0, g1, acc, gbox, q0, q1, q2, masks)
             stack[0] = 0
             sp = 1
             while sp > 0:
@@ -894,24 +905,5 @@ def _item_balls(xyz, r2, start, end, left, right, box, items, nodes, queries, gr
                         acc[7, j] += f * (c11 + cnt * d1 * d1)
                         acc[8, j] += f * (c12 + cnt * d1 * d2)
                         acc[9, j] += f * (c22 + cnt * d2 * d2)
-            for j in range(g1 - g0):
-                i = g0 + j
-                n = acc[0, j]
-                out[i, 0] = n
-                if n == 0.0:
-                    for k in range(1, 10):
-                        out[i, k] = np.nan
-                    continue
-                u0 = acc[1, j] / n
-                u1 = acc[2, j] / n
-                u2 = acc[3, j] / n
-                out[i, 1] = q0[j] + u0
-                out[i, 2] = q1[j] + u1
-                out[i, 3] = q2[j] + u2
-                out[i, 4] = max(acc[4, j] / n - u0 * u0, 0.0)
-                out[i, 7] = max(acc[7, j] / n - u1 * u1, 0.0)
-                out[i, 9] = max(acc[9, j] / n - u2 * u2, 0.0)
-                out[i, 5] = acc[5, j] / n - u0 * u1
-                out[i, 6] = acc[6, j] / n - u0 * u2
-                out[i, 8] = acc[8, j] / n - u1 * u2
+            _finish_group(out, acc, g0, g1, q0, q1, q2, True)
     return out
