@@ -232,8 +232,9 @@ def test_the_memory_estimate_bounds_the_real_peak(tmp_path):
                           str(tmp_path / "t.ply")], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     peak = int(run.stderr.split("HWM ")[1].split()[0]) * 1024
-    assert estimate_bytes(n) >= peak, (estimate_bytes(n), peak)
-    assert estimate_bytes(n) < 2 * peak  # and not uselessly generous
+    need = estimate_bytes(n, "terrain")  # the default method's
+    assert need >= peak, (need, peak)
+    assert need < 2 * peak  # and not uselessly generous
 
 
 def test_an_hdf5_file_that_makes_the_hdf5_library_allocate_gigabytes_is_refused(data_dir):

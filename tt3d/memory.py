@@ -4,7 +4,10 @@ Measured (``tt3d score`` of flat terrain clouds, peak resident set, this project
 300,000 points 277 MB, 1,000,000 points 513 MB, 3,000,000 points 1,173 MB: about 183 MB of
 interpreter and libraries plus 330 bytes a point; the first run after installing also
 compiles the kernels (400,000 points: 403 MB instead of 323). The estimate, 300 MB plus 400
-bytes a point, covers both.
+bytes a point, covers both. The default ``terrain`` since its support's grid cubes
+(``tt3d.engine.cells``: the binning's keys and order, a few int64 columns a point): 400,000
+points 428 MB (486 MB on a first run, compiling), 1,000,000 points 760 MB (840 MB): about
+207 MB plus 553 bytes a point; its estimate is 300 MB plus 600 bytes a point.
 """
 
 from __future__ import annotations
@@ -14,7 +17,8 @@ from pathlib import Path
 from tt3d.errors import InputError
 
 BASE_BYTES = 300 * 2 ** 20
-BYTES_PER_POINT = {"paper": 480}  # tau at two scales; the other methods:
+BYTES_PER_POINT = {"paper": 480,  # tau at two scales
+                   "terrain": 600}  # the support's grid cubes; the other methods:
 DEFAULT_BYTES_PER_POINT = 400
 
 
