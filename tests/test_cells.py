@@ -92,10 +92,14 @@ def test_compiled_cell_kernels_equal_their_python_code_bit_for_bit():
     tree = kdtree.build_tree(pts)
     corner = tree.points.min(axis=0)
     c = cells.bin_points(tree.points, 0.04, corner)
-    order = np.argsort(c.cell_of, kind="stable")
-    run = c.cell_of[order]
-    for got, want in zip(cells._cell_moments(tree.points, order, run),
-                         cells._cell_moments.py_func(tree.points, order, run)):
+    keys, span = cells._grid_keys(tree.points, corner, 0.04)
+    for got, want in zip((keys, span), cells._grid_keys.py_func(tree.points, corner, 0.04)):
+        np.testing.assert_array_equal(got, want)
+    flat = cells._flat_keys(keys, span)
+    np.testing.assert_array_equal(flat, cells._flat_keys.py_func(keys, span))
+    order = np.argsort(flat)
+    for got, want in zip(cells._cell_moments(tree.points, order, keys),
+                         cells._cell_moments.py_func(tree.points, order, keys)):
         np.testing.assert_array_equal(got, want)
     ctree = kdtree.build_tree(c.centroid)
     items = c.packed[ctree.perm]

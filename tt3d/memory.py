@@ -6,8 +6,8 @@ interpreter and libraries plus 330 bytes a point; the first run after installing
 compiles the kernels (400,000 points: 403 MB instead of 323). The estimate, 300 MB plus 400
 bytes a point, covers both. The default ``terrain`` since its support's grid cubes
 (``tt3d.engine.cells``: the binning's keys and order, a few int64 columns a point): 400,000
-points 428 MB (486 MB on a first run, compiling), 1,000,000 points 760 MB (840 MB): about
-207 MB plus 553 bytes a point; its estimate is 300 MB plus 600 bytes a point.
+points 399 MB (479 MB on a first run, compiling), 1,000,000 points 728 MB: about 180 MB
+plus 548 bytes a point; its estimate is 300 MB plus 600 bytes a point.
 """
 
 from __future__ import annotations

@@ -34,20 +34,14 @@ def bin_points(points: np.ndarray, size: float, corner: np.ndarray) -> Cells:
     """The occupied cells of edge ``size`` (> 0) metres of finite (M >= 1, 3) ``points``,
     the grid's first corner at ``corner`` (3,); cells in the order of their keys."""
     pts = np.ascontiguousarray(points, np.float64)
-    keys = np.floor((pts - corner) / size).astype(np.int64)
-    keys -= keys.min(axis=0)
-    span = keys.max(axis=0) + 1
+    keys, span = _grid_keys(pts, np.asarray(corner, np.float64), float(size))
     m = len(pts)
     if float(span[0]) * float(span[1]) * float(span[2]) * m < ONE_KEY:
         # the point's index in the key makes every key distinct: any sort, one order
-        flat = ((keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]) * m
-        order = np.argsort(flat + np.arange(m))
+        order = np.argsort(_flat_keys(keys, span))
     else:  # too many cells for one 64-bit key: the same order, sorted by columns
         order = np.lexsort((np.arange(m), keys[:, 2], keys[:, 1], keys[:, 0]))
-    ordered = keys[order]
-    run = np.zeros(m, np.int64)  # the cell's rank, along the sorted points
-    np.cumsum((ordered[1:] != ordered[:-1]).any(axis=1), out=run[1:])
-    packed, cell_of = _cell_moments(pts, order, run)
+    packed, cell_of = _cell_moments(pts, order, keys)
     return Cells(packed[:, 1:4].copy(), packed, cell_of)
 
 
@@ -66,13 +60,43 @@ def cell_balls(tree: kdtree.KDTree, radius: float, edge: float, groups: np.ndarr
 
 
 @njit(cache=True, nogil=True)
-def _cell_moments(pts, order, key):
-    """Packed moments (C, 10) of the cells of points ``pts[order]`` whose cell keys ``key``
-    (M,) are non-decreasing, and each input point's cell (M,)."""
+def _grid_keys(pts, corner, size):
+    """Each point's cell indices (M, 3) int64, ``floor((p - corner) / size)`` less their
+    minimum per axis, and the span (3,) of each axis."""
+    m = pts.shape[0]
+    keys = np.empty((m, 3), np.int64)
+    lo = np.full(3, np.iinfo(np.int64).max)
+    hi = np.full(3, np.iinfo(np.int64).min)
+    for i in range(m):
+        for d in range(3):
+            k = np.int64(np.floor((pts[i, d] - corner[d]) / size))
+            keys[i, d] = k
+            lo[d] = min(lo[d], k)
+            hi[d] = max(hi[d], k)
+    for i in range(m):
+        for d in range(3):
+            keys[i, d] -= lo[d]
+    return keys, hi - lo + 1
+
+
+@njit(cache=True, nogil=True)
+def _flat_keys(keys, span):
+    """One int64 key a point, distinct and in the order of (cell key, point index)."""
+    m = keys.shape[0]
+    out = np.empty(m, np.int64)
+    for i in range(m):
+        out[i] = ((keys[i, 0] * span[1] + keys[i, 1]) * span[2] + keys[i, 2]) * m + i
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _cell_moments(pts, order, keys):
+    """Packed moments (C, 10) of the cells of points ``pts[order]``, whose cell keys
+    ``keys[order]`` ((M, 3) rows) are sorted, and each input point's cell (M,)."""
     m = pts.shape[0]
     n_cells = 0
     for t in range(m):
-        if t == 0 or key[t] != key[t - 1]:
+        if t == 0 or _differ(keys, order[t], order[t - 1]):
             n_cells += 1
     out = np.zeros((n_cells, 10))
     cell_of = np.empty(m, np.int64)
@@ -82,7 +106,7 @@ def _cell_moments(pts, order, key):
         c += 1
         b = a
         s0 = s1 = s2 = 0.0
-        while b < m and key[b] == key[a]:
+        while b < m and (b == a or not _differ(keys, order[b], order[a])):
             i = order[b]
             cell_of[i] = c
             s0 += pts[i, 0]
@@ -117,3 +141,8 @@ def _cell_moments(pts, order, key):
         out[c, 9] = c22
         a = b
     return out, cell_of
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _differ(keys, i, j):
+    return keys[i, 0] != keys[j, 0] or keys[i, 1] != keys[j, 1] or keys[i, 2] != keys[j, 2]
