@@ -21,13 +21,16 @@ ONE_KEY = 2.0 ** 62  # cells x points below this: one int64 sort key
 
 
 class Cells(NamedTuple):
-    """C occupied cells. centroid : (C, 3) metres, the mean of each cell's points.
-    packed : (C, 10) count, mean, co-moment. cell_of : (M,) int64, each input point's
-    cell (a row of ``centroid``)."""
+    """C occupied cells. packed : (C, 10) count, mean, co-moment of each cell's points.
+    cell_of : (M,) int64, each input point's cell (a row of ``packed``)."""
 
-    centroid: np.ndarray
     packed: np.ndarray
     cell_of: np.ndarray
+
+    @property
+    def centroid(self) -> np.ndarray:
+        """(C, 3) metres, the mean of each cell's points (a view of ``packed``)."""
+        return self.packed[:, kdtree.MEAN]
 
 
 def bin_points(points: np.ndarray, size: float, corner: np.ndarray) -> Cells:
@@ -42,7 +45,7 @@ def bin_points(points: np.ndarray, size: float, corner: np.ndarray) -> Cells:
     else:  # too many cells for one 64-bit key: the same order, sorted by columns
         order = np.lexsort((np.arange(m), keys[:, 2], keys[:, 1], keys[:, 0]))
     packed, cell_of = _cell_moments(pts, order, keys)
-    return Cells(packed[:, 1:4].copy(), packed, cell_of)
+    return Cells(packed, cell_of)
 
 
 def cell_balls(tree: kdtree.KDTree, radius: float, edge: float, groups: np.ndarray,

@@ -322,29 +322,35 @@ def _node_moments(start, end, left, right, v, w):
             out[node, 8] = c12
             out[node, 9] = c22
         else:
-            a = left[node]
-            b = right[node]
-            na = out[a, 0]
-            nb = out[b, 0]
-            n = na + nb
-            out[node, 0] = n
-            if n == 0.0:
-                continue
-            d0 = out[b, 1] - out[a, 1]
-            d1 = out[b, 2] - out[a, 2]
-            d2 = out[b, 3] - out[a, 3]
-            f = nb / n
-            out[node, 1] = out[a, 1] + d0 * f
-            out[node, 2] = out[a, 2] + d1 * f
-            out[node, 3] = out[a, 3] + d2 * f
-            g = na * nb / n  # Chan et al.: M2 = M2a + M2b + d d^T na nb / n
-            out[node, 4] = out[a, 4] + out[b, 4] + d0 * d0 * g
-            out[node, 5] = out[a, 5] + out[b, 5] + d0 * d1 * g
-            out[node, 6] = out[a, 6] + out[b, 6] + d0 * d2 * g
-            out[node, 7] = out[a, 7] + out[b, 7] + d1 * d1 * g
-            out[node, 8] = out[a, 8] + out[b, 8] + d1 * d2 * g
-            out[node, 9] = out[a, 9] + out[b, 9] + d2 * d2 * g
+            _merge_children(out, node, left[node], right[node])
     return out
+
+
+@njit(cache=True, nogil=True)
+def _merge_children(out, node, a, b):
+    """Row ``node`` of packed node moments ``out`` from its children's rows a and b: counts
+    added, means and co-moments merged exactly (Chan et al.: M2 = M2a + M2b + d d^T na nb /
+    n, d the difference of the means)."""
+    na = out[a, 0]
+    nb = out[b, 0]
+    n = na + nb
+    out[node, 0] = n
+    if n == 0.0:
+        return
+    d0 = out[b, 1] - out[a, 1]
+    d1 = out[b, 2] - out[a, 2]
+    d2 = out[b, 3] - out[a, 3]
+    f = nb / n
+    out[node, 1] = out[a, 1] + d0 * f
+    out[node, 2] = out[a, 2] + d1 * f
+    out[node, 3] = out[a, 3] + d2 * f
+    g = na * nb / n
+    out[node, 4] = out[a, 4] + out[b, 4] + d0 * d0 * g
+    out[node, 5] = out[a, 5] + out[b, 5] + d0 * d1 * g
+    out[node, 6] = out[a, 6] + out[b, 6] + d0 * d2 * g
+    out[node, 7] = out[a, 7] + out[b, 7] + d1 * d1 * g
+    out[node, 8] = out[a, 8] + out[b, 8] + d1 * d2 * g
+    out[node, 9] = out[a, 9] + out[b, 9] + d2 * d2 * g
 
 
 _LANES = 16  # queries answered together: the points of one small subtree
@@ -742,28 +748,7 @@ def _item_node_moments(start, end, left, right, items):
                 out[node, 8] += items[t, 8] + c * d1 * d2
                 out[node, 9] += items[t, 9] + c * d2 * d2
         else:
-            a = left[node]
-            b = right[node]
-            na = out[a, 0]
-            nb = out[b, 0]
-            n = na + nb
-            out[node, 0] = n
-            if n == 0.0:
-                continue
-            d0 = out[b, 1] - out[a, 1]
-            d1 = out[b, 2] - out[a, 2]
-            d2 = out[b, 3] - out[a, 3]
-            f = nb / n
-            out[node, 1] = out[a, 1] + d0 * f
-            out[node, 2] = out[a, 2] + d1 * f
-            out[node, 3] = out[a, 3] + d2 * f
-            g = na * nb / n
-            out[node, 4] = out[a, 4] + out[b, 4] + d0 * d0 * g
-            out[node, 5] = out[a, 5] + out[b, 5] + d0 * d1 * g
-            out[node, 6] = out[a, 6] + out[b, 6] + d0 * d2 * g
-            out[node, 7] = out[a, 7] + out[b, 7] + d1 * d1 * g
-            out[node, 8] = out[a, 8] + out[b, 8] + d1 * d2 * g
-            out[node, 9] = out[a, 9] + out[b, 9] + d2 * d2 * g
+            _merge_children(out, node, left[node], right[node])
     return out
 
 
