@@ -54,6 +54,8 @@ bench: $(STAMP) syslibs
 	$(PY) bench/accuracy.py --out bench/accuracy.json
 	$(PY) bench/run.py --out bench/results.json
 	$(PY) bench/sequence.py --out bench/sequence.json
+	$(PY) bench/freespace.py --out bench/freespace.json
+	$(PY) bench/scored_bag.py --out bench/scored_bag.json
 	$(PY) bench/survey.py --out bench/survey.json --max-points $(SURVEY_POINTS)
 
 # Coverage-guided fuzzing of every loader (atheris, libFuzzer) for FUZZ_SECONDS; findings are

@@ -196,3 +196,62 @@ def hollow(pts, up, e1, e2, cell, reach, rise):
                 sides.append(best)
             out[k] = out[k] or min(sides) > low[k]
     return np.array([out[(a, b)] for a, b in zip(iu, iv)])
+
+
+def segment_cells(u0, v0, u1, v1):
+    """The cells (c, r) = (floor(u), floor(v)) of every point of the closed segment
+    (u0, v0)-(u1, v1), exactly (Fractions): the points where it crosses a grid line, its
+    ends, and one point inside each stretch between them (a stretch lies in one cell)."""
+    import math
+    from fractions import Fraction
+
+    a = (Fraction(u0), Fraction(v0))
+    d = (Fraction(u1) - a[0], Fraction(v1) - a[1])
+    ts = {Fraction(0), Fraction(1)}
+    for axis in (0, 1):
+        if d[axis]:
+            lo, hi = sorted((a[axis], a[axis] + d[axis]))
+            ts |= {(k - a[axis]) / d[axis] for k in range(math.ceil(lo), math.floor(hi) + 1)}
+    ts = sorted(ts)
+    ts += [(p + q) / 2 for p, q in zip(ts, ts[1:])]
+    return {(a[0] + t * d[0], a[1] + t * d[1]) for t in ts}
+
+
+def cells_crossed(u0, v0, u1, v1, rows, cols):
+    """(rows * cols,) bool: the cells holding a point of any segment, the grid's far edges
+    counted in its last column and row (as tt3d.freespace says)."""
+    import math
+
+    out = np.zeros((rows, cols), bool)
+    for k in range(len(u0)):
+        for u, v in segment_cells(u0[k], v0[k], u1[k], v1[k]):
+            if 0 <= u <= cols and 0 <= v <= rows:
+                out[min(math.floor(v), rows - 1), min(math.floor(u), cols - 1)] = True
+    return out.ravel()
+
+
+def free_by_ray(xyz, score, threshold, origin, up, clearance, corner, right, forward, cell,
+                rows, cols):
+    """(rows, cols) bool: the map cells free by ray, from the definition: for each
+    traversable return x (score <= threshold), the beam's points o + t (x - o) within
+    ``clearance`` of x's height along up, and each cell that holds one of them, unless the
+    cell holds a scored point (points win)."""
+    free = np.zeros((rows, cols), bool)
+    held = np.zeros((rows, cols), bool)
+
+    def uv(p):
+        d = p - corner
+        return d @ right / cell, -(d @ forward) / cell
+
+    for x, s in zip(xyz, score):
+        if not np.isfinite(s):
+            continue
+        u, v = uv(x)
+        held[min(int(v), rows - 1), min(int(u), cols - 1)] = True
+        if s > threshold:
+            continue
+        rise = abs((x - origin) @ up)
+        t0 = 0.0 if rise <= clearance else 1.0 - clearance / rise
+        (u0, v0), (u1, v1) = uv(origin + t0 * (x - origin)), (u, v)
+        free |= cells_crossed([u0], [v0], [u1], [v1], rows, cols).reshape(rows, cols)
+    return free & ~held

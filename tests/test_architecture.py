@@ -16,7 +16,7 @@ LAYERS = {
     "tt3d.errors": 0, "tt3d.params": 0, "tt3d.cloud": 0, "tt3d.tof": 0, "tt3d.camera": 0,
     "tt3d.colors": 0, "tt3d.sim": 0, "tt3d.survey": 0, "tt3d.evaluate": 0, "tt3d.memory": 0,
     "tt3d.arrays": 0,
-    "tt3d.engine": 1, "tt3d.maps": 1, "tt3d.io": 1,
+    "tt3d.engine": 1, "tt3d.maps": 1, "tt3d.freespace": 1, "tt3d.io": 1,
     "tt3d.frame": 2, "tt3d.render": 2,
     "tt3d.api": 3, "tt3d.tools": 3, "tt3d.batch": 3, "tt3d.tiles": 3,
     "tt3d.cli": 4, "tt3d.__main__": 4,
@@ -25,6 +25,8 @@ LAYERS = {
 FORBIDDEN = [("tt3d.engine", "tt3d.io"), ("tt3d.engine", "tt3d.maps"),
              ("tt3d.io", "tt3d.engine"), ("tt3d.io", "tt3d.maps"),
              ("tt3d.maps", "tt3d.engine"), ("tt3d.maps", "tt3d.io"),
+             ("tt3d.freespace", "tt3d.engine"), ("tt3d.freespace", "tt3d.io"),
+             ("tt3d.freespace", "tt3d.maps"),
              ("tt3d.batch", "tt3d.tools"), ("tt3d.batch", "tt3d.api"),
              ("tt3d.tools", "tt3d.api")]
 

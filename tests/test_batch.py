@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import yaml
 
+import tests.bruteforce as bf
 from tests import sequences
 from tests.cli import tt3d as cli
 from tt3d import io
@@ -283,7 +284,7 @@ def test_fused_map_equals_a_brute_force_accumulation(tmp_path):
     grid = np.load(tmp_path / "r.fused.npy")
     side = json.loads((tmp_path / "r.fused.json").read_text())
     # brute force: every scored point of every frame, through its pose, into its cell
-    best, count, last, votes = {}, {}, {}, {}
+    best, count, last, votes, free = {}, {}, {}, {}, {}
     for k in range(n):
         cloud = io.load(seq, None, ReadOptions(index=k))
         r = score_cloud(cloud, params)
@@ -297,7 +298,21 @@ def test_fused_map_equals_a_brute_force_accumulation(tmp_path):
             c = (int(np.floor(w[0] / 0.2)), int(np.floor(w[1] / 0.2)))
             best[c] = max(best.get(c, -np.inf), np.float32(s))
             seen.add(c)
-        for c in seen:
+        # the cells free by ray: each beam to a traversable return, over its stretch
+        # within the step limit of the return's height (world +z up), every cell it
+        # touches that holds none of the frame's points (tests/bruteforce.py)
+        o = pose[:3, :3] @ cloud.origin + pose[:3, 3]
+        for p, s in zip(cloud.xyz.reshape(-1, 3), r.score.reshape(-1)):
+            if not (np.isfinite(s) and s <= r.threshold):
+                continue
+            w = pose[:3, :3] @ p + pose[:3, 3]
+            rise = abs(w[2] - o[2])
+            t0 = 0.0 if rise <= params.step_limit else 1 - params.step_limit / rise
+            a, b = (o + t0 * (w - o))[:2] / 0.2, w[:2] / 0.2
+            for u, v in bf.segment_cells(*a, *b):
+                if (int(np.floor(u)), int(np.floor(v))) not in seen:
+                    free.setdefault(k, set()).add((int(np.floor(u)), int(np.floor(v))))
+        for c in seen | free.get(k, set()):
             count[c] = count.get(c, 0) + 1
             last[c] = k
         frame_best = {}
@@ -310,13 +325,17 @@ def test_fused_map_equals_a_brute_force_accumulation(tmp_path):
             votes[c] = votes.get(c, 0) + int(s > r.threshold)
     x0, y1 = side["corner"][0], side["corner"][1]
     assert np.isfinite(grid["score"]).sum() == len(best)
-    for (i, j), s in best.items():
+    assert (grid["count"] > 0).sum() == len(count) > len(best)  # and cells free by ray
+    for (i, j), c in count.items():
         row = int(round(y1 / 0.2)) - 1 - j
         col = i - int(round(x0 / 0.2))
-        assert grid["score"][row, col] == np.float32(s)
-        assert grid["count"][row, col] == count[(i, j)]
+        if (i, j) in best:
+            assert grid["score"][row, col] == np.float32(best[(i, j)])
+        else:
+            assert np.isnan(grid["score"][row, col])
+        assert grid["count"][row, col] == c
         assert grid["last_frame"][row, col] == last[(i, j)]
-        assert grid["obstacle_count"][row, col] == votes[(i, j)]
+        assert grid["obstacle_count"][row, col] == votes.get((i, j), 0)
         assert grid["last_time"][row, col] == pytest.approx(0.1 * last[(i, j)])
     assert (tmp_path / "r.fused.png").stat().st_size > 500
     assert side["rule"] == "majority" and 0 < sum(votes.values()) < sum(count.values())

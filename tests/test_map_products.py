@@ -43,7 +43,7 @@ def test_a_georeferenced_tile_gives_a_geotiff_in_its_own_coordinates(tile, tmp_p
     with rasterio.open(path) as src:
         assert src.crs.to_epsg() == 32632
         assert src.descriptions == ("max_score", "label", "mean_score", "obstacle_fraction",
-                                    "count", "min_height", "max_height")
+                                    "count", "min_height", "max_height", "known_by")
         assert src.res == (1.0, 1.0)
         west, south, east, north = src.bounds
         assert west <= 512000.01 and east >= 512039.99 and south <= 5403000.01
@@ -192,7 +192,10 @@ def test_a_spinning_lidar_scan_gives_a_map_server_map(tmp_path):
     assert grid.shape == (rows, cols) and meta["resolution"] == side["cell_m"]
     occupied = grid > side["threshold"]
     np.testing.assert_array_equal(pixels == 0, occupied)
-    np.testing.assert_array_equal(pixels == 205, np.isnan(grid))
+    # the PNG's grid keeps scores only: the cells free by ray are NaN there, free in the PGM
+    assert side["free_by_ray"] > 0
+    np.testing.assert_array_equal(pixels == 205, np.isnan(grid) & (pixels != 254))
+    assert int((np.isnan(grid) & (pixels == 254)).sum()) == side["free_by_ray"]
     right = np.array(side["col_axis"])
     forward = -np.array(side["row_axis"])
     corner = np.array(side["corner"])

@@ -18,6 +18,7 @@ from tt3d.cloud import Cloud
 from tt3d.engine.score import score_cloud
 from tt3d.engine.whole import CloudStats, exact_centre, exact_centre_of_bounds
 from tt3d.errors import InputError, OutputError, ParameterError
+from tt3d.maps import TopDownMap
 from tt3d.params import ScoreParams
 from tt3d.survey import SurveySpec, tile
 from tt3d.tiles.run import TilesConfig, run_tiles
@@ -177,7 +178,7 @@ def test_out_of_core_run_equals_the_untiled_run(survey_files, tmp_path):
     assert not (tmp_path / "out" / ".tt3d-tiles").exists()  # the work folder is gone
     rasterio = pytest.importorskip("rasterio")
     with rasterio.open(tmp_path / "out" / "survey.tif") as ds:
-        assert ds.crs.to_epsg() == 32632 and ds.count == 7
+        assert ds.crs.to_epsg() == 32632 and ds.count == len(TopDownMap.BANDS) == 8
         west, south, east, north = ds.bounds
         label = ds.read(2)
     assert west <= SPEC.offset[0] and east >= SPEC.offset[0] + 80
@@ -199,7 +200,7 @@ def test_the_mosaic_equals_the_untiled_runs_map(survey_files, tmp_path):
              "--cell", "1", check=True)
     with rasterio.open(tmp_path / "out" / "mosaic.tif") as a, \
             rasterio.open(tmp_path / "untiled.tif") as b:
-        assert a.count == b.count == 7 and a.transform == b.transform
+        assert a.count == b.count == len(TopDownMap.BANDS) and a.transform == b.transform
         for k in range(1, a.count + 1):
             assert a.descriptions[k - 1] == b.descriptions[k - 1]
             np.testing.assert_array_equal(a.read(k), b.read(k))

@@ -141,7 +141,8 @@ def score(points, params: ScoreParams | None = None, *, origin=None, **kw):
     return score_cloud(cloud_of(points, origin, method=params.method), params)
 
 
-def top_down_map(points, result, *, cell: float | None = None, up=None):
+def top_down_map(points, result, *, cell: float | None = None, up=None,
+                 free_space: str = "rays"):
     """The scored cloud as a top-down grid: each cell the highest score of its points.
 
     Parameters
@@ -154,12 +155,17 @@ def top_down_map(points, result, *, cell: float | None = None, up=None):
         Cell side in metres; default: fitted to the data (``tt3d.maps.auto_cell``).
     up : array_like (3,), optional
         The map's up; default: the score's (method terrain), else the dominant plane.
+    free_space : {"rays", "points"}
+        "rays": a cell a beam crossed low on its way to a traversable return is free, for a
+        cloud seen from its sensor (``points``' origin; not a georeferenced frame);
+        "points": only the cells holding points are known (``tt3d.freespace``).
 
     Returns
     -------
     TopDownMap
         ``score`` (rows, cols) max score (NaN: no point), ``label`` (1, 0, -1 unknown),
-        ``count``, ``cell``, ``corner``, ``frame`` (up, forward, right), ``sidecar()``.
+        ``count``, ``cell``, ``corner``, ``frame`` (up, forward, right), ``layers``
+        (``known_by``: 1 by the cell's points, 2 free by ray, 0 unknown), ``sidecar()``.
 
     Raises
     ------
@@ -176,7 +182,7 @@ def top_down_map(points, result, *, cell: float | None = None, up=None):
         up = None if up is None else tuple(map(float, up))
     except (TypeError, ValueError):
         raise ParameterError("up", f"must be three numbers, got {up!r}") from None
-    options = MapOptions(cell=cell, up=up)
+    options = MapOptions(cell=cell, up=up, free_space=free_space)
     return draw_map(cloud, result, options.validate())
 
 

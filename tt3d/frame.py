@@ -99,7 +99,8 @@ def process_frame(cloud: Cloud, score: ScoreParams = ScoreParams(),
 
 def draw_map(cloud: Cloud, result, options: MapOptions):
     """The top-down map (``tt3d.maps.TopDownMap``) of a scored cloud, in the score's up
-    unless ``options.up`` says otherwise. GeometryError when the points hold no ground."""
+    unless ``options.up`` says otherwise, with free space from rays where the cloud is seen
+    from its sensor (``sensor_rays``). GeometryError when the points hold no ground."""
     from tt3d.maps import map_up, top_down_map
 
     given = None if options.up is None else np.asarray(options.up, np.float64)
@@ -108,8 +109,26 @@ def draw_map(cloud: Cloud, result, options: MapOptions):
         up, up_from = None, ""
     else:
         up, up_from = map_up(given, result)
+    rays = sensor_rays(cloud, result) if options.free_space == "rays" else None
     return top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
-                        result.threshold, options.cell, up, up_from, world, cloud.crs)
+                        result.threshold, options.cell, up, up_from, world, cloud.crs, rays)
+
+
+def sensor_rays(cloud: Cloud, result):
+    """The cloud's beams (``tt3d.freespace.Rays``: its sensor position, the step limit as
+    clearance), or None where its points were not seen from its origin: a world or
+    georeferenced frame, or points whose mean lies farther than ``GEO_OFFSET`` (10 km) from
+    the origin (a projected survey stored without a coordinate system; the score's up rule
+    says the same)."""
+    from tt3d.engine.ground import GEO_OFFSET
+    from tt3d.freespace import Rays
+
+    if in_world_frame(cloud):
+        return None
+    pts = cloud.xyz[result.valid]
+    if not len(pts) or np.linalg.norm(pts.mean(axis=0) - cloud.origin) > GEO_OFFSET:
+        return None
+    return Rays(np.asarray(cloud.origin, np.float64), float(result.params.step_limit))
 
 
 def in_world_frame(cloud: Cloud) -> bool:

@@ -46,9 +46,11 @@ class TopDownMap:
     count : (rows, cols) int64, valid points in the cell (scored or not).
     corner : (3,) the outer corner of cell (0, 0) on the plane through the lowest point.
     cell : cell side, metres.
-    layers : more (rows, cols) float64 layers by name (NaN where no point): ``mean_score``,
+    layers : more (rows, cols) layers by name: float64 (NaN where no point) ``mean_score``,
         ``obstacle_fraction`` (of the cell's scored points), ``min_height``, ``max_height``
-        (the points' coordinate along up, metres: their z in a world frame).
+        (the points' coordinate along up, metres: their z in a world frame); int8
+        ``known_by``: 1 the cell's own scored points, 2 free by ray only (``tt3d.freespace``:
+        no scored point, a beam crossed it low), 0 unknown.
     crs : the cloud's coordinate system (WKT or EPSG:n), or None.
     """
 
@@ -64,13 +66,18 @@ class TopDownMap:
 
     #: every layer's name, in the order of the map products (GeoTIFF bands, NPZ members)
     BANDS = ("max_score", "label", "mean_score", "obstacle_fraction", "count", "min_height",
-             "max_height")
+             "max_height", "known_by")
 
     def bands(self) -> dict[str, np.ndarray]:
         """Every (rows, cols) layer by name, in ``BANDS`` order, in its own dtype."""
         named = {"max_score": self.score, "label": self.label, "count": self.count,
                  **self.layers}
         return {k: named[k] for k in self.BANDS}
+
+    def missing_bands(self) -> list[str]:
+        """The ``BANDS`` this map lacks (one rebuilt from an earlier results file)."""
+        return [k for k in self.BANDS if k not in ("max_score", "label", "count")
+                and k not in self.layers]
 
     @property
     def west_north(self) -> tuple[float, float]:
@@ -88,18 +95,28 @@ class TopDownMap:
                 f"threshold {self.threshold:.3g}")
 
     @classmethod
-    def from_sidecar(cls, score: np.ndarray, side: dict) -> TopDownMap:
-        """Rebuild a map from its grid and sidecar (``tt3d report`` from a results file)."""
+    def from_sidecar(cls, score: np.ndarray, side: dict, layers: dict | None = None
+                     ) -> TopDownMap:
+        """Rebuild a map from its grid and sidecar (``tt3d report`` from a results file)
+        and the other layers it kept (``count`` and ``layers``' names; a results file of an
+        earlier tt3d kept none: the map then has no other layers, and no free space by ray).
+        """
         score = np.asarray(score, np.float64)
         threshold = side["threshold"]
         threshold = np.nan if threshold is None else float(threshold)
         label = np.full(score.shape, -1, np.int8)
         known = np.isfinite(score)
         label[known] = (score[known] > threshold).astype(np.int8)
+        layers = dict(layers or {})
+        count = np.asarray(layers.pop("count", np.zeros(score.shape)), np.int64)
+        layers = {k: np.asarray(v, np.int8 if k == "known_by" else np.float64)
+                  for k, v in layers.items()}
+        if "known_by" in layers:
+            label[layers["known_by"] == 2] = 0
         frame = GroundFrame(np.array(side["up"]), -np.array(side["row_axis"]),
                             np.array(side["col_axis"]), side["up_from"])
-        return cls(score, label, np.zeros(score.shape, np.int64), np.array(side["corner"]),
-                   float(side["cell_m"]), frame, threshold)
+        return cls(score, label, count, np.array(side["corner"]), float(side["cell_m"]),
+                   frame, threshold, layers, side.get("crs"))
 
     def sidecar(self) -> dict:
         """Everything needed to place the grid in the cloud's frame, JSON-ready."""
@@ -114,8 +131,19 @@ class TopDownMap:
                            "row_axis",
             "value": "max score of the cell's points; NaN where the cell holds no point",
             "threshold": self.threshold,
-            "label_rule": "obstacle where value > threshold, unknown where NaN",
+            "label_rule": "obstacle where value > threshold, unknown where NaN; except the "
+                          "free_by_ray cells: NaN (no point) but free, a beam crossed them "
+                          "low (the map's known_by layer 2: the .yaml, .tif and .npz "
+                          "products and the picture hold them)",
+            "free_by_ray": int((self.label_source() == 2).sum()),
         }
+
+    def label_source(self) -> np.ndarray:
+        """(rows, cols) int8: the ``known_by`` layer, or 1 where scored and 0 elsewhere for
+        a map drawn without it."""
+        if "known_by" in self.layers:
+            return self.layers["known_by"]
+        return np.isfinite(self.score).astype(np.int8)
 
 
 def map_up(given: np.ndarray | None, result) -> tuple[np.ndarray | None, str]:
@@ -288,11 +316,13 @@ def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
 def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: np.ndarray,
                  threshold: float, cell: float | None = 0.05, up: np.ndarray | None = None,
                  up_from: str = "given (--up)", world: bool = False,
-                 crs: str | None = None) -> TopDownMap:
+                 crs: str | None = None, rays=None) -> TopDownMap:
     """Rasterize per-point ``score`` (shape S) of ``xyz`` (S + (3,)) into a top-down grid.
 
     Each cell holds the maximum score of its points (and the layers of ``TopDownMap``);
-    cells with no scored point are unknown.
+    cells with no scored point are unknown, unless ``rays`` (``tt3d.freespace.Rays``, the
+    sensor's position) is given: then a cell a beam to a traversable return crossed low
+    is free (``known_by`` 2; ``tt3d.freespace``). A cell's own scored points always win.
     """
     g = grid_of(xyz, valid, origin, cell, up, up_from, world)
     size = g.rows * g.cols
@@ -319,7 +349,29 @@ def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: 
     label = np.full(grid.shape, -1, np.int8)
     known = np.isfinite(grid)
     label[known] = (grid[known] > threshold).astype(np.int8)
+    known_by = known.astype(np.int8)
+    if rays is not None:
+        free = _free_by_ray(xyz[valid][scored][s[scored] <= threshold], g, rays) & ~known
+        label[free] = 0
+        known_by[free] = 2
     layers = {"mean_score": mean.reshape(shape), "obstacle_fraction": obstacles.reshape(shape),
-              "min_height": low.reshape(shape), "max_height": high.reshape(shape)}
+              "min_height": low.reshape(shape), "max_height": high.reshape(shape),
+              "known_by": known_by}
     return TopDownMap(grid, label, count, g.corner, g.cell, g.frame, float(threshold),
                       layers, crs)
+
+
+def _free_by_ray(returns: np.ndarray, g: Grid, rays) -> np.ndarray:
+    """(rows, cols) bool: the cells of grid ``g`` crossed by the free stretches of the beams
+    from ``rays.origin`` to the (K, 3) traversable ``returns``."""
+    from tt3d.freespace import cells_crossed, free_stretches
+
+    t0 = free_stretches(returns, rays.origin, g.frame.up, rays.clearance)
+    start = rays.origin + t0[:, None] * (returns - rays.origin)
+
+    def uv(p):
+        d = p - g.corner
+        return (d @ g.frame.right) / g.cell, -(d @ g.frame.forward) / g.cell
+
+    (u0, v0), (u1, v1) = uv(start), uv(returns)
+    return cells_crossed(u0, v0, u1, v1, g.rows, g.cols).reshape(g.rows, g.cols)

@@ -223,6 +223,10 @@ _SCORE_KINDS = {
 }
 
 
+#: how a map finds its free cells (``MapOptions.free_space``)
+FREE_SPACE = ("rays", "points")
+
+
 @dataclass(frozen=True, kw_only=True)
 class MapOptions:
     """Parameters of the top-down map (``tt3d.maps.top_down_map``).
@@ -230,14 +234,21 @@ class MapOptions:
     cell : metres, or None to fit the data (``tt3d.maps.auto_cell``).
     up : (3,) the map's up direction, or None: the score's up (method terrain), else the
         dominant plane of the points.
+    free_space : "rays" (default): for a cloud seen from its sensor (not a world or
+        georeferenced frame), a cell a beam crossed low on its way to a traversable return
+        is free (``tt3d.freespace``); "points": free only where the cell's own points are.
     """
 
     cell: float | None = None
     up: tuple[float, float, float] | None = None
+    free_space: str = "rays"
 
     def validate(self) -> MapOptions:
         """Return self, or raise ParameterError naming the bad value."""
-        _check_types(self, {"cell": "metres?", "up": "vector?"})
+        _check_types(self, {"cell": "metres?", "up": "vector?", "free_space": "text"})
+        if self.free_space not in FREE_SPACE:
+            raise ParameterError("free_space", f"must be one of {list(FREE_SPACE)}, got "
+                                               f"{self.free_space!r}")
         if self.cell is not None and not (
                 isinstance(self.cell, (int, float)) and math.isfinite(self.cell)
                 and self.cell > 0):
@@ -249,4 +260,5 @@ class MapOptions:
         return self
 
     def to_dict(self) -> dict:
-        return {"cell": self.cell, "up": None if self.up is None else [float(v) for v in self.up]}
+        return {"cell": self.cell, "up": None if self.up is None else [float(v) for v in self.up],
+                "free_space": self.free_space}

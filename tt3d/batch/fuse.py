@@ -3,9 +3,12 @@
 Each frame's scored points go to world coordinates through its pose (p_world = R p + t);
 the world x-y plane (world +z is up) is cut into cells of ``cell`` metres anchored at the
 world origin, cell (i, j) = (floor(x / cell), floor(y / cell)). A frame contributes, per
-cell it sees, the max score of its points there. The fused map holds per cell: the max
-score over frames, how many frames saw it, how many of those called it an obstacle (their max
-above their threshold) and the last frame (highest index) that saw it. Every one of these is
+cell it sees, the max score of its points there, and, for a frame seen from its sensor, the
+cells free by ray (``tt3d.freespace``: a beam crossed them low on its way to traversable
+ground; score -inf, no point there). The fused map holds per cell: the max score over
+frames (NaN where no frame had a point there), how many frames saw it, how many of those
+called it an obstacle (their max above their threshold) and the last frame (highest index)
+that saw it. Every one of these is
 independent of the order frames finish in, so any worker count, and kill + resume, give the
 same map.
 
@@ -29,8 +32,12 @@ NPY_FIELDS = [("score", "<f4"), ("count", "<u4"), ("obstacle_count", "<u4"),
 RULES = ("majority", "max")
 
 
-def frame_cells(xyz: np.ndarray, score: np.ndarray, pose: np.ndarray, cell: float):
-    """(K, 2) int32 world cells seen by the scored points and (K,) float32 max score each.
+def frame_cells(xyz: np.ndarray, score: np.ndarray, pose: np.ndarray, cell: float,
+                threshold: float = np.nan, rays=None):
+    """(K, 2) int32 world cells the frame saw and (K,) float32 max score each: the cells of
+    its scored points, and, with ``rays`` (``tt3d.freespace.Rays`` in the sensor frame),
+    the cells free by ray (a beam to a return at most ``threshold`` crossed them low, no
+    scored point of the frame lies there), whose score is -inf.
 
     xyz : S + (3,) metres, sensor frame. score : S, NaN where unscored. pose : (4, 4).
     """
@@ -46,7 +53,40 @@ def frame_cells(xyz: np.ndarray, score: np.ndarray, pose: np.ndarray, cell: floa
     cells, inverse = np.unique(ij, axis=0, return_inverse=True)
     best = np.full(len(cells), -np.inf)
     np.maximum.at(best, inverse.reshape(-1), s[keep])
+    if rays is not None and len(cells):
+        ground = world[s[keep] <= threshold]
+        free = _free_cells(ground, pose[:3, :3] @ rays.origin + pose[:3, 3], rays.clearance,
+                           cell, cells)
+        cells = np.concatenate([cells, free])
+        best = np.concatenate([best, np.full(len(free), -np.inf)])
     return cells.astype(np.int32), best.astype(np.float32)
+
+
+def _free_cells(returns: np.ndarray, origin: np.ndarray, clearance: float, cell: float,
+                held: np.ndarray) -> np.ndarray:
+    """(F, 2) int64 world cells (i, j) crossed by the free stretches of the beams from
+    ``origin`` to the (M, 3) traversable ``returns`` (world frame, +z up), less ``held``
+    (the cells of the frame's scored points). The window: the cells the stretches span."""
+    from tt3d.freespace import cells_crossed, free_stretches
+
+    if not len(returns):
+        return np.zeros((0, 2), np.int64)
+    t0 = free_stretches(returns, origin, np.array([0.0, 0.0, 1.0]), clearance)
+    start = origin + t0[:, None] * (returns - origin)
+    both = np.concatenate([start[:, :2], returns[:, :2]]) / cell
+    i0, j0 = np.floor(both.min(axis=0)).astype(np.int64)
+    cols, rows = (np.floor(both.max(axis=0)).astype(np.int64) - (i0, j0) + 1)
+    if rows * cols > MAX_CELLS:
+        raise ParameterError("fuse_cell", f"{cell:g} m: one frame's free space would span "
+                             f"{rows} x {cols} cells; use a larger fuse_cell")
+    crossed = cells_crossed(start[:, 0] / cell - i0, start[:, 1] / cell - j0,
+                            returns[:, 0] / cell - i0, returns[:, 1] / cell - j0, rows, cols)
+    crossed = crossed.reshape(rows, cols)
+    inside = (held[:, 0] >= i0) & (held[:, 0] < i0 + cols) & (held[:, 1] >= j0) & \
+        (held[:, 1] < j0 + rows)
+    crossed[held[inside, 1] - j0, held[inside, 0] - i0] = False
+    r, c = np.nonzero(crossed)
+    return np.stack([c + i0, r + j0], axis=1)
 
 
 #: the map products a fused world map is written as (``--fuse-map``)
@@ -111,7 +151,8 @@ class FusedMap:
             "col_axis": [1.0, 0.0, 0.0], "row_axis": [0.0, -1.0, 0.0], "up": [0.0, 0.0, 1.0],
             "cell_center": "corner + (col + 0.5) * cell * col_axis + (row + 0.5) * cell * "
                            "row_axis (world frame of the poses)",
-            "fields": {"score": "max score over frames; NaN where no frame saw the cell",
+            "fields": {"score": "max score over frames; NaN where no frame had a point "
+                                "there (unknown, or free by ray where count > 0)",
                        "count": "frames that saw the cell",
                        "obstacle_count": "of those, frames whose max there was above their "
                                          "threshold",
@@ -174,5 +215,6 @@ def fuse_record(fused: FusedMap) -> dict:
     known = np.isfinite(fused.score)
     return {"frames": fused.frames, "shape": list(fused.score.shape), "cell_m": fused.cell,
             "cells_seen": int(known.sum()), "rule": fused.rule,
+            "cells_free_by_ray": int(((fused.count > 0) & ~known).sum()),
             "obstacle_cells": int((fused.label == 1).sum()),
             "threshold": fused.threshold, "sidecar": json.loads(json.dumps(fused.sidecar()))}

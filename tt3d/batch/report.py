@@ -90,7 +90,7 @@ def _stats(x: np.ndarray) -> dict | None:
 
 
 def plan_report(results, csv=None, plot=None, fuse_map=None, maps=None, frames=None,
-                force: bool = False) -> None:
+                force: bool = False, map_suffix: str = ".png") -> None:
     """Check every file ``tt3d report`` would write before writing any: none may be the
     results file or another output, none may exist without ``force``; map names come from
     the results file and must be plain, distinct file names."""
@@ -107,7 +107,7 @@ def plan_report(results, csv=None, plot=None, fuse_map=None, maps=None, frames=N
     if maps is not None:
         check_folder(maps)
         for name in map_names(results, frames):
-            outputs += list(map_paths(Path(maps) / f"{name}.tt3d.map.png"))
+            outputs += list(map_paths(Path(maps) / f"{name}.tt3d.map{map_suffix}"))
     check_plan(outputs, [results], force)
 
 
@@ -182,9 +182,10 @@ def write_plot(path, out: Path, force: bool = False) -> Path:
     return Path(out)
 
 
-def write_maps(path, folder: Path, force: bool = False, frames=None) -> list[Path]:
-    """Each ok frame's stored map as ``<name>.tt3d.map.png`` (+ .npy, .json) in ``folder``;
-    ``frames``: only these indices."""
+def write_maps(path, folder: Path, force: bool = False, frames=None,
+               map_suffix: str = ".png") -> list[Path]:
+    """Each ok frame's stored map as ``<name>.tt3d.map<map_suffix>`` in ``folder`` (.png
+    with its .npy and .json, .yaml, .tif, .npz); ``frames``: only these indices."""
     from tt3d.errors import OutputError
     from tt3d.io.mapfiles import write_map
     from tt3d.maps import TopDownMap
@@ -194,7 +195,7 @@ def write_maps(path, folder: Path, force: bool = False, frames=None) -> list[Pat
     names = map_names(path, frames)
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)
-        raise OutputError(folder / f"{dup}.tt3d.map.png", "two frames have this name")
+        raise OutputError(folder / f"{dup}.tt3d.map{map_suffix}", "two frames have this name")
     written = []
     with open_results(path) as f, damaged_file(path):
         g = f["results"]
@@ -205,9 +206,10 @@ def write_maps(path, folder: Path, force: bool = False, frames=None) -> list[Pat
             if "map" not in frame:
                 continue
             side = json.loads(frame["map/score"].attrs["sidecar"])
-            topdown = TopDownMap.from_sidecar(frame["map/score"][()], side)
+            layers = {k: v[()] for k, v in frame["map"].items() if k != "score"}
+            topdown = TopDownMap.from_sidecar(frame["map/score"][()], side, layers)
             stem = str(frame.attrs.get("name", name))
-            written += write_map(folder / f"{stem}.tt3d.map.png", topdown, force)
+            written += write_map(folder / f"{stem}.tt3d.map{map_suffix}", topdown, force)
     return written
 
 

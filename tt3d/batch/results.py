@@ -11,7 +11,10 @@ Layout (plain h5py reads it; docs/formats.md has the full table)::
                valid_points, scored_points, obstacle_fraction, threshold, seconds (JSON),
                seconds_total, record (JSON), outputs (JSON)
         score (S) float32 · label (S) int8 · tau (2, S, 3) float32 (with --tau)
+        part_slope_deg, part_step_m, part_support_m (S) float32 (a scored bag's run)
         map/score (rows, cols) float32, attr sidecar (JSON, as the map's .json)
+        map/count (rows, cols) uint32 · map/known_by int8 (1 scored points, 2 free by ray,
+            0 unknown) · map/mean_score, obstacle_fraction, min_height, max_height float32
         fuse/cells (K, 2) int32 · fuse/score (K,) float32 (with --fuse)
 
 Crash safety: the results file is only ever replaced whole, by a rename, and is never open
@@ -204,6 +207,8 @@ def write_frame(f, r, total: int) -> None:
     if r.map_score is not None:
         m = g.create_group("map")
         _dataset(m, "score", r.map_score).attrs["sidecar"] = json.dumps(r.map_sidecar)
+        for key, arr in r.map_layers.items():
+            _dataset(m, key, arr)
     if r.fuse_cells is not None:
         u = g.create_group("fuse")
         _dataset(u, "cells", r.fuse_cells)

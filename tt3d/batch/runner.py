@@ -32,6 +32,9 @@ class BatchConfig:
     // workers). scheduler : a Dask scheduler address instead of local processes.
     poses / pose_key / pose_tolerance : the trajectory and how frames find their pose
     (timestamps or frame indices; seconds or frames of slack past the trajectory's ends).
+    output : the results file (.h5), or a scored bag (``tt3d.batch.bagout``): a ``.bag``
+    path (ROS 1), or a folder with ``bag_storage`` (ROS 2); the results file is then
+    ``<bag>.tt3d.h5`` beside it.
     """
 
     inputs: tuple
@@ -43,6 +46,9 @@ class BatchConfig:
     tau: bool = False
     per_frame: Path | None = None
     per_frame_format: str = "ply"
+    map_format: str = "png"  # the per-frame maps' product (tt3d.io.mapfiles.MAP_FORMATS)
+    bag_storage: str | None = None  # output a ROS 2 bag folder: "mcap" or "sqlite3"
+    copy_topics: bool = False  # a scored bag also gets the input's other topics
     workers: int = 0
     threads: int = 0
     scheduler: str | None = None
@@ -115,6 +121,11 @@ def _validate(cfg: BatchConfig) -> tuple[BatchConfig, ScoreParams]:
             raise ParameterError("per_frame_format", f"must be one of {sorted(io.WRITERS)}, "
                                  f"got {cfg.per_frame_format!r}")
         check_folder(cfg.per_frame)
+    from tt3d.io.mapfiles import MAP_FORMATS
+
+    if cfg.map_format not in MAP_FORMATS:
+        raise ParameterError("map_format", f"must be one of {list(MAP_FORMATS)}, got "
+                                           f"{cfg.map_format!r}")
     return cfg, params
 
 
@@ -226,6 +237,7 @@ def _config_record(cfg: BatchConfig, params: ScoreParams, poses_digest: str | No
                                            "pose_key": cfg.pose_key,
                                            "pose_tolerance": cfg.pose_tolerance},
         "per_frame_format": cfg.per_frame_format if cfg.per_frame is not None else None,
+        "per_frame_map_format": cfg.map_format if cfg.per_frame is not None else None,
     }
 
 
@@ -316,7 +328,11 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
     is called once, ``progress(n_done, n_failed)`` after each commit and ``progress.close()``
     at the end (the CLI's progress bar)."""
     from tt3d.batch import report
+    from tt3d.batch.bagout import bag_output, plan_bag, write_scored_bag
 
+    bag = bag_output(cfg.output, cfg.bag_storage, cfg.copy_topics)
+    if bag is not None:
+        cfg = replace(cfg, output=bag.results)
     cfg, params = _validate(cfg)
     outputs = cfg.outputs()
     summary = _summary_paths(outputs)
@@ -326,9 +342,14 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
     per_frame = None
     if cfg.per_frame is not None:
         frames_mod.check_unique_names(refs)
+        from tt3d.io.mapfiles import MAP_FORMATS
+
         per_frame = PerFrame(Path(cfg.per_frame), cfg.per_frame_format,
-                             force=cfg.force or resuming)
+                             force=cfg.force or resuming,
+                             map_suffix=MAP_FORMATS[cfg.map_format])
     _plan(cfg, refs, summary, per_frame, resuming)
+    if bag is not None:
+        plan_bag(bag, refs, cfg.force)
     poses = digest = None
     key = None
     if cfg.fuse:
@@ -344,7 +365,7 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
     threads = cfg.threads or (1 if cfg.scheduler else max(1, cores // workers))
     base = Job(ref=refs[0], params=replace(params, threads=threads), read=cfg.read,
                fmt=cfg.fmt, map_options=cfg.map_options, tau=cfg.tau, per_frame=per_frame,
-               fuse_cell=cfg.fuse_cell, max_memory=cfg.max_memory)
+               fuse_cell=cfg.fuse_cell, max_memory=cfg.max_memory, parts=bag is not None)
     from tt3d.batch.pools import DaskPool, LocalPool
 
     pool = DaskPool(cfg.scheduler) if cfg.scheduler else \
@@ -414,6 +435,9 @@ def run_batch(cfg: BatchConfig, progress=None) -> dict:
             return record
         record["outputs"].append(str(report.write_csv(cfg.output, outputs["csv"], True)))
         record["outputs"].append(str(report.write_plot(cfg.output, outputs["plot"], True)))
+        if bag is not None:
+            record["bag"] = write_scored_bag(cfg.output, refs, bag, cfg.read, cfg.force)
+            record["outputs"].append(str(bag.path))
         if cfg.fuse:
             fused = report.write_fused(cfg.output, outputs["fused"], True, cfg.fuse_rule)
             record["fused"] = fused

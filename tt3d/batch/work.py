@@ -27,19 +27,21 @@ _ENGINE = threading.Lock()
 @dataclass(frozen=True)
 class PerFrame:
     """Write the usual files of each frame into ``folder``: ``<name>.tt3d.<fmt>`` and,
-    when maps are on, ``<name>.tt3d.map.png`` (+ .npy, .json)."""
+    when maps are on, ``<name>.tt3d.map<map_suffix>`` (``.png`` with its .npy and .json;
+    ``tt3d.io.mapfiles.MAP_PRODUCTS``)."""
 
     folder: Path
     fmt: str = "ply"
     force: bool = False
+    map_suffix: str = ".png"
 
     def paths(self, name: str, with_map: bool):
         """The frame's ``tt3d.frame.FramePaths``."""
         from tt3d.frame import FramePaths
 
         out = self.folder / f"{name}.tt3d.{self.fmt}"
-        return FramePaths(out, (self.folder / f"{name}.tt3d.map.png") if with_map else None,
-                          self.fmt)
+        map_path = self.folder / f"{name}.tt3d.map{self.map_suffix}"
+        return FramePaths(out, map_path if with_map else None, self.fmt)
 
 
 @dataclass(frozen=True)
@@ -53,6 +55,7 @@ class Job:
     fmt: str | None = None
     map_options: MapOptions | None = None  # None = no map
     tau: bool = False
+    parts: bool = False  # store the method's per-point parts too (a scored bag needs them)
     per_frame: PerFrame | None = None
     pose: np.ndarray | None = None  # (4, 4) world from sensor, for --fuse
     fuse_cell: float = 0.1
@@ -68,7 +71,9 @@ class FrameResult:
 
     arrays : name -> array (compressed by ``results.pack``), stored under the frame's group
         (score, label, [tau]).
-    map_score, map_sidecar : the frame's top-down map, or None.
+    map_score, map_sidecar, map_layers : the frame's top-down map (its max score, its
+        sidecar, and its other layers by name: ``TopDownMap.layers`` and ``count``), or
+        None.
     fuse_cells, fuse_score : (K, 2) int32 world cells (floor(x / cell), floor(y / cell)) and
         (K,) float32 max score per cell, or None.
     """
@@ -85,6 +90,7 @@ class FrameResult:
     arrays: dict = field(default_factory=dict)
     map_score: np.ndarray | None = None
     map_sidecar: dict | None = None
+    map_layers: dict = field(default_factory=dict)
     fuse_cells: np.ndarray | None = None
     fuse_score: np.ndarray | None = None
     outputs: list = field(default_factory=list)
@@ -173,7 +179,7 @@ def one_line(e) -> str:
 def _score(job: Job) -> FrameResult:
     from tt3d.batch.fuse import frame_cells
     from tt3d.batch.results import pack
-    from tt3d.frame import process_frame, write_products
+    from tt3d.frame import process_frame, sensor_rays, write_products
 
     ref = job.ref
     t0 = time.perf_counter()
@@ -190,14 +196,21 @@ def _score(job: Job) -> FrameResult:
     res.arrays = {"score": result.score.astype(np.float32), "label": result.label}
     if job.tau:
         res.arrays["tau"] = result.tau.astype(np.float32)
+    if job.parts:
+        res.arrays |= {f"part_{k}": v.astype(np.float32) for k, v in result.parts.items()}
     res.record = products.record()
     if topdown is not None:
         res.map_score = topdown.score.astype(np.float32)
         res.map_sidecar = topdown.sidecar()
+        res.map_layers = {"count": topdown.count.astype(np.uint32)} | {
+            k: v.astype(np.float32) if v.dtype.kind == "f" else v
+            for k, v in topdown.layers.items()}
     if job.pose is not None:
         t0 = time.perf_counter()
+        free_space = "rays" if job.map_options is None else job.map_options.free_space
+        rays = sensor_rays(cloud, result) if free_space == "rays" else None
         res.fuse_cells, res.fuse_score = frame_cells(cloud.xyz, result.score, job.pose,
-                                                     job.fuse_cell)
+                                                     job.fuse_cell, result.threshold, rays)
         seconds["fuse"] = time.perf_counter() - t0
     if job.per_frame is not None:
         t0 = time.perf_counter()
@@ -208,6 +221,7 @@ def _score(job: Job) -> FrameResult:
     res.arrays = {k: pack(v) for k, v in res.arrays.items()}
     if res.map_score is not None:
         res.map_score = pack(res.map_score)
+        res.map_layers = {k: pack(v) for k, v in res.map_layers.items()}
     if res.fuse_cells is not None:
         res.fuse_cells, res.fuse_score = pack(res.fuse_cells), pack(res.fuse_score)
     seconds["pack"] = time.perf_counter() - t0

@@ -7,7 +7,18 @@ import typer
 
 from tt3d.cli.app import app
 from tt3d.cli.common import Progress, frame_list, memory_limit, pct, run, show_notes
-from tt3d.cli.options import FORMAT, FUSE_RULE, MAP, MAX_MEMORY, QUIET, READ, SCORE, TRACEBACK, uses
+from tt3d.cli.options import (
+    FORMAT,
+    FUSE_RULE,
+    MAP,
+    MAP_FORMAT,
+    MAX_MEMORY,
+    QUIET,
+    READ,
+    SCORE,
+    TRACEBACK,
+    uses,
+)
 from tt3d.errors import ParameterError
 
 
@@ -17,11 +28,20 @@ def batch(
     inputs: list[str] = typer.Argument(..., metavar="IN...", help="Frames: files, folders, "
                                        "globs ('run/*.pcd'), HDF5 sequences, ROS bags "
                                        "(BAG or BAG:TOPIC)."),
-    output: Path = typer.Option(..., "-o", "--output", help="The HDF5 results file (.h5)."),
+    output: Path = typer.Option(..., "-o", "--output", help="The HDF5 results file (.h5), "
+                                "or a scored bag: X.bag (ROS 1), or a folder with "
+                                "--bag-storage (ROS 2); its results file is X.tt3d.h5 "
+                                "beside it."),
+    bag_storage: str | None = typer.Option(None, "--bag-storage", help="-o is a ROS 2 bag "
+                                              "folder, in this storage: mcap or sqlite3."),
+    copy_topics: bool = typer.Option(False, "--copy-topics", help="The scored bag also "
+                                     "gets every other topic of the input (same ROS "
+                                     "version)."),
     per_frame: Path | None = typer.Option(None, "--per-frame", help="Also write each "
                                              "frame's scored cloud and map into this folder."),
     per_frame_format: str = typer.Option("ply", "--per-frame-format", help="Format of the "
                                          "per-frame clouds: ply, pcd, npz, npy, las."),
+    map_format: str = MAP_FORMAT,
     workers: int = typer.Option(0, help="Worker processes; 0 = one per core."),
     scheduler: str | None = typer.Option(None, help="Dask scheduler address "
                                             "(tcp://HOST:PORT): score on that cluster."),
@@ -76,6 +96,7 @@ def batch(
             read=read, fmt=fmt,
             map_options=None if no_map else replace(map_options, up=score_params.up),
             tau=tau, per_frame=per_frame, per_frame_format=per_frame_format,
+            map_format=map_format, bag_storage=bag_storage, copy_topics=copy_topics,
             workers=workers, threads=score_params.threads, scheduler=scheduler,
             resume=resume, force=force, fuse=fuse, poses=poses, pose_key=pose_key,
             pose_tolerance=pose_tolerance, fuse_cell=fuse_cell, fuse_map=fuse_map,
@@ -96,6 +117,14 @@ def batch(
                    f"{rec['seconds']:.1f} s"
                    + (f" ({rate:.2f} frames/s)" if rate else "") + f"; {rec['results']}",
                    err=True)
+        if rec.get("bag"):
+            b = rec["bag"]
+            typer.echo(f"  scored bag {b['bag']} ({b['storage']}): "
+                       + ", ".join(f"{t} {n}" for t, n in sorted(b["messages"].items()))
+                       + (f"; {b['frames_unscored']} failed frames sent unscored"
+                          if b["frames_unscored"] else "")
+                       + (f"; {b['frames_not_sent']} failed frames not sent (no points)"
+                          if b["frames_not_sent"] else ""), err=True)
         if rec.get("rescored_changed"):
             typer.echo(f"  {rec['rescored_changed']} frames whose input changed since they "
                        "were scored were scored again", err=True)
@@ -122,6 +151,7 @@ def report(
     fuse_map: Path | None = typer.Option(None, "--fuse-map", help="Write the fused world "
                                             "map (runs made with --fuse)."),
     fuse_rule: str = FUSE_RULE,
+    map_format: str = MAP_FORMAT,
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
     quiet: bool = QUIET,
@@ -131,16 +161,22 @@ def report(
     from tt3d.batch import report as rep
 
     def tool():
+        from tt3d.io.mapfiles import MAP_FORMATS
+
+        if map_format not in MAP_FORMATS:
+            raise ParameterError("map_format", f"must be one of {list(MAP_FORMATS)}, got "
+                                               f"{map_format!r}")
         pick = None if frames is None else set(frame_list(frames))
         rec = rep.summary(results)
-        rep.plan_report(results, csv_path, plot, fuse_map, maps, pick, force)
+        suffix = MAP_FORMATS[map_format]
+        rep.plan_report(results, csv_path, plot, fuse_map, maps, pick, force, suffix)
         written = []
         if csv_path is not None:
             written.append(str(rep.write_csv(results, csv_path, force)))
         if plot is not None:
             written.append(str(rep.write_plot(results, plot, force)))
         if maps is not None:
-            written += [str(p) for p in rep.write_maps(results, maps, force, pick)]
+            written += [str(p) for p in rep.write_maps(results, maps, force, pick, suffix)]
         if fuse_map is not None:
             from tt3d.batch.fuse import RULES
 

@@ -190,17 +190,25 @@ SCORE = Group({
 
 
 # ----------------------------------------------------------------------------- map options
-def _map_options(cell=None):
+def _map_options(cell=None, free_space="rays"):
     from tt3d.params import MapOptions
 
-    return MapOptions(cell=cell).validate()
+    return MapOptions(cell=cell, free_space=free_space).validate()
 
 
 MAP = Group({
     "cell": (float | None, typer.Option(
         None, help="Map cell size, metres. Default: fitted to the data (the smallest of "
         "0.05, 0.1, 0.2, 0.25, 0.5, 1, 2 ... m whose median cell holds 4 points).")),
+    "free_space": (str, typer.Option(
+        "rays", "--free-space", help="'rays': a cell a beam crossed low (within the step "
+        "limit of its return's height) on its way to traversable ground is free, for clouds "
+        "seen from their sensor (not LAS or georeferenced); 'points': only cells with "
+        "points are known.")),
 }, _map_options, "The map")
+MAP_FORMAT = typer.Option("png", "--map-format", help="Map product of each frame: png "
+                          "(picture + .npy grid + .json), yaml (ROS map_server), tif "
+                          "(GeoTIFF), npz (every layer).")
 
 
 # ------------------------------------------------------------------------- single options

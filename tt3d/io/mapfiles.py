@@ -18,7 +18,11 @@ from tt3d.io.atomic import atomic_path, check_writable
 TRAVERSABLE = (59, 76, 192)
 OBSTACLE = (180, 4, 38)
 UNKNOWN = (235, 235, 235)
+FREE_BY_RAY = (150, 172, 230)
 
+
+#: the map products by name (``--map-format``), each its path suffix
+MAP_FORMATS = {"png": ".png", "yaml": ".yaml", "tif": ".tif", "npz": ".npz"}
 
 #: map path suffix -> what is written
 MAP_PRODUCTS = {".png": "picture with legend + grid (.npy) + sidecar (.json)",
@@ -62,6 +66,8 @@ def render_png(topdown) -> np.ndarray:
     rgb = np.empty((rows, cols, 3), np.uint8)
     rgb[:] = UNKNOWN
     rgb[topdown.label == 0] = TRAVERSABLE
+    by_ray = _free_by_ray(topdown)
+    rgb[by_ray] = FREE_BY_RAY
     rgb[topdown.label == 1] = OBSTACLE
     k = int(max(1, min(8, 640 // max(rows, cols, 1))))
     img = Image.fromarray(np.kron(rgb, np.ones((k, k, 1), np.uint8)))
@@ -72,13 +78,24 @@ def render_png(topdown) -> np.ndarray:
     font = ImageFont.load_default()
     y = img.height + 6
     x = 6
-    for name, colour in (("traversable", TRAVERSABLE), ("obstacle", OBSTACLE),
-                         ("unknown (no points)", UNKNOWN)):
+    legend = [("traversable", TRAVERSABLE), ("obstacle", OBSTACLE),
+              ("unknown (no points)", UNKNOWN)]
+    if by_ray.any():
+        legend[1:1] = [("free (rays)", FREE_BY_RAY)]
+    for name, colour in legend:
         draw.rectangle([x, y, x + 12, y + 12], fill=colour, outline=(0, 0, 0))
         draw.text((x + 17, y), name, fill=(0, 0, 0), font=font)
         x += 22 + int(draw.textlength(name, font=font)) + 14
     draw.text((6, y + 18), topdown.caption(), fill=(60, 60, 60), font=font)
     return np.asarray(canvas)
+
+
+def _free_by_ray(topdown) -> np.ndarray:
+    """(rows, cols) bool: the cells free by ray (a frame map's ``known_by`` 2)."""
+    layers = getattr(topdown, "layers", {})
+    if "known_by" not in layers:
+        return np.zeros(topdown.label.shape, bool)
+    return layers["known_by"] == 2
 
 
 def write_png(path: Path, image: np.ndarray, force: bool = False) -> None:
@@ -108,6 +125,9 @@ def write_map(path: Path, topdown, force: bool = False) -> list[Path]:
         return rosmap.write(path, topdown, force)
     if not hasattr(topdown, "layers"):
         raise OutputError(path, "the fused map is written as .png or .yaml")
+    if topdown.missing_bands():
+        raise OutputError(path, f"this map has no {', '.join(topdown.missing_bands())} "
+                                "(kept by an earlier tt3d); write it as .png or .yaml")
     if product == ".tif":
         from tt3d.io import geotiff
 

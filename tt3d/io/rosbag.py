@@ -93,6 +93,11 @@ def _topic(path, conns, topic):
     return topic, chosen
 
 
+def decode(path, reader, conn, raw, opts) -> Cloud:
+    """The cloud of one raw message of connection ``conn`` of an open reader."""
+    return _decode(path, reader, reader.connections, conn.topic, [conn], raw, opts)
+
+
 def _decode(path, reader, conns, topic, chosen, raw, opts) -> Cloud:
     msg = reader.deserialize(raw, chosen[0].msgtype)
     if chosen[0].msgtype in CLOUD_TYPES:

@@ -82,6 +82,7 @@ class Mosaic:
         corner = np.array([self.west, self.north, bottom])
         x, y, z = np.eye(3)
         layers = {"mean_score": mean.reshape(shape), "obstacle_fraction": fraction.reshape(
-            shape), "min_height": low, "max_height": known(self.high)}
+            shape), "min_height": low, "max_height": known(self.high),
+            "known_by": seen.astype(np.int8)}  # survey tiles: no free space by ray
         return TopDownMap(score, label, self.count.reshape(shape), corner, self.cell,
                           GroundFrame(z, y, x, WORLD), float(threshold), layers, self.crs)

@@ -1,0 +1,129 @@
+"""Free space from rays (issue 23), measured on real scans: how much of the ground around
+the sensor the top-down map leaves unknown with the rule of points (a cell is known only
+where it holds a return) and with free space from rays (the default), and why the cells
+still unknown are.
+
+    .venv/bin/python bench/freespace.py --out bench/freespace.json   # also in `make bench`
+
+For each scan (``../shared/data``; skipped without it) and each rule: the share of map
+cells within 10, 20 and 30 m of the sensor (on the ground plane) that are unknown; how the
+unknown cells within 20 m split: within 4 m of the sensor (where a roof-mounted lidar's
+beams do not come down), behind an obstacle cell (the line of sight from the sensor to
+the cell's centre crosses a cell holding an obstacle point: a shadow, rightly unknown), or
+open; cells holding an obstacle point that the map calls free (must be 0); the map's
+seconds (median of 5). Cells are 0.5 m, as issue 23 measured.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tt3d import io  # noqa: E402
+from tt3d.engine.score import score_cloud  # noqa: E402
+from tt3d.frame import draw_map  # noqa: E402
+from tt3d.freespace import cells_crossed  # noqa: E402
+from tt3d.maps import grid_of  # noqa: E402
+from tt3d.params import MapOptions, ScoreParams  # noqa: E402
+
+SHARED = ROOT.parent / "shared" / "data"
+SCANS = {"KITTI HDL-64E (seq 00, 000000)": "kitti/kitti_seq00_000000_patchworkpp.bin",
+         "KITTI HDL-64E (000008)": "kitti/kitti_000008_mmdet3d.bin",
+         "RELLIS-3D OS1-64 000104": "rellis3d_offroad/000104.bin",
+         "RELLIS-3D VLP-32C 000104": "rellis3d_offroad/vel000104.bin"}
+CELL = 0.5
+RANGES = (10, 20, 30)
+BLIND = 4.0  # metres: the sensor's own disc
+
+
+def _median_seconds(fn, repeats=5):
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def measure(cloud, result, free_space: str) -> dict:
+    options = MapOptions(cell=CELL, free_space=free_space)
+    t = draw_map(cloud, result, options)
+    rows, cols = t.label.shape
+    d = cloud.origin - t.corner
+    u_o, v_o = d @ t.frame.right / t.cell, -(d @ t.frame.forward) / t.cell
+    r, c = np.mgrid[:rows, :cols]
+    dist = np.hypot(c + 0.5 - u_o, r + 0.5 - v_o) * t.cell
+    unknown = t.label == -1
+    out = {"unknown_within": {f"{m} m": float(unknown[dist < m].mean()) for m in RANGES},
+           "cells_within_20m": int((dist < 20).sum()),
+           "free_by_ray": int((t.layers["known_by"] == 2).sum())}
+    g = grid_of(cloud.xyz, result.valid, cloud.origin, t.cell, t.frame.up)
+    held = np.unique(g.flat[result.label[result.valid] == 1])
+    out["obstacle_cells_called_free"] = int((t.label.ravel()[held] != 1).sum())
+    near = unknown & (dist < 20)
+    obstacle = (t.label == 1).ravel()
+    blind = shadow = 0
+    for rr, cc in zip(*np.nonzero(near)):
+        if dist[rr, cc] < BLIND:
+            blind += 1
+            continue
+        # the line of sight from the sensor to one cell short of this one
+        f = 1 - t.cell / dist[rr, cc]
+        sight = cells_crossed(np.array([u_o]), np.array([v_o]),
+                              np.array([u_o + f * (cc + 0.5 - u_o)]),
+                              np.array([v_o + f * (rr + 0.5 - v_o)]), rows, cols)
+        shadow += bool((sight & obstacle).any())
+    n20 = max(1, int((dist < 20).sum()))
+    out["unknown_within_20m_split"] = {"sensor's own disc (< 4 m)": blind / n20,
+                                       "behind an obstacle": shadow / n20,
+                                       "open": (near.sum() - blind - shadow) / n20}
+    out["map_seconds"] = _median_seconds(lambda: draw_map(cloud, result, options))
+    return out
+
+
+def run() -> dict:
+    out = {}
+    for name, rel in SCANS.items():
+        path = SHARED / rel
+        if not path.exists():
+            continue
+        cloud = io.load(path)
+        result = score_cloud(cloud, ScoreParams(threads=2))
+        out[name] = {rule: measure(cloud, result, rule) for rule in ("points", "rays")}
+    return out
+
+
+def print_table(res: dict) -> None:
+    print(f"| scan | free space | unknown < {RANGES[0]} m | < {RANGES[1]} m | < {RANGES[2]} m "
+          "| unknown < 20 m: own disc / behind an obstacle / open | obstacle cells free "
+          "| map seconds |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name, rules in res.items():
+        for rule, m in rules.items():
+            u = m["unknown_within"]
+            s = m["unknown_within_20m_split"]
+            split = " / ".join(f"{100 * v:.1f} %" for v in s.values())
+            print(f"| {name} | {rule} | " + " | ".join(f"{100 * v:.1f} %" for v in u.values())
+                  + f" | {split} | {m['obstacle_cells_called_free']} | "
+                  f"{m['map_seconds']:.3f} |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "freespace.json")
+    args = ap.parse_args()
+    res = run()
+    args.out.write_text(json.dumps(res, indent=2) + "\n")
+    print_table(res)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,146 @@
+"""Free space from rays: the map cells a sensor's beams crossed low over the ground.
+
+A return on traversable ground at x, seen from the sensor at o, says more than its own
+cell holds: the beam from o to x passed through every cell under its path. Where it ran
+at most ``clearance`` above or below x's height along up, anything in its way standing
+taller than that would have stopped it there, so when ``clearance`` is the score's step
+limit (0.2 m), no obstacle a robot cannot step over stands on its path over that stretch
+(``free_stretches``). The map cells the stretch crosses (``cells_crossed``) are free by
+ray: on a spinning lidar's scan they fill the gaps between the rings on a road, which every
+beam crossed, while the ground right behind a car or a wall, which no beam came down to,
+stays unknown. A beam that ends on an obstacle, or on a point left unscored, frees
+nothing. The map (``tt3d.maps.top_down_map``) lets a cell's own points win: a cell
+holding an obstacle point stays an obstacle, whatever beams crossed it.
+
+What rays cannot see: a hole or a ditch the beam passed over (a negative obstacle gives
+no return that could stop it), and anything thinner than the gap between two beams.
+
+Geometry in cell units, as ``tt3d.maps`` lays out its grid: u grows along the columns, v
+along the rows, cell (r, c) is the half-open square [c, c + 1) x [r, r + 1), as a point is
+put in a cell (each point of the plane lies in one cell); a segment crosses the cells that
+hold one of its points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: most (segment, column) pairs or cells held at once; a longer list is done in chunks
+CHUNK = 1 << 21
+
+
+@dataclass(frozen=True)
+class Rays:
+    """How a map finds free space from rays: ``origin`` (3,) the sensor position in the
+    cloud's frame, metres; ``clearance`` metres: the stretch of each beam within this
+    height of its return counts (the step limit)."""
+
+    origin: np.ndarray
+    clearance: float
+
+
+def free_stretches(returns: np.ndarray, origin: np.ndarray, up: np.ndarray,
+                   clearance: float) -> np.ndarray:
+    """(K,) parameter t0 of each beam o -> x where its free stretch begins: the beam's
+    points o + t (x - o), t0 <= t <= 1, lie within ``clearance`` of x's height along the
+    unit vector ``up``: t0 = max(0, 1 - clearance / |(x - o) . up|); 0 for a level beam.
+
+    returns : (K, 3) metres. origin, up : (3,).
+
+    >>> free_stretches(np.array([[4.0, 0, -1], [4.0, 0, 0]]), np.zeros(3),
+    ...                np.array([0, 0, 1.0]), 0.25).tolist()
+    [0.75, 0.0]
+    """
+    rise = np.abs((returns - origin) @ up)
+    with np.errstate(divide="ignore"):
+        return np.maximum(0.0, 1.0 - clearance / rise)
+
+
+def clip_to_grid(u0, v0, u1, v1, rows: int, cols: int):
+    """Liang-Barsky: the parts of the segments (u0, v0)-(u1, v1) ((K,) arrays, cell units)
+    inside [0, cols] x [0, rows], and the mask of segments that have one."""
+    du, dv = u1 - u0, v1 - v0
+    lo, hi = np.zeros(len(u0)), np.ones(len(u0))
+    keep = np.ones(len(u0), bool)
+    for p, q in ((-du, u0), (du, cols - u0), (-dv, v0), (dv, rows - v0)):
+        parallel = p == 0
+        keep &= ~(parallel & (q < 0))
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            t = q / p
+        entering = ~parallel & (p < 0)
+        leaving = ~parallel & (p > 0)
+        lo = np.where(entering, np.maximum(lo, t), lo)
+        hi = np.where(leaving, np.minimum(hi, t), hi)
+    keep &= lo <= hi
+    lo, hi = lo[keep], hi[keep]
+    u0, v0, du, dv = u0[keep], v0[keep], du[keep], dv[keep]
+    return (u0 + lo * du, v0 + lo * dv, u0 + hi * du, v0 + hi * dv), keep
+
+
+def cells_crossed(u0, v0, u1, v1, rows: int, cols: int) -> np.ndarray:
+    """(rows * cols,) bool: the cells of a rows x cols grid that hold a point of any segment
+    (u0, v0)-(u1, v1) ((K,) float arrays, cell units; see the module doc). Points on the
+    grid's far edges (u = cols, v = rows) count in its last column and row.
+
+    Column by column: a segment's part over column c spans u in [max(u0, c), min(u1, c + 1)]
+    (each segment taken from its lower end), and there the rows from the floor of its
+    lowest v to the floor of its highest. Work and memory grow with the cells crossed, in
+    chunks of ``CHUNK``.
+
+    >>> cells_crossed(np.array([0.5]), np.array([0.5]), np.array([2.5]), np.array([1.5]),
+    ...               2, 3).reshape(2, 3).astype(int).tolist()
+    [[1, 1, 0], [0, 1, 1]]
+    """
+    out = np.zeros(rows * cols, bool)
+    if rows == 0 or cols == 0 or len(u0) == 0:
+        return out
+    u0, v0, u1, v1 = (np.asarray(a, np.float64) for a in (u0, v0, u1, v1))
+    # each segment from its lower end, so that both directions round alike
+    swap = (u1 < u0) | ((u1 == u0) & (v1 < v0))
+    u0, u1 = np.where(swap, u1, u0), np.where(swap, u0, u1)
+    v0, v1 = np.where(swap, v1, v0), np.where(swap, v0, v1)
+    (u0, v0, u1, v1), _ = clip_to_grid(u0, v0, u1, v1, rows, cols)
+    # clipped ends may lie a rounding outside the grid: clamp the columns
+    c_lo = np.clip(np.floor(u0), 0, cols - 1).astype(np.int64)
+    c_hi = np.clip(np.floor(u1), 0, cols - 1).astype(np.int64)
+    spans = c_hi - c_lo + np.abs(np.floor(v1) - np.floor(v0)).astype(np.int64) + 1
+    ends = np.cumsum(spans)
+    start = 0
+    while start < len(u0):
+        stop = max(start + 1, int(np.searchsorted(ends, (ends[start - 1] if start else 0)
+                                                  + CHUNK, "right")))
+        part = slice(start, stop)
+        _mark(out, u0[part], v0[part], u1[part], v1[part], c_lo[part], c_hi[part],
+              rows, cols)
+        start = stop
+    return out
+
+
+def _mark(out, u0, v0, u1, v1, c_lo, c_hi, rows, cols):
+    """Set ``out``'s cells crossed by segments with (u0, v0) <= (u1, v1) (cells_crossed's
+    steps). A column's part of a segment is closed at its left end and open at its right
+    where it runs on into the next column: the cells are half-open, so a segment that
+    only touches a cell's far edge or corner does not cross it."""
+    n_cols = c_hi - c_lo + 1
+    seg = np.repeat(np.arange(len(u0)), n_cols)
+    c = c_lo[seg] + (np.arange(len(seg)) - np.repeat(np.cumsum(n_cols) - n_cols, n_cols))
+    s0, s1 = u0[seg], u1[seg]
+    du, dv = s1 - s0, (v1 - v0)[seg]
+    ua, ub = np.maximum(s0, c), np.minimum(s1, c + 1.0)
+    level = du > 0
+    with np.errstate(invalid="ignore", divide="ignore"):  # (multiply first: exact on lattices)
+        va = np.where(level, v0[seg] + ((ua - s0) * dv) / du, v0[seg])
+        vb = np.where(level, v0[seg] + ((ub - s0) * dv) / du, v1[seg])
+    open_end = level & (s1 >= c + 1.0) & (c + 1 < cols)  # it runs on into column c + 1
+    low, high = np.minimum(va, vb), np.maximum(va, vb)
+    r_lo = np.floor(low)
+    # rising toward an open end: its top is not reached; a row starting there is not crossed
+    r_hi = np.where(open_end & (vb > va), np.ceil(high) - 1, np.floor(high))
+    r_lo = np.clip(r_lo, 0, rows - 1).astype(np.int64)
+    r_hi = np.clip(np.maximum(r_hi, r_lo), 0, rows - 1).astype(np.int64)
+    n_rows = r_hi - r_lo + 1
+    pair = np.repeat(np.arange(len(seg)), n_rows)
+    r = r_lo[pair] + (np.arange(len(pair)) - np.repeat(np.cumsum(n_rows) - n_rows, n_rows))
+    out[r * cols + c[pair]] = True
