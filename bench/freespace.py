@@ -12,6 +12,12 @@ beams do not come down), behind an obstacle cell (the line of sight from the sen
 the cell's centre crosses a cell holding an obstacle point: a shadow, rightly unknown), or
 open; cells holding an obstacle point that the map calls free (must be 0); the map's
 seconds (median of 5). Cells are 0.5 m, as issue 23 measured.
+
+And on the simulated CamCube scenes of ``bench/accuracy.py`` (tuning, held out, unseen;
+all ToF artefacts), whose truth is known: the map's cells (0.1 m) whose centre lies in a
+hazard's footprint (a ditch's band, a box, rock or pole footprint widened by half a
+cell, a step's face higher than the step limit), among the cells free by ray and, for
+reference, among the cells traversable by their own points.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
 
 from tt3d import io  # noqa: E402
 from tt3d.engine.score import score_cloud  # noqa: E402
@@ -101,6 +108,84 @@ def run() -> dict:
     return out
 
 
+def _hazard(scene, x, y, cell):
+    """(..) bool: world points (x, y) in a hazard's footprint (module doc)."""
+    h = np.zeros(x.shape, bool)
+    if scene.ditch is not None:
+        h |= (x > scene.ditch[0]) & (x < scene.ditch[1])
+    boxes = list(scene.boxes)
+    if scene.container_size is not None:
+        w, d, height = scene.container_size
+        boxes.append((*scene.container_center, w, d, height, scene.container_yaw_deg))
+    for cx, cy, w, d, _, yaw in boxes:
+        a = np.radians(yaw)
+        u = (x - cx) * np.cos(a) + (y - cy) * np.sin(a)
+        v = -(x - cx) * np.sin(a) + (y - cy) * np.cos(a)
+        h |= (np.abs(u) < w / 2 + cell / 2) & (np.abs(v) < d / 2 + cell / 2)
+    for rx, ry, r in scene.rocks:
+        h |= np.hypot(x - rx, y - ry) < r + cell / 2
+    for px, py, r, _ in scene.poles:
+        h |= np.hypot(x - px, y - py) < r + cell / 2
+    if scene.step is not None and abs(scene.step[1]) > 0.2:
+        h |= np.abs(x - scene.step[0]) < cell
+    return h
+
+
+def simulated() -> dict:
+    """Per simulated scene: cells free by ray and traversable by points, and how many of
+    each lie in a hazard's footprint."""
+    import tempfile
+
+    from accuracy import SCENE_SETS
+
+    from tt3d.camera import camera_yaml
+    from tt3d.sim import load_spec, simulate
+
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for group, folder in SCENE_SETS:
+            for spec_path in sorted(folder.glob("*.yaml")):
+                spec = load_spec(spec_path)
+                f = simulate(spec.scene, spec.camera, spec.seed, True, True)
+                path = Path(tmp) / f"{spec.name}.npz"
+                np.savez(path, distance=np.nan_to_num(f.distance), amplitude=f.amplitude)
+                Path(tmp, f"{spec.name}.camera.yaml").write_text(
+                    camera_yaml(spec.camera.model()))
+                cloud = io.load(path)
+                result = score_cloud(cloud, ScoreParams(threads=2))
+                m = draw_map(cloud, result, MapOptions(cell=0.1))
+                rows, cols = m.label.shape
+                r, c = np.mgrid[:rows, :cols]
+                centre = (m.corner + (c[..., None] + 0.5) * m.cell * m.frame.right
+                          - (r[..., None] + 0.5) * m.cell * m.frame.forward)
+                rot, t = spec.camera.camera_to_world()
+                world = centre @ rot.T + t
+                hazard = _hazard(spec.scene, world[..., 0], world[..., 1], m.cell)
+                by_ray = m.layers["known_by"] == 2
+                by_points = (m.layers["known_by"] == 1) & (m.label == 0)
+                out[spec.name] = {"group": group, "free_by_ray": int(by_ray.sum()),
+                                  "free_by_ray_in_hazard": int((by_ray & hazard).sum()),
+                                  "traversable_by_points": int(by_points.sum()),
+                                  "traversable_by_points_in_hazard":
+                                      int((by_points & hazard).sum())}
+    return out
+
+
+def print_simulated(res: dict) -> None:
+    print("\n| scene | set | cells free by ray | of those in a hazard | cells traversable by "
+          "points | of those in a hazard |")
+    print("|---|---|---|---|---|---|")
+    total = np.zeros(4, int)
+    for name, m in res.items():
+        v = np.array([m["free_by_ray"], m["free_by_ray_in_hazard"],
+                      m["traversable_by_points"], m["traversable_by_points_in_hazard"]])
+        total += v
+        print(f"| {name} | {m['group']} | {v[0]} | {v[1]} ({100 * v[1] / max(v[0], 1):.1f} %) "
+              f"| {v[2]} | {v[3]} ({100 * v[3] / max(v[2], 1):.1f} %) |")
+    print(f"| all | | {total[0]} | {total[1]} ({100 * total[1] / max(total[0], 1):.1f} %) | "
+          f"{total[2]} | {total[3]} ({100 * total[3] / max(total[2], 1):.1f} %) |")
+
+
 def print_table(res: dict) -> None:
     print(f"| scan | free space | unknown < {RANGES[0]} m | < {RANGES[1]} m | < {RANGES[2]} m "
           "| unknown < 20 m: own disc / behind an obstacle / open | obstacle cells free "
@@ -121,8 +206,10 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "freespace.json")
     args = ap.parse_args()
     res = run()
-    args.out.write_text(json.dumps(res, indent=2) + "\n")
+    sim = simulated()
+    args.out.write_text(json.dumps({"scans": res, "simulated": sim}, indent=2) + "\n")
     print_table(res)
+    print_simulated(sim)
 
 
 if __name__ == "__main__":

@@ -230,28 +230,74 @@ def cells_crossed(u0, v0, u1, v1, rows, cols):
     return out.ravel()
 
 
-def free_by_ray(xyz, score, threshold, origin, up, clearance, corner, right, forward, cell,
-                rows, cols):
-    """(rows, cols) bool: the map cells free by ray, from the definition: for each
-    traversable return x (score <= threshold), the beam's points o + t (x - o) within
-    ``clearance`` of x's height along up, and each cell that holds one of them, unless the
-    cell holds a scored point (points win)."""
+def free_cells(points, traversable, origin, up, clearance, uv, rows, cols, cell, reach):
+    """(free, holes), (rows, cols) bool: the cells free by ray and those a hole vetoed,
+    before a cell's own points win, from the definition, beam by beam and cell by cell
+    (tt3d.freespace.free_cells):
+
+    - each traversable return x frees every cell that holds a point o + t (x - o) of its
+      beam within ``clearance`` of x's height along up and within ``reach`` of x across up
+      (on the ground plane), and claims ground in that cell at
+      x's height less tan(10 degrees) x the distance from the cell's centre to x;
+    - a return y (any) more than tan(10 degrees) x cell below the highest claim of its own
+      cell vetoes every cell holding a point of its beam that runs below that claim (the
+      whole beam where the beam rises toward y)."""
+    import math
+
+    rise = math.tan(math.radians(10.0))
+    rows, cols = int(rows), int(cols)  # plain ints: Fractions compare with them exactly
     free = np.zeros((rows, cols), bool)
+    claim = np.full((rows, cols), -np.inf)
+
+    def cells_of(a, b):
+        out = set()
+        for u, v in segment_cells(*a, *b):
+            if 0 <= u <= cols and 0 <= v <= rows:
+                out.add((min(math.floor(v), rows - 1), min(math.floor(u), cols - 1)))
+        return out
+
+    for x, ok in zip(points, traversable):
+        if not ok:
+            continue
+        h = abs((x - origin) @ up)
+        t0 = 0.0 if h <= clearance else 1.0 - clearance / h
+        flat = np.linalg.norm((x - origin) - ((x - origin) @ up) * up)
+        t0 = max(t0, 1.0 - reach / flat)
+        end = np.array(uv(x[None]))[:, 0]
+        for r, c in cells_of(np.array(uv((origin + t0 * (x - origin))[None]))[:, 0], end):
+            free[r, c] = True
+            far = math.hypot(c + 0.5 - end[0], r + 0.5 - end[1]) * cell
+            claim[r, c] = max(claim[r, c], x @ up - rise * far)
+    veto = np.zeros((rows, cols), bool)
+    for y in points:
+        u, v = (float(a[0]) for a in uv(y[None]))
+        if not (0 <= u <= cols and 0 <= v <= rows):
+            continue
+        below = claim[min(math.floor(v), rows - 1), min(math.floor(u), cols - 1)] - y @ up
+        if not below > rise * cell:
+            continue
+        h = (y - origin) @ up
+        t1 = 0.0 if h > 0 or -h <= below else 1.0 - below / -h
+        for r, c in cells_of(np.array(uv((origin + t1 * (y - origin))[None]))[:, 0],
+                             (u, v)):
+            veto[r, c] = True
+    return free & ~veto, free & veto
+
+
+def free_by_ray(xyz, score, threshold, origin, up, clearance, corner, right, forward, cell,
+                rows, cols, reach=1.0):
+    """(rows, cols) bool: the map cells free by ray (``free_cells`` of the scored returns),
+    unless the cell holds a scored point (points win)."""
     held = np.zeros((rows, cols), bool)
 
     def uv(p):
         d = p - corner
         return d @ right / cell, -(d @ forward) / cell
 
-    for x, s in zip(xyz, score):
-        if not np.isfinite(s):
-            continue
+    scored = np.isfinite(score)
+    for x in xyz[scored]:
         u, v = uv(x)
         held[min(int(v), rows - 1), min(int(u), cols - 1)] = True
-        if s > threshold:
-            continue
-        rise = abs((x - origin) @ up)
-        t0 = 0.0 if rise <= clearance else 1.0 - clearance / rise
-        (u0, v0), (u1, v1) = uv(origin + t0 * (x - origin)), (u, v)
-        free |= cells_crossed([u0], [v0], [u1], [v1], rows, cols).reshape(rows, cols)
+    free, _ = free_cells(xyz[scored], score[scored] <= threshold, origin, up, clearance, uv,
+                         rows, cols, cell, reach)
     return free & ~held

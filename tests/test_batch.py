@@ -284,7 +284,7 @@ def test_fused_map_equals_a_brute_force_accumulation(tmp_path):
     grid = np.load(tmp_path / "r.fused.npy")
     side = json.loads((tmp_path / "r.fused.json").read_text())
     # brute force: every scored point of every frame, through its pose, into its cell
-    best, count, last, votes, free = {}, {}, {}, {}, {}
+    best, count, last, votes, free, holes = {}, {}, {}, {}, {}, {}
     for k in range(n):
         cloud = io.load(seq, None, ReadOptions(index=k))
         r = score_cloud(cloud, params)
@@ -298,21 +298,23 @@ def test_fused_map_equals_a_brute_force_accumulation(tmp_path):
             c = (int(np.floor(w[0] / 0.2)), int(np.floor(w[1] / 0.2)))
             best[c] = max(best.get(c, -np.inf), np.float32(s))
             seen.add(c)
-        # the cells free by ray: each beam to a traversable return, over its stretch
-        # within the step limit of the return's height (world +z up), every cell it
-        # touches that holds none of the frame's points (tests/bruteforce.py)
+        # the cells free by ray and the holes, by the definition (tests/bruteforce.py), on
+        # a window of the world grid holding every beam, less the cells of the frame's points
         o = pose[:3, :3] @ cloud.origin + pose[:3, 3]
-        for p, s in zip(cloud.xyz.reshape(-1, 3), r.score.reshape(-1)):
-            if not (np.isfinite(s) and s <= r.threshold):
-                continue
-            w = pose[:3, :3] @ p + pose[:3, 3]
-            rise = abs(w[2] - o[2])
-            t0 = 0.0 if rise <= params.step_limit else 1 - params.step_limit / rise
-            a, b = (o + t0 * (w - o))[:2] / 0.2, w[:2] / 0.2
-            for u, v in bf.segment_cells(*a, *b):
-                if (int(np.floor(u)), int(np.floor(v))) not in seen:
-                    free.setdefault(k, set()).add((int(np.floor(u)), int(np.floor(v))))
-        for c in seen | free.get(k, set()):
+        ok = np.isfinite(r.score.reshape(-1))
+        w = cloud.xyz.reshape(-1, 3)[ok] @ pose[:3, :3].T + pose[:3, 3]
+        span = np.vstack([w[:, :2], o[:2]]) / 0.2
+        i0, j0 = np.floor(span.min(axis=0)).astype(int)
+        cols, rows = np.floor(span.max(axis=0)).astype(int) - (i0, j0) + 1
+        grids = bf.free_cells(w, r.score.reshape(-1)[ok] <= r.threshold, o,
+                              np.array([0.0, 0.0, 1.0]), params.step_limit,
+                              lambda q, i0=i0, j0=j0: (q[:, 0] / 0.2 - i0, q[:, 1] / 0.2 - j0),
+                              rows, cols, 0.2, 1.0)
+        free[k], holes_k = ({(int(c + i0), int(rr + j0)) for rr, c in zip(*np.nonzero(g))}
+                            - seen for g in grids)
+        for c in holes_k:
+            holes[c] = holes.get(c, 0) + 1
+        for c in seen | free[k]:
             count[c] = count.get(c, 0) + 1
             last[c] = k
         frame_best = {}
@@ -337,6 +339,9 @@ def test_fused_map_equals_a_brute_force_accumulation(tmp_path):
         assert grid["last_frame"][row, col] == last[(i, j)]
         assert grid["obstacle_count"][row, col] == votes.get((i, j), 0)
         assert grid["last_time"][row, col] == pytest.approx(0.1 * last[(i, j)])
+    assert (grid["hole_count"] > 0).sum() == len(holes)
+    for (i, j), c in holes.items():
+        assert grid["hole_count"][int(round(y1 / 0.2)) - 1 - j, i - int(round(x0 / 0.2))] == c
     assert (tmp_path / "r.fused.png").stat().st_size > 500
     assert side["rule"] == "majority" and 0 < sum(votes.values()) < sum(count.values())
 

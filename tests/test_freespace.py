@@ -106,14 +106,20 @@ def test_free_stretch_is_where_the_beam_runs_within_the_clearance():
         assert t[inside].min() == pytest.approx(t0[k], abs=1e-3)
 
 
+def _beams(azimuth_deg, elevation_deg, height):
+    """(K, 3) unit beam directions on an azimuth x elevation lattice (degrees, start,
+    stop, step) and the sensor ``height`` m over the origin."""
+    az = np.radians(np.arange(*azimuth_deg))
+    el = np.radians(np.arange(*elevation_deg))
+    a, e = (v.ravel() for v in np.meshgrid(az, el))
+    d = np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], -1)
+    return d, np.array([0.0, 0.0, height])
+
+
 def _lidar_with_a_wall(gap=(-0.6, 0.6), wall_x=6.0, height=1.0):
     """A sensor ``height`` m over flat ground, rings 1 degree apart, and a 2 m wall at
     x = wall_x, y in [-5, 5], open over ``gap``: each beam's first return."""
-    az = np.radians(np.arange(-40, 40, 0.25))
-    el = np.radians(np.arange(-30, -1.5, 1.0))
-    a, e = (v.ravel() for v in np.meshgrid(az, el))
-    d = np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], -1)
-    o = np.array([0.0, 0.0, height])
+    d, o = _beams((-40, 40, 0.25), (-30, -1.5, 1.0), height)
     t_ground = height / -d[:, 2]
     t_wall = wall_x / d[:, 0]
     y_wall = t_wall * d[:, 1]
@@ -124,6 +130,62 @@ def _lidar_with_a_wall(gap=(-0.6, 0.6), wall_x=6.0, height=1.0):
     xyz = o + t[:, None] * d
     far = np.linalg.norm(xyz[:, :2], axis=1) < 14
     return Cloud.from_xyz(xyz[far], origin=o), hits_wall[far]
+
+
+def _lidar_with_a_ditch(x0=5.0, x1=5.6, depth=0.4, height=1.0):
+    """Flat ground with a ditch across the view (x0 < x < x1, ``depth`` deep), seen by a
+    sensor ``height`` m up, rings half a degree apart: each beam's first return."""
+    d, o = _beams((-30, 30, 0.25), (-30, -3.5, 0.5), height)
+    t = height / -d[:, 2]
+    x = t * d[:, 0]
+    into = (x > x0) & (x < x1)
+    t_floor = (height + depth) / -d[:, 2]
+    t_wall = x1 / d[:, 0]
+    t = np.where(into, np.minimum(t_floor, t_wall), t)
+    xyz = o + t[:, None] * d
+    return Cloud.from_xyz(xyz[np.linalg.norm(xyz[:, :2], axis=1) < 10], origin=o)
+
+
+def test_a_ditch_is_not_free_though_beams_pass_over_it():
+    """Beams to the ground beyond a ditch run within the step limit over it; the beams that
+    reach its far wall below the rim pass through where that ground was claimed, and veto
+    the cells they crossed there. What stays free is the near rim's strip that no beam
+    came down to below the rim (a ring gap: geometry cannot tell it from level ground).
+    The map against its twin, too."""
+    cloud = _lidar_with_a_ditch()
+    result = score_cloud(cloud, ScoreParams())
+    t = draw_map(cloud, result, MapOptions(cell=0.1))
+    centre = _cell_centres(t)
+    x, y = centre[..., 0], np.abs(centre[..., 1])
+    far_half = (x > 5.3) & (x < 5.55) & (y < 2)
+    kb = t.layers["known_by"]
+    g = t.frame
+    pts = cloud.xyz[result.valid]
+    ground = result.label[result.valid] == 0
+
+    def uv(p):
+        d = p - t.corner
+        return (d @ g.right) / t.cell, -(d @ g.forward) / t.cell
+
+    rows, cols = t.label.shape
+    t0 = freespace.free_stretches(pts[ground], cloud.origin, g.up, 0.2)
+    start = cloud.origin + t0[:, None] * (pts[ground] - cloud.origin)
+    crossed = freespace.cells_crossed(*uv(start), *uv(pts[ground]), rows, cols)
+    crossed = crossed.reshape(rows, cols) & (t.label == -1) | (kb == 2)
+    assert crossed[far_half].mean() > 0.9  # without the veto: nearly all free
+    assert (kb[far_half] == 2).mean() < 0.3
+    before = (x > 3) & (x < 4.8) & (y < 1.5)
+    assert (t.label[before] == 0).all() and (kb[before] == 2).any()
+    # the twin, on a share of the points and a coarse grid
+    keep = np.random.default_rng(1).random(cloud.size) < 0.2
+    sub, score = cloud.xyz[keep], result.score[keep]
+    m = top_down_map(sub, score, np.ones(len(sub), bool), cloud.origin, result.threshold,
+                     0.25, result.up, rays=freespace.Rays(cloud.origin, 0.2))
+    r2, c2 = m.label.shape
+    want = bf.free_by_ray(sub, score, result.threshold, cloud.origin, m.frame.up, 0.2,
+                          m.corner, m.frame.right, m.frame.forward, m.cell, r2, c2)
+    assert want.sum() > 20
+    np.testing.assert_array_equal(m.layers["known_by"] == 2, want)
 
 
 @pytest.fixture(scope="module")
@@ -153,10 +215,10 @@ def test_a_wall_with_a_gap_frees_the_gap_and_leaves_its_shadow_unknown(wall_scan
     shadow = (x > 6.6) & (np.abs(y_at_wall) < 4.5) & (np.abs(y_at_wall) > 0.9) & (x < 12)
     assert shadow.sum() > 100
     assert (t.label[shadow] == -1).all()
-    # through the gap: the ground beyond is known, and the gaps between its rings are
-    # free by ray
-    corridor = (x > 6.6) & (x < 9.5) & (np.abs(y_at_wall) < 0.3)
-    assert corridor.sum() > 10 and (t.label[corridor] == 0).all()
+    # through the gap: the ground beyond is known, and the gaps between its rings (under
+    # 1 m, the reach a return vouches for, up to 7.5 m) are free by ray
+    corridor = (x > 6.6) & (x < 7.5) & (np.abs(y_at_wall) < 0.3)
+    assert corridor.sum() >= 5 and (t.label[corridor] == 0).all()
     assert (kb[corridor] == 2).any()
     # the ground before the wall: every cell known, the gaps between its rings by ray
     before = (x > 2.5) & (x < 5.4) & (np.abs(y) < 2)

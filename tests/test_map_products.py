@@ -201,3 +201,38 @@ def test_a_spinning_lidar_scan_gives_a_map_server_map(tmp_path):
     corner = np.array(side["corner"])
     assert meta["origin"][0] == pytest.approx(corner @ right)
     assert meta["origin"][1] == pytest.approx(corner @ forward - rows * side["cell_m"])
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 6.0])
+def test_a_map_server_map_in_the_sensor_frame(tmp_path, tilt_deg):
+    """--map-server-frame sensor: each pixel's centre, placed by the YAML's origin and yaw
+    as map_server places it, lands on its cell's centre in the scan's own x-y (exact for
+    a level ground; within cos(tilt) of the distances on a tilted one)."""
+    from tests.test_freespace import _lidar_with_a_wall
+    from tt3d.cloud import Cloud
+    from tt3d.frame import draw_map
+
+    cloud, _ = _lidar_with_a_wall()
+    t = np.radians(tilt_deg)
+    pitch = np.array([[np.cos(t), 0, np.sin(t)], [0, 1, 0], [-np.sin(t), 0, np.cos(t)]])
+    cloud = Cloud.from_xyz((cloud.xyz - cloud.origin) @ pitch.T, origin=np.zeros(3))
+    result = score_cloud(cloud, ScoreParams())
+    m = draw_map(cloud, result, MapOptions(cell=0.25, map_server_frame="sensor"))
+    from tt3d.io import rosmap
+
+    rosmap.write(tmp_path / "m.yaml", m)
+    meta = yaml.safe_load((tmp_path / "m.yaml").read_text())
+    x0, y0, yaw = meta["origin"]
+    assert abs(yaw + np.pi / 2) < 0.02  # columns run along the map's right: -y
+    rows, cols = m.label.shape
+    rot = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+    for r, c in ((0, 0), (rows - 1, cols - 1), (rows // 2, 3)):
+        i, j = c, rows - 1 - r  # map_server's pixel (i, j) from the lower left
+        at = np.array([x0, y0]) + rot @ (np.array([i + 0.5, j + 0.5]) * meta["resolution"])
+        centre = m.corner + (c + 0.5) * m.cell * m.frame.right - (r + 0.5) * m.cell * \
+            m.frame.forward
+        reach = np.linalg.norm(centre[:2] - np.array([x0, y0]))
+        assert np.linalg.norm(at - centre[:2]) <= 1e-9 + reach * (1 - np.cos(t)) * 1.01
+    ground = draw_map(cloud, result, MapOptions(cell=0.25))
+    rosmap.write(tmp_path / "g.yaml", ground)
+    assert yaml.safe_load((tmp_path / "g.yaml").read_text())["origin"][2] == 0.0

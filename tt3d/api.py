@@ -165,7 +165,8 @@ def top_down_map(points, result, *, cell: float | None = None, up=None,
     TopDownMap
         ``score`` (rows, cols) max score (NaN: no point), ``label`` (1, 0, -1 unknown),
         ``count``, ``cell``, ``corner``, ``frame`` (up, forward, right), ``layers``
-        (``known_by``: 1 by the cell's points, 2 free by ray, 0 unknown), ``sidecar()``.
+        (``known_by``: 1 by the cell's points, 2 free by ray, 3 a hole by ray, 0 unknown),
+        ``sidecar()``.
 
     Raises
     ------

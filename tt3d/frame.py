@@ -109,18 +109,22 @@ def draw_map(cloud: Cloud, result, options: MapOptions):
         up, up_from = None, ""
     else:
         up, up_from = map_up(given, result)
+    from dataclasses import replace
+
     rays = sensor_rays(cloud, result) if options.free_space == "rays" else None
-    return top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
-                        result.threshold, options.cell, up, up_from, world, cloud.crs, rays)
+    topdown = top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
+                           result.threshold, options.cell, up, up_from, world, cloud.crs, rays)
+    return replace(topdown, map_server_frame=options.map_server_frame)
 
 
 def sensor_rays(cloud: Cloud, result):
     """The cloud's beams (``tt3d.freespace.Rays``: its sensor position, the step limit as
-    clearance), or None where its points were not seen from its origin: a world or
-    georeferenced frame, or points whose mean lies farther than ``GEO_OFFSET`` (10 km) from
-    the origin (a projected survey stored without a coordinate system; the score's up rule
-    says the same)."""
+    clearance, the step's ground reach, 1 m), or None where its points were not seen from
+    its origin: a world or georeferenced frame, or points whose mean lies farther than
+    ``GEO_OFFSET`` (10 km) from the origin (a projected survey stored without a coordinate
+    system; the score's up rule says the same)."""
     from tt3d.engine.ground import GEO_OFFSET
+    from tt3d.engine.terrain import REACH
     from tt3d.freespace import Rays
 
     if in_world_frame(cloud):
@@ -128,7 +132,7 @@ def sensor_rays(cloud: Cloud, result):
     pts = cloud.xyz[result.valid]
     if not len(pts) or np.linalg.norm(pts.mean(axis=0) - cloud.origin) > GEO_OFFSET:
         return None
-    return Rays(np.asarray(cloud.origin, np.float64), float(result.params.step_limit))
+    return Rays(np.asarray(cloud.origin, np.float64), float(result.params.step_limit), REACH)
 
 
 def in_world_frame(cloud: Cloud) -> bool:

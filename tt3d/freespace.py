@@ -28,26 +28,31 @@ from dataclasses import dataclass
 import numpy as np
 
 #: most (segment, column) pairs or cells held at once; a longer list is done in chunks
-CHUNK = 1 << 21
+CHUNK = 1 << 18
+#: how far ground may rise or fall a metre (tan 10 degrees, the score's own allowance)
+RISE = float(np.tan(np.radians(10.0)))
 
 
 @dataclass(frozen=True)
 class Rays:
     """How a map finds free space from rays: ``origin`` (3,) the sensor position in the
     cloud's frame, metres; ``clearance`` metres: the stretch of each beam within this
-    height of its return counts (the step limit)."""
+    height of its return counts (the step limit); ``reach`` metres: and within this
+    horizontal distance of it (the score's own ground reach: a return vouches for the
+    ground that far around it, no farther)."""
 
     origin: np.ndarray
     clearance: float
+    reach: float = 1.0
 
 
 def free_stretches(returns: np.ndarray, origin: np.ndarray, up: np.ndarray,
-                   clearance: float) -> np.ndarray:
+                   clearance) -> np.ndarray:
     """(K,) parameter t0 of each beam o -> x where its free stretch begins: the beam's
     points o + t (x - o), t0 <= t <= 1, lie within ``clearance`` of x's height along the
     unit vector ``up``: t0 = max(0, 1 - clearance / |(x - o) . up|); 0 for a level beam.
 
-    returns : (K, 3) metres. origin, up : (3,).
+    returns : (K, 3) metres. origin, up : (3,). clearance : metres, a number or (K,).
 
     >>> free_stretches(np.array([[4.0, 0, -1], [4.0, 0, 0]]), np.zeros(3),
     ...                np.array([0, 0, 1.0]), 0.25).tolist()
@@ -56,6 +61,12 @@ def free_stretches(returns: np.ndarray, origin: np.ndarray, up: np.ndarray,
     rise = np.abs((returns - origin) @ up)
     with np.errstate(divide="ignore"):
         return np.maximum(0.0, 1.0 - clearance / rise)
+
+
+def across(d: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """(K,) length of (K, 3) vectors ``d`` across the unit vector ``up`` (on the ground
+    plane), metres."""
+    return np.linalg.norm(d - np.outer(d @ up, up), axis=1)
 
 
 def clip_to_grid(u0, v0, u1, v1, rows: int, cols: int):
@@ -84,24 +95,34 @@ def cells_crossed(u0, v0, u1, v1, rows: int, cols: int) -> np.ndarray:
     (u0, v0)-(u1, v1) ((K,) float arrays, cell units; see the module doc). Points on the
     grid's far edges (u = cols, v = rows) count in its last column and row.
 
-    Column by column: a segment's part over column c spans u in [max(u0, c), min(u1, c + 1)]
-    (each segment taken from its lower end), and there the rows from the floor of its
-    lowest v to the floor of its highest. Work and memory grow with the cells crossed, in
-    chunks of ``CHUNK``.
-
     >>> cells_crossed(np.array([0.5]), np.array([0.5]), np.array([2.5]), np.array([1.5]),
     ...               2, 3).reshape(2, 3).astype(int).tolist()
     [[1, 1, 0], [0, 1, 1]]
     """
     out = np.zeros(rows * cols, bool)
+    for _, cells in crossings(u0, v0, u1, v1, rows, cols):
+        out[cells] = True
+    return out
+
+
+def crossings(u0, v0, u1, v1, rows: int, cols: int):
+    """Yield (segment, cell) pairs of (P,) int64 arrays, in chunks of at most about
+    ``CHUNK``: each segment's index in the input and each flat cell (row * cols + col) it
+    crosses (``cells_crossed``; a cell may come twice for one segment).
+
+    Column by column: a segment's part over column c spans u in [max(u0, c), min(u1, c + 1)]
+    (each segment taken from its lower end), and there the rows from the floor of its
+    lowest v to the floor of its highest. Work and memory grow with the cells crossed.
+    """
     if rows == 0 or cols == 0 or len(u0) == 0:
-        return out
+        return
     u0, v0, u1, v1 = (np.asarray(a, np.float64) for a in (u0, v0, u1, v1))
     # each segment from its lower end, so that both directions round alike
     swap = (u1 < u0) | ((u1 == u0) & (v1 < v0))
     u0, u1 = np.where(swap, u1, u0), np.where(swap, u0, u1)
     v0, v1 = np.where(swap, v1, v0), np.where(swap, v0, v1)
-    (u0, v0, u1, v1), _ = clip_to_grid(u0, v0, u1, v1, rows, cols)
+    (u0, v0, u1, v1), inside = clip_to_grid(u0, v0, u1, v1, rows, cols)
+    index = np.flatnonzero(inside)
     # clipped ends may lie a rounding outside the grid: clamp the columns
     c_lo = np.clip(np.floor(u0), 0, cols - 1).astype(np.int64)
     c_hi = np.clip(np.floor(u1), 0, cols - 1).astype(np.int64)
@@ -112,17 +133,70 @@ def cells_crossed(u0, v0, u1, v1, rows: int, cols: int) -> np.ndarray:
         stop = max(start + 1, int(np.searchsorted(ends, (ends[start - 1] if start else 0)
                                                   + CHUNK, "right")))
         part = slice(start, stop)
-        _mark(out, u0[part], v0[part], u1[part], v1[part], c_lo[part], c_hi[part],
-              rows, cols)
+        seg, cells = _pieces(u0[part], v0[part], u1[part], v1[part], c_lo[part],
+                             c_hi[part], rows, cols)
+        yield index[part][seg], cells
         start = stop
-    return out
 
 
-def _mark(out, u0, v0, u1, v1, c_lo, c_hi, rows, cols):
-    """Set ``out``'s cells crossed by segments with (u0, v0) <= (u1, v1) (cells_crossed's
-    steps). A column's part of a segment is closed at its left end and open at its right
-    where it runs on into the next column: the cells are half-open, so a segment that
-    only touches a cell's far edge or corner does not cross it."""
+def free_cells(points: np.ndarray, traversable: np.ndarray, origin: np.ndarray,
+               up: np.ndarray, clearance: float, uv, rows: int, cols: int,
+               cell: float, reach: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """(free, holes), each (rows * cols,) bool: the cells free by ray, and the cells a beam
+    would have freed but a hole vetoed (2. below), before a cell's own points win.
+
+    points : (M, 3) the scored returns, metres; traversable : (M,) bool; origin, up : (3,);
+    uv : a function of (K, 3) points giving their (u, v) in the grid's cell units.
+
+    1. Each beam to a traversable return frees the cells its free stretch crosses
+       (``free_stretches``, cut to the last ``reach`` metres before the return, measured
+       across up), and claims ground there at its return's height along up less what
+       ground falling at 10 degrees from the return could drop by there (a cell keeps the
+       highest claim).
+    2. A hole vetoes: a return (any label) lying below the ground claimed in its own cell
+       by more than ground may fall across a cell (tan 10 degrees x ``cell`` metres) shows
+       that the ground is not where the claims put it: a ditch, whose far wall or floor the
+       beams reach below the rim. Its beam, over the stretch where it runs below that
+       claim, frees none of the cells it crosses: it passed through where the ground was
+       claimed, so there is none there, and what lies below is unknown.
+    """
+    size = rows * cols
+    free = np.zeros(size, bool)
+    claim = np.full(size, -np.inf)
+    ground = points[traversable]
+    if not len(ground):
+        return free, free.copy()
+    height = points @ up
+    t0 = np.maximum(free_stretches(ground, origin, up, clearance),
+                    1.0 - reach / across(ground - origin, up))
+    (a0, b0), (a1, b1) = uv(origin + t0[:, None] * (ground - origin)), uv(ground)
+    for seg, cells in crossings(a0, b0, a1, b1, rows, cols):
+        free[cells] = True
+        # the lowest the ground may lie here, falling from the return at 10 degrees
+        far = np.hypot(cells % cols + 0.5 - a1[seg], cells // cols + 0.5 - b1[seg]) * cell
+        np.maximum.at(claim, cells, height[traversable][seg] - RISE * far)
+    u, v = uv(points)
+    inside = (u >= 0) & (u <= cols) & (v >= 0) & (v <= rows)
+    own = np.full(len(points), -1)
+    own[inside] = (np.minimum(np.floor(v[inside]), rows - 1) * cols
+                   + np.minimum(np.floor(u[inside]), cols - 1)).astype(np.int64)
+    below = np.where(own >= 0, claim[np.maximum(own, 0)], -np.inf) - height
+    hole = below > RISE * cell
+    if hole.any():
+        x = points[hole]
+        rising = (x - origin) @ up > 0  # the whole beam ran lower than its end
+        t1 = np.where(rising, 0.0, free_stretches(x, origin, up, below[hole]))
+        (a0, b0), (a1, b1) = uv(origin + t1[:, None] * (x - origin)), uv(x)
+        holes = free & cells_crossed(a0, b0, a1, b1, rows, cols)
+        return free & ~holes, holes
+    return free, np.zeros(size, bool)
+
+
+def _pieces(u0, v0, u1, v1, c_lo, c_hi, rows, cols):
+    """(segment, cell) of the cells crossed by segments with (u0, v0) <= (u1, v1)
+    (``crossings``' steps). A column's part of a segment is closed at its left end and open
+    at its right where it runs on into the next column: the cells are half-open, so a
+    segment that only touches a cell's far edge or corner does not cross it."""
     n_cols = c_hi - c_lo + 1
     seg = np.repeat(np.arange(len(u0)), n_cols)
     c = c_lo[seg] + (np.arange(len(seg)) - np.repeat(np.cumsum(n_cols) - n_cols, n_cols))
@@ -143,4 +217,4 @@ def _mark(out, u0, v0, u1, v1, c_lo, c_hi, rows, cols):
     n_rows = r_hi - r_lo + 1
     pair = np.repeat(np.arange(len(seg)), n_rows)
     r = r_lo[pair] + (np.arange(len(pair)) - np.repeat(np.cumsum(n_rows) - n_rows, n_rows))
-    out[r * cols + c[pair]] = True
+    return seg[pair], r * cols + c[pair]

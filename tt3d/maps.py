@@ -50,8 +50,11 @@ class TopDownMap:
         ``obstacle_fraction`` (of the cell's scored points), ``min_height``, ``max_height``
         (the points' coordinate along up, metres: their z in a world frame); int8
         ``known_by``: 1 the cell's own scored points, 2 free by ray only (``tt3d.freespace``:
-        no scored point, a beam crossed it low), 0 unknown.
+        no scored point, a beam crossed it low), 3 a hole (unknown: a beam would have freed
+        it, but another passed below the ground claimed there), 0 unknown.
     crs : the cloud's coordinate system (WKT or EPSG:n), or None.
+    map_server_frame : where a ROS map_server map (``tt3d.io.rosmap``) puts its origin:
+        "ground" (the map's own axes) or "sensor" (the cloud's x-y plane, with a yaw).
     """
 
     score: np.ndarray
@@ -63,6 +66,7 @@ class TopDownMap:
     threshold: float
     layers: dict = field(default_factory=dict)
     crs: str | None = None
+    map_server_frame: str = "ground"
 
     #: every layer's name, in the order of the map products (GeoTIFF bands, NPZ members)
     BANDS = ("max_score", "label", "mean_score", "obstacle_fraction", "count", "min_height",
@@ -116,7 +120,8 @@ class TopDownMap:
         frame = GroundFrame(np.array(side["up"]), -np.array(side["row_axis"]),
                             np.array(side["col_axis"]), side["up_from"])
         return cls(score, label, count, np.array(side["corner"]), float(side["cell_m"]),
-                   frame, threshold, layers, side.get("crs"))
+                   frame, threshold, layers, side.get("crs"),
+                   side.get("map_server_frame", "ground"))
 
     def sidecar(self) -> dict:
         """Everything needed to place the grid in the cloud's frame, JSON-ready."""
@@ -136,6 +141,7 @@ class TopDownMap:
                           "low (the map's known_by layer 2: the .yaml, .tif and .npz "
                           "products and the picture hold them)",
             "free_by_ray": int((self.label_source() == 2).sum()),
+            "map_server_frame": self.map_server_frame,
         }
 
     def label_source(self) -> np.ndarray:
@@ -351,9 +357,11 @@ def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: 
     label[known] = (grid[known] > threshold).astype(np.int8)
     known_by = known.astype(np.int8)
     if rays is not None:
-        free = _free_by_ray(xyz[valid][scored][s[scored] <= threshold], g, rays) & ~known
+        free, holes = _free_by_ray(xyz[valid][scored], s[scored] <= threshold, g, rays)
+        free &= ~known
         label[free] = 0
         known_by[free] = 2
+        known_by[holes & ~known] = 3
     layers = {"mean_score": mean.reshape(shape), "obstacle_fraction": obstacles.reshape(shape),
               "min_height": low.reshape(shape), "max_height": high.reshape(shape),
               "known_by": known_by}
@@ -361,17 +369,16 @@ def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: 
                       layers, crs)
 
 
-def _free_by_ray(returns: np.ndarray, g: Grid, rays) -> np.ndarray:
-    """(rows, cols) bool: the cells of grid ``g`` crossed by the free stretches of the beams
-    from ``rays.origin`` to the (K, 3) traversable ``returns``."""
-    from tt3d.freespace import cells_crossed, free_stretches
-
-    t0 = free_stretches(returns, rays.origin, g.frame.up, rays.clearance)
-    start = rays.origin + t0[:, None] * (returns - rays.origin)
+def _free_by_ray(returns: np.ndarray, traversable: np.ndarray, g: Grid, rays):
+    """(free, holes), (rows, cols) bool each: the cells of grid ``g`` free by ray and those
+    a hole vetoed (``tt3d.freespace.free_cells``), from the beams of ``rays.origin`` to the
+    (K, 3) scored ``returns``."""
+    from tt3d.freespace import free_cells
 
     def uv(p):
         d = p - g.corner
         return (d @ g.frame.right) / g.cell, -(d @ g.frame.forward) / g.cell
 
-    (u0, v0), (u1, v1) = uv(start), uv(returns)
-    return cells_crossed(u0, v0, u1, v1, g.rows, g.cols).reshape(g.rows, g.cols)
+    free, holes = free_cells(returns, traversable, rays.origin, g.frame.up, rays.clearance,
+                             uv, g.rows, g.cols, g.cell, rays.reach)
+    return free.reshape(g.rows, g.cols), holes.reshape(g.rows, g.cols)

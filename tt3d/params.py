@@ -225,6 +225,8 @@ _SCORE_KINDS = {
 
 #: how a map finds its free cells (``MapOptions.free_space``)
 FREE_SPACE = ("rays", "points")
+#: where a map_server map puts its origin (``MapOptions.map_server_frame``)
+MAP_FRAMES = ("ground", "sensor")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -237,18 +239,24 @@ class MapOptions:
     free_space : "rays" (default): for a cloud seen from its sensor (not a world or
         georeferenced frame), a cell a beam crossed low on its way to a traversable return
         is free (``tt3d.freespace``); "points": free only where the cell's own points are.
+    map_server_frame : a ROS map_server map's origin: "ground" (default; in the map's own
+        axes) or "sensor" (the origin and a yaw in the cloud's own x-y plane: a sensor
+        scan's frame, REP 103).
     """
 
     cell: float | None = None
     up: tuple[float, float, float] | None = None
     free_space: str = "rays"
+    map_server_frame: str = "ground"
 
     def validate(self) -> MapOptions:
         """Return self, or raise ParameterError naming the bad value."""
-        _check_types(self, {"cell": "metres?", "up": "vector?", "free_space": "text"})
-        if self.free_space not in FREE_SPACE:
-            raise ParameterError("free_space", f"must be one of {list(FREE_SPACE)}, got "
-                                               f"{self.free_space!r}")
+        _check_types(self, {"cell": "metres?", "up": "vector?", "free_space": "text",
+                            "map_server_frame": "text"})
+        for name, allowed in (("free_space", FREE_SPACE), ("map_server_frame", MAP_FRAMES)):
+            if getattr(self, name) not in allowed:
+                raise ParameterError(name, f"must be one of {list(allowed)}, got "
+                                           f"{getattr(self, name)!r}")
         if self.cell is not None and not (
                 isinstance(self.cell, (int, float)) and math.isfinite(self.cell)
                 and self.cell > 0):
@@ -261,4 +269,4 @@ class MapOptions:
 
     def to_dict(self) -> dict:
         return {"cell": self.cell, "up": None if self.up is None else [float(v) for v in self.up],
-                "free_space": self.free_space}
+                "free_space": self.free_space, "map_server_frame": self.map_server_frame}

@@ -28,7 +28,7 @@ from tt3d.errors import ParameterError
 from tt3d.maps import MAX_CELLS
 
 NPY_FIELDS = [("score", "<f4"), ("count", "<u4"), ("obstacle_count", "<u4"),
-              ("last_frame", "<i8"), ("last_time", "<f8")]
+              ("last_frame", "<i8"), ("last_time", "<f8"), ("hole_count", "<u4")]
 RULES = ("majority", "max")
 
 
@@ -37,7 +37,8 @@ def frame_cells(xyz: np.ndarray, score: np.ndarray, pose: np.ndarray, cell: floa
     """(K, 2) int32 world cells the frame saw and (K,) float32 max score each: the cells of
     its scored points, and, with ``rays`` (``tt3d.freespace.Rays`` in the sensor frame),
     the cells free by ray (a beam to a return at most ``threshold`` crossed them low, no
-    scored point of the frame lies there), whose score is -inf.
+    scored point of the frame lies there), whose score is -inf, and the cells a hole
+    vetoed (``tt3d.freespace.free_cells``; no scored point there), whose score is NaN.
 
     xyz : S + (3,) metres, sensor frame. score : S, NaN where unscored. pose : (4, 4).
     """
@@ -54,39 +55,48 @@ def frame_cells(xyz: np.ndarray, score: np.ndarray, pose: np.ndarray, cell: floa
     best = np.full(len(cells), -np.inf)
     np.maximum.at(best, inverse.reshape(-1), s[keep])
     if rays is not None and len(cells):
-        ground = world[s[keep] <= threshold]
-        free = _free_cells(ground, pose[:3, :3] @ rays.origin + pose[:3, 3], rays.clearance,
-                           cell, cells)
-        cells = np.concatenate([cells, free])
-        best = np.concatenate([best, np.full(len(free), -np.inf)])
+        free, holes = _free_cells(world, s[keep] <= threshold,
+                                  pose[:3, :3] @ rays.origin + pose[:3, 3], rays, cell, cells)
+        cells = np.concatenate([cells, free, holes])
+        best = np.concatenate([best, np.full(len(free), -np.inf), np.full(len(holes), np.nan)])
     return cells.astype(np.int32), best.astype(np.float32)
 
 
-def _free_cells(returns: np.ndarray, origin: np.ndarray, clearance: float, cell: float,
-                held: np.ndarray) -> np.ndarray:
-    """(F, 2) int64 world cells (i, j) crossed by the free stretches of the beams from
-    ``origin`` to the (M, 3) traversable ``returns`` (world frame, +z up), less ``held``
-    (the cells of the frame's scored points). The window: the cells the stretches span."""
-    from tt3d.freespace import cells_crossed, free_stretches
+def _free_cells(returns: np.ndarray, traversable: np.ndarray, origin: np.ndarray,
+                rays, cell: float, held: np.ndarray):
+    """(free, holes), (F, 2) and (H, 2) int64 world cells (i, j) free by ray and vetoed by
+    a hole (``tt3d.freespace.free_cells``), from the beams of ``origin`` to the (M, 3)
+    scored ``returns`` (world frame, +z up), less ``held`` (the cells of the frame's scored
+    points). The window: the cells the free stretches span.
+    """
+    from tt3d.freespace import across, free_cells, free_stretches
 
-    if not len(returns):
-        return np.zeros((0, 2), np.int64)
-    t0 = free_stretches(returns, origin, np.array([0.0, 0.0, 1.0]), clearance)
-    start = origin + t0[:, None] * (returns - origin)
-    both = np.concatenate([start[:, :2], returns[:, :2]]) / cell
+    up = np.array([0.0, 0.0, 1.0])
+    ground = returns[traversable]
+    if not len(ground):
+        return np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64)
+    t0 = np.maximum(free_stretches(ground, origin, up, rays.clearance),
+                    1.0 - rays.reach / across(ground - origin, up))
+    start = origin + t0[:, None] * (ground - origin)
+    both = np.concatenate([start[:, :2], ground[:, :2]]) / cell
     i0, j0 = np.floor(both.min(axis=0)).astype(np.int64)
     cols, rows = (np.floor(both.max(axis=0)).astype(np.int64) - (i0, j0) + 1)
     if rows * cols > MAX_CELLS:
         raise ParameterError("fuse_cell", f"{cell:g} m: one frame's free space would span "
                              f"{rows} x {cols} cells; use a larger fuse_cell")
-    crossed = cells_crossed(start[:, 0] / cell - i0, start[:, 1] / cell - j0,
-                            returns[:, 0] / cell - i0, returns[:, 1] / cell - j0, rows, cols)
-    crossed = crossed.reshape(rows, cols)
+    def uv(p):
+        return p[:, 0] / cell - i0, p[:, 1] / cell - j0
+
     inside = (held[:, 0] >= i0) & (held[:, 0] < i0 + cols) & (held[:, 1] >= j0) & \
         (held[:, 1] < j0 + rows)
-    crossed[held[inside, 1] - j0, held[inside, 0] - i0] = False
-    r, c = np.nonzero(crossed)
-    return np.stack([c + i0, r + j0], axis=1)
+    out = []
+    for grid in free_cells(returns, traversable, origin, up, rays.clearance, uv, rows, cols,
+                           cell, rays.reach):
+        grid = grid.reshape(rows, cols)
+        grid[held[inside, 1] - j0, held[inside, 0] - i0] = False
+        r, c = np.nonzero(grid)
+        out.append(np.stack([c + i0, r + j0], axis=1))
+    return tuple(out)
 
 
 #: the map products a fused world map is written as (``--fuse-map``)
@@ -100,6 +110,8 @@ class FusedMap:
     it an obstacle. last_frame : (rows, cols) int64, -1 never.
     last_time : (rows, cols) float64 seconds of that frame, NaN unknown.
     i0, j1 : world cell index of column 0 and of row 0 (rows run toward -y: north up).
+    hole_count : (rows, cols) frames that saw the cell as a hole (``tt3d.freespace``): a
+        cell no frame had a point in stays unknown if any frame saw a hole there.
     """
 
     score: np.ndarray
@@ -113,11 +125,14 @@ class FusedMap:
     threshold: float
     frames: int
     rule: str = "majority"
+    hole_count: np.ndarray | None = None
 
     @property
     def label(self) -> np.ndarray:
         lab = np.full(self.score.shape, -1, np.int8)
         known = self.count > 0
+        if self.hole_count is not None:  # free by ray only, yet a hole in some frame
+            known &= ~(np.isnan(self.score) & (self.hole_count > 0))
         if self.rule == "max":
             lab[known] = (self.obstacle_count[known] > 0).astype(np.int8)
         else:
@@ -125,11 +140,13 @@ class FusedMap:
         return lab
 
     def npy(self) -> np.ndarray:
-        """The grid as one structured array: score, count, last_frame, last_time."""
+        """The grid as one structured array: score, count, obstacle_count, last_frame,
+        last_time, hole_count."""
         out = np.empty(self.score.shape, NPY_FIELDS)
         out["score"], out["count"] = self.score, self.count
         out["obstacle_count"] = self.obstacle_count
         out["last_frame"], out["last_time"] = self.last_frame, self.last_time
+        out["hole_count"] = 0 if self.hole_count is None else self.hole_count
         return out
 
     @property
@@ -157,11 +174,14 @@ class FusedMap:
                        "obstacle_count": "of those, frames whose max there was above their "
                                          "threshold",
                        "last_frame": "highest frame index that saw it (-1: none)",
-                       "last_time": "that frame's timestamp, s (NaN unknown)"},
+                       "last_time": "that frame's timestamp, s (NaN unknown)",
+                       "hole_count": "frames that saw a hole there (a beam passed below "
+                                     "the ground its free beams claimed)"},
             "threshold": self.threshold, "rule": self.rule,
             "label_rule": ("obstacle where obstacle_count > count / 2" if self.rule ==
                            "majority" else "obstacle where obstacle_count > 0") +
-                          ", unknown where count = 0",
+                          ", unknown where count = 0, or where score is NaN (free by ray "
+                          "only) and hole_count > 0",
         }
 
 
@@ -190,12 +210,16 @@ def fuse_results(f, rule: str = "majority") -> FusedMap | None:
     best = np.full(rows * cols, -np.inf)
     count = np.zeros(rows * cols, np.uint32)
     votes = np.zeros(rows * cols, np.uint32)
+    holes = np.zeros(rows * cols, np.uint32)
     last = np.full(rows * cols, -1, np.int64)
     thresholds = []
     stamps = np.full(int(f.attrs["frames"]), np.nan)
     for g in frames:
         c, s = g["fuse/cells"][()].astype(np.int64), g["fuse/score"][()]
         flat = (hi[1] - c[:, 1]) * cols + (c[:, 0] - lo[0])
+        hole = np.isnan(s)  # cells the frame saw as a hole: counted apart
+        holes[flat[hole]] += 1
+        flat, s = flat[~hole], s[~hole]
         np.maximum.at(best, flat, s)
         count[flat] += 1  # a frame lists each cell once
         votes[flat] += s > g.attrs["threshold"]
@@ -208,7 +232,8 @@ def fuse_results(f, rule: str = "majority") -> FusedMap | None:
     threshold = float(np.nanmedian(thresholds)) if np.isfinite(thresholds).any() else np.nan
     return FusedMap(best.reshape(shape).astype(np.float32), count.reshape(shape),
                     votes.reshape(shape), last.reshape(shape), last_time.reshape(shape),
-                    int(lo[0]), int(hi[1]), cell, threshold, len(frames), rule)
+                    int(lo[0]), int(hi[1]), cell, threshold, len(frames), rule,
+                    holes.reshape(shape))
 
 
 def fuse_record(fused: FusedMap) -> dict:

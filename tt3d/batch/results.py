@@ -13,7 +13,7 @@ Layout (plain h5py reads it; docs/formats.md has the full table)::
         score (S) float32 · label (S) int8 · tau (2, S, 3) float32 (with --tau)
         part_slope_deg, part_step_m, part_support_m (S) float32 (a scored bag's run)
         map/score (rows, cols) float32, attr sidecar (JSON, as the map's .json)
-        map/count (rows, cols) uint32 · map/known_by int8 (1 scored points, 2 free by ray,
+        map/count (rows, cols) uint32 · map/known_by int8 (1 scored points, 2 free by ray, 3 hole,
             0 unknown) · map/mean_score, obstacle_fraction, min_height, max_height float32
         fuse/cells (K, 2) int32 · fuse/score (K,) float32 (with --fuse)
 

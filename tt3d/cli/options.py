@@ -190,10 +190,11 @@ SCORE = Group({
 
 
 # ----------------------------------------------------------------------------- map options
-def _map_options(cell=None, free_space="rays"):
+def _map_options(cell=None, free_space="rays", map_server_frame="ground"):
     from tt3d.params import MapOptions
 
-    return MapOptions(cell=cell, free_space=free_space).validate()
+    return MapOptions(cell=cell, free_space=free_space,
+                      map_server_frame=map_server_frame).validate()
 
 
 MAP = Group({
@@ -205,6 +206,9 @@ MAP = Group({
         "limit of its return's height) on its way to traversable ground is free, for clouds "
         "seen from their sensor (not LAS or georeferenced); 'points': only cells with "
         "points are known.")),
+    "map_server_frame": (str, typer.Option(
+        "ground", "--map-server-frame", help="A .yaml map's origin: 'ground' (the map's own "
+        "axes) or 'sensor' (origin and yaw in the cloud's own x-y plane, the sensor frame).")),
 }, _map_options, "The map")
 MAP_FORMAT = typer.Option("png", "--map-format", help="Map product of each frame: png "
                           "(picture + .npy grid + .json), yaml (ROS map_server), tif "
