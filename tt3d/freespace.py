@@ -167,15 +167,16 @@ def free_cells(points: np.ndarray, traversable: np.ndarray, origin: np.ndarray,
     if not len(ground):
         return free, free.copy()
     height = points @ up
+    u, v = uv(points)
+    a1, b1, h1 = u[traversable], v[traversable], height[traversable]
     t0 = np.maximum(free_stretches(ground, origin, up, clearance),
                     1.0 - reach / across(ground - origin, up))
-    (a0, b0), (a1, b1) = uv(origin + t0[:, None] * (ground - origin)), uv(ground)
+    a0, b0 = uv(origin + t0[:, None] * (ground - origin))
     for seg, cells in crossings(a0, b0, a1, b1, rows, cols):
         free[cells] = True
         # the lowest the ground may lie here, falling from the return at 10 degrees
         far = np.hypot(cells % cols + 0.5 - a1[seg], cells // cols + 0.5 - b1[seg]) * cell
-        np.maximum.at(claim, cells, height[traversable][seg] - RISE * far)
-    u, v = uv(points)
+        np.maximum.at(claim, cells, h1[seg] - RISE * far)
     inside = (u >= 0) & (u <= cols) & (v >= 0) & (v <= rows)
     own = np.full(len(points), -1)
     own[inside] = (np.minimum(np.floor(v[inside]), rows - 1) * cols
@@ -186,8 +187,8 @@ def free_cells(points: np.ndarray, traversable: np.ndarray, origin: np.ndarray,
         x = points[hole]
         rising = (x - origin) @ up > 0  # the whole beam ran lower than its end
         t1 = np.where(rising, 0.0, free_stretches(x, origin, up, below[hole]))
-        (a0, b0), (a1, b1) = uv(origin + t1[:, None] * (x - origin)), uv(x)
-        holes = free & cells_crossed(a0, b0, a1, b1, rows, cols)
+        a0, b0 = uv(origin + t1[:, None] * (x - origin))
+        holes = free & cells_crossed(a0, b0, u[hole], v[hole], rows, cols)
         return free & ~holes, holes
     return free, np.zeros(size, bool)
 
