@@ -323,3 +323,25 @@ def test_batch_per_frame_and_report_maps_write_any_product(wall_scan, tmp_path):
             assert (a["known_by"] == 2).sum() > 0
     r = tt3d("report", tmp_path / "run.h5", "--maps", tmp_path / "maps2", "--map-format", "gif")
     assert r.returncode == 2 and "--map-format" in r.stderr
+
+
+def test_free_space_takes_the_scores_own_ground_rules():
+    """The rise a metre and the reach of free space are the terrain score's (one number
+    each: freespace may not import the engine, so they are checked equal here)."""
+    from tt3d.engine import terrain
+    from tt3d.frame import sensor_rays
+
+    assert freespace.RISE == pytest.approx(np.tan(np.radians(terrain.GROUND_SLOPE)))
+    cloud, _ = _lidar_with_a_wall()
+    rays = sensor_rays(cloud, score_cloud(cloud, ScoreParams(step_limit=0.3)))
+    assert rays.reach == terrain.REACH == freespace.Rays(np.zeros(3), 0.2).reach
+    assert rays.clearance == 0.3 and (rays.origin == cloud.origin).all()
+
+
+def test_the_record_counts_the_cells_free_and_holes_by_ray():
+    cloud = _lidar_with_a_ditch()
+    products = process_frame(cloud, ScoreParams(), MapOptions(cell=0.1))
+    kb = products.topdown.layers["known_by"]
+    rec = products.record()["map"]
+    assert rec["free_by_ray"] == int((kb == 2).sum()) > 0
+    assert rec["holes_by_ray"] == int((kb == 3).sum()) > 0

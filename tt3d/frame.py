@@ -47,8 +47,11 @@ class FrameProducts:
         r = self.result
         if self.topdown is not None:
             t = self.topdown
+            source = t.label_source()
             map_info = {"shape": list(t.score.shape), "cell_m": t.cell,
-                        "up": t.frame.up.tolist(), "up_from": t.frame.method}
+                        "up": t.frame.up.tolist(), "up_from": t.frame.method,
+                        "free_by_ray": int((source == 2).sum()),
+                        "holes_by_ray": int((source == 3).sum())}
         else:
             map_info = None if self.map_skipped is None else {"skipped": self.map_skipped}
         p = r.params

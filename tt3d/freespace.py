@@ -5,15 +5,19 @@ cell holds: the beam from o to x passed through every cell under its path. Where
 at most ``clearance`` above or below x's height along up, anything in its way standing
 taller than that would have stopped it there, so when ``clearance`` is the score's step
 limit (0.2 m), no obstacle a robot cannot step over stands on its path over that stretch
-(``free_stretches``). The map cells the stretch crosses (``cells_crossed``) are free by
-ray: on a spinning lidar's scan they fill the gaps between the rings on a road, which every
-beam crossed, while the ground right behind a car or a wall, which no beam came down to,
-stays unknown. A beam that ends on an obstacle, or on a point left unscored, frees
-nothing. The map (``tt3d.maps.top_down_map``) lets a cell's own points win: a cell
-holding an obstacle point stays an obstacle, whatever beams crossed it.
+(``free_stretches``), as far as the return vouches for the ground: its last ``reach``
+(1 m, the score's own ground reach) across up. The map cells that stretch crosses
+(``cells_crossed``) are free by ray: on a spinning lidar's scan they fill the gaps between
+the rings on a road, while the ground right behind a car or a wall, which no beam came
+down to, stays unknown. A beam that ends on an obstacle, or on a point left unscored,
+frees nothing, and a hole vetoes (``free_cells``): a return found below the ground the
+free beams claim in its cell shows a ditch, and the cells its beam crossed below that
+claim stay unknown. The map (``tt3d.maps.top_down_map``) lets a cell's own points win: a
+cell holding an obstacle point stays an obstacle, whatever beams crossed it.
 
-What rays cannot see: a hole or a ditch the beam passed over (a negative obstacle gives
-no return that could stop it), and anything thinner than the gap between two beams.
+What rays cannot see: the part of a ditch or a drop that no beam came down into below its
+rim (the strip behind the near rim, as wide as the gap between two beams there), and
+anything thinner than the gap between two beams.
 
 Geometry in cell units, as ``tt3d.maps`` lays out its grid: u grows along the columns, v
 along the rows, cell (r, c) is the half-open square [c, c + 1) x [r, r + 1), as a point is
