@@ -345,3 +345,15 @@ def test_the_record_counts_the_cells_free_and_holes_by_ray():
     rec = products.record()["map"]
     assert rec["free_by_ray"] == int((kb == 2).sum()) > 0
     assert rec["holes_by_ray"] == int((kb == 3).sum()) > 0
+
+
+def test_a_return_right_below_the_sensor_warns_nothing():
+    import warnings
+
+    points = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 0.05]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m = top_down_map(points, np.zeros(4), np.ones(4, bool), np.array([0.0, 0.0, 1.0]),
+                         1.0, 0.25, np.array([0.0, 0.0, 1.0]),
+                         rays=freespace.Rays(np.array([0.0, 0.0, 1.0]), 0.2))
+    assert (m.layers["known_by"] == 2).any()

@@ -173,8 +173,9 @@ def free_cells(points: np.ndarray, traversable: np.ndarray, origin: np.ndarray,
     height = points @ up
     u, v = uv(points)
     a1, b1, h1 = u[traversable], v[traversable], height[traversable]
-    t0 = np.maximum(free_stretches(ground, origin, up, clearance),
-                    1.0 - reach / across(ground - origin, up))
+    with np.errstate(divide="ignore"):  # a return right below the sensor: no cap
+        t0 = np.maximum(free_stretches(ground, origin, up, clearance),
+                        1.0 - reach / across(ground - origin, up))
     a0, b0 = uv(origin + t0[:, None] * (ground - origin))
     for seg, cells in crossings(a0, b0, a1, b1, rows, cols):
         free[cells] = True

@@ -75,8 +75,9 @@ def _free_cells(returns: np.ndarray, traversable: np.ndarray, origin: np.ndarray
     ground = returns[traversable]
     if not len(ground):
         return np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64)
-    t0 = np.maximum(free_stretches(ground, origin, up, rays.clearance),
-                    1.0 - rays.reach / across(ground - origin, up))
+    with np.errstate(divide="ignore"):  # a return right below the sensor: no cap
+        t0 = np.maximum(free_stretches(ground, origin, up, rays.clearance),
+                        1.0 - rays.reach / across(ground - origin, up))
     start = origin + t0[:, None] * (ground - origin)
     both = np.concatenate([start[:, :2], ground[:, :2]]) / cell
     i0, j0 = np.floor(both.min(axis=0)).astype(np.int64)
