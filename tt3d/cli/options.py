@@ -202,10 +202,10 @@ MAP = Group({
         None, help="Map cell size, metres. Default: fitted to the data (the smallest of "
         "0.05, 0.1, 0.2, 0.25, 0.5, 1, 2 ... m whose median cell holds 4 points).")),
     "free_space": (str, typer.Option(
-        "rays", "--free-space", help="'rays': a cell a beam crossed low (within the step "
-        "limit of its return's height) on its way to traversable ground is free, for clouds "
-        "seen from their sensor (not LAS or georeferenced); 'points': only cells with "
-        "points are known.")),
+        "rays", "--free-space", help="'rays': a cell a beam crossed on its last metre, "
+        "within the step limit of its traversable return's height, is free unless a beam "
+        "passed below the ground claimed there (a hole), for clouds seen from their sensor "
+        "(not LAS or georeferenced); 'points': only cells with points are known.")),
     "map_server_frame": (str, typer.Option(
         "ground", "--map-server-frame", help="A .yaml map's origin: 'ground' (the map's own "
         "axes) or 'sensor' (origin and yaw in the cloud's own x-y plane, the sensor frame).")),
