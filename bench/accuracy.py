@@ -94,13 +94,20 @@ def simulated(tmp):
     return rows
 
 
-def _scene(tmp, spec_path, group):
+def scene_frame(tmp, spec_path):
+    """(spec, simulated frame, the cloud tt3d reads of it) for a scene file: the frame
+    written as a ToF NPZ with its camera beside it in ``tmp`` and read back as a user's
+    would be (default cleaning: flying pixels only)."""
     spec = load_spec(spec_path)
     f = simulate(spec.scene, spec.camera, spec.seed, True, True)
     path = Path(tmp) / f"{spec.name}.npz"
     np.savez(path, distance=np.nan_to_num(f.distance), amplitude=f.amplitude)
     Path(tmp, f"{spec.name}.camera.yaml").write_text(camera_yaml(spec.camera.model()))
-    cloud = io.load(path)  # default cleaning: flying pixels only
+    return spec, f, io.load(path)
+
+
+def _scene(tmp, spec_path, group):
+    spec, f, cloud = scene_frame(tmp, spec_path)
     truth = np.where(np.isfinite(f.distance), f.label, -1)
     ok = truth >= 0
     td = f.true_distance

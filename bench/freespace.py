@@ -136,22 +136,13 @@ def simulated() -> dict:
     each lie in a hazard's footprint."""
     import tempfile
 
-    from accuracy import SCENE_SETS
-
-    from tt3d.camera import camera_yaml
-    from tt3d.sim import load_spec, simulate
+    from accuracy import SCENE_SETS, scene_frame
 
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         for group, folder in SCENE_SETS:
             for spec_path in sorted(folder.glob("*.yaml")):
-                spec = load_spec(spec_path)
-                f = simulate(spec.scene, spec.camera, spec.seed, True, True)
-                path = Path(tmp) / f"{spec.name}.npz"
-                np.savez(path, distance=np.nan_to_num(f.distance), amplitude=f.amplitude)
-                Path(tmp, f"{spec.name}.camera.yaml").write_text(
-                    camera_yaml(spec.camera.model()))
-                cloud = io.load(path)
+                spec, _, cloud = scene_frame(tmp, spec_path)
                 result = score_cloud(cloud, ScoreParams(threads=2))
                 m = draw_map(cloud, result, MapOptions(cell=0.1))
                 rows, cols = m.label.shape

@@ -335,6 +335,7 @@ def test_free_space_takes_the_scores_own_ground_rules():
     cloud, _ = _lidar_with_a_wall()
     rays = sensor_rays(cloud, score_cloud(cloud, ScoreParams(step_limit=0.3)))
     assert rays.reach == terrain.REACH == freespace.Rays(np.zeros(3), 0.2).reach
+    assert rays.rise == freespace.RISE == freespace.Rays(np.zeros(3), 0.2).rise
     assert rays.clearance == 0.3 and (rays.origin == cloud.origin).all()
 
 

@@ -121,14 +121,18 @@ def test_a_scored_bag_equals_the_frames_own_outputs(recordings, version, storage
             _check_origin(grid, m)
 
 
+def _rotation(x, y, z, w):
+    """The (3, 3) rotation of a unit quaternion (x, y, z, w)."""
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
 def _check_origin(grid, m):
     """Cell (i, j) of the grid, at origin + R ((i + 0.5) res, (j + 0.5) res, 0), is the
     map's cell (rows - 1 - j, i)."""
     q = grid.info.origin.orientation
-    x, y, z, w = q.x, q.y, q.z, q.w
-    rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                    [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                    [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    rot = _rotation(q.x, q.y, q.z, q.w)
     p = grid.info.origin.position
     origin, res = np.array([p.x, p.y, p.z]), grid.info.resolution
     rows, cols = m["label"].shape
@@ -251,8 +255,5 @@ def test_quaternion_round_trips():
     for _ in range(50):
         q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
         q *= np.sign(np.linalg.det(q))
-        x, y, z, w = bagout.quaternion(q)
-        back = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        back = _rotation(*bagout.quaternion(q))
         np.testing.assert_allclose(back, q, atol=1e-12)

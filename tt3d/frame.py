@@ -122,12 +122,13 @@ def draw_map(cloud: Cloud, result, options: MapOptions):
 
 def sensor_rays(cloud: Cloud, result):
     """The cloud's beams (``tt3d.freespace.Rays``: its sensor position, the step limit as
-    clearance, the step's ground reach, 1 m), or None where its points were not seen from
-    its origin: a world or georeferenced frame, or points whose mean lies farther than
-    ``GEO_OFFSET`` (10 km) from the origin (a projected survey stored without a coordinate
-    system; the score's up rule says the same)."""
+    clearance, the step's ground reach, 1 m, and its ground slope), or None where its
+    points were not seen from its origin: a world or georeferenced frame, or points whose
+    mean lies farther than ``GEO_OFFSET`` (10 km) from the origin (a projected survey
+    stored without a coordinate system; the score's up rule says the same)."""
     from tt3d.engine.ground import GEO_OFFSET
     from tt3d.engine.terrain import REACH
+    from tt3d.engine.whole import ground_rise
     from tt3d.freespace import Rays
 
     if in_world_frame(cloud):
@@ -135,7 +136,8 @@ def sensor_rays(cloud: Cloud, result):
     pts = cloud.xyz[result.valid]
     if not len(pts) or np.linalg.norm(pts.mean(axis=0) - cloud.origin) > GEO_OFFSET:
         return None
-    return Rays(np.asarray(cloud.origin, np.float64), float(result.params.step_limit), REACH)
+    return Rays(np.asarray(cloud.origin, np.float64), float(result.params.step_limit), REACH,
+                ground_rise())
 
 
 def in_world_frame(cloud: Cloud) -> bool:

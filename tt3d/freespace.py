@@ -33,7 +33,8 @@ import numpy as np
 
 #: most (segment, column) pairs or cells held at once; a longer list is done in chunks
 CHUNK = 1 << 18
-#: how far ground may rise or fall a metre (tan 10 degrees, the score's own allowance)
+#: how far ground may rise or fall a metre (tan 10 degrees, the terrain score's allowance;
+#: ``Rays.rise``'s default: ``tt3d.frame.sensor_rays`` passes the score's own)
 RISE = float(np.tan(np.radians(10.0)))
 
 
@@ -43,11 +44,13 @@ class Rays:
     cloud's frame, metres; ``clearance`` metres: the stretch of each beam within this
     height of its return counts (the step limit); ``reach`` metres: and within this
     horizontal distance of it (the score's own ground reach: a return vouches for the
-    ground that far around it, no farther)."""
+    ground that far around it, no farther); ``rise``: how far ground may rise or fall a
+    metre (the score's, tan 10 degrees)."""
 
     origin: np.ndarray
     clearance: float
     reach: float = 1.0
+    rise: float = RISE
 
 
 def free_stretches(returns: np.ndarray, origin: np.ndarray, up: np.ndarray,
@@ -71,6 +74,18 @@ def across(d: np.ndarray, up: np.ndarray) -> np.ndarray:
     """(K,) length of (K, 3) vectors ``d`` across the unit vector ``up`` (on the ground
     plane), metres."""
     return np.linalg.norm(d - np.outer(d @ up, up), axis=1)
+
+
+def stretch_starts(ground: np.ndarray, rays: Rays, up: np.ndarray) -> np.ndarray:
+    """(K, 3) where the free stretch of each beam from ``rays.origin`` to the (K, 3)
+    traversable returns ``ground`` begins: ``free_stretches`` within ``rays.clearance``,
+    cut to the last ``rays.reach`` metres across ``up`` (no cut for a return right below
+    the sensor)."""
+    d = ground - rays.origin
+    with np.errstate(divide="ignore"):
+        t0 = np.maximum(free_stretches(ground, rays.origin, up, rays.clearance),
+                        1.0 - rays.reach / across(d, up))
+    return rays.origin + t0[:, None] * d
 
 
 def clip_to_grid(u0, v0, u1, v1, rows: int, cols: int):
@@ -143,22 +158,21 @@ def crossings(u0, v0, u1, v1, rows: int, cols: int):
         start = stop
 
 
-def free_cells(points: np.ndarray, traversable: np.ndarray, origin: np.ndarray,
-               up: np.ndarray, clearance: float, uv, rows: int, cols: int,
-               cell: float, reach: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+def free_cells(points: np.ndarray, traversable: np.ndarray, rays: Rays, up: np.ndarray,
+               uv, rows: int, cols: int, cell: float) -> tuple[np.ndarray, np.ndarray]:
     """(free, holes), each (rows * cols,) bool: the cells free by ray, and the cells a beam
     would have freed but a hole vetoed (2. below), before a cell's own points win.
 
-    points : (M, 3) the scored returns, metres; traversable : (M,) bool; origin, up : (3,);
-    uv : a function of (K, 3) points giving their (u, v) in the grid's cell units.
+    points : (M, 3) the scored returns, metres, in the frame of ``rays.origin``;
+    traversable : (M,) bool; up : (3,); uv : a function of (K, 3) points giving their
+    (u, v) in the grid's cell units; cell : the grid's cell, metres.
 
     1. Each beam to a traversable return frees the cells its free stretch crosses
-       (``free_stretches``, cut to the last ``reach`` metres before the return, measured
-       across up), and claims ground there at its return's height along up less what
-       ground falling at 10 degrees from the return could drop by there (a cell keeps the
-       highest claim).
+       (``stretch_starts``), and claims ground there at its return's height along up less
+       what ground falling at ``rays.rise`` a metre from the return could drop by there (a
+       cell keeps the highest claim).
     2. A hole vetoes: a return (any label) lying below the ground claimed in its own cell
-       by more than ground may fall across a cell (tan 10 degrees x ``cell`` metres) shows
+       by more than ground may fall across a cell (``rays.rise`` x ``cell`` metres) shows
        that the ground is not where the claims put it: a ditch, whose far wall or floor the
        beams reach below the rim. Its beam, over the stretch where it runs below that
        claim, frees none of the cells it crosses: it passed through where the ground was
@@ -173,23 +187,21 @@ def free_cells(points: np.ndarray, traversable: np.ndarray, origin: np.ndarray,
     height = points @ up
     u, v = uv(points)
     a1, b1, h1 = u[traversable], v[traversable], height[traversable]
-    with np.errstate(divide="ignore"):  # a return right below the sensor: no cap
-        t0 = np.maximum(free_stretches(ground, origin, up, clearance),
-                        1.0 - reach / across(ground - origin, up))
-    a0, b0 = uv(origin + t0[:, None] * (ground - origin))
+    a0, b0 = uv(stretch_starts(ground, rays, up))
     for seg, cells in crossings(a0, b0, a1, b1, rows, cols):
         free[cells] = True
-        # the lowest the ground may lie here, falling from the return at 10 degrees
+        # the lowest the ground may lie here, falling from the return at rays.rise
         far = np.hypot(cells % cols + 0.5 - a1[seg], cells // cols + 0.5 - b1[seg]) * cell
-        np.maximum.at(claim, cells, h1[seg] - RISE * far)
+        np.maximum.at(claim, cells, h1[seg] - rays.rise * far)
     inside = (u >= 0) & (u <= cols) & (v >= 0) & (v <= rows)
     own = np.full(len(points), -1)
     own[inside] = (np.minimum(np.floor(v[inside]), rows - 1) * cols
                    + np.minimum(np.floor(u[inside]), cols - 1)).astype(np.int64)
     below = np.where(own >= 0, claim[np.maximum(own, 0)], -np.inf) - height
-    hole = below > RISE * cell
+    hole = below > rays.rise * cell
     if hole.any():
         x = points[hole]
+        origin = rays.origin
         rising = (x - origin) @ up > 0  # the whole beam ran lower than its end
         t1 = np.where(rising, 0.0, free_stretches(x, origin, up, below[hole]))
         a0, b0 = uv(origin + t1[:, None] * (x - origin))

@@ -379,6 +379,6 @@ def _free_by_ray(returns: np.ndarray, traversable: np.ndarray, g: Grid, rays):
         d = p - g.corner
         return (d @ g.frame.right) / g.cell, -(d @ g.frame.forward) / g.cell
 
-    free, holes = free_cells(returns, traversable, rays.origin, g.frame.up, rays.clearance,
-                             uv, g.rows, g.cols, g.cell, rays.reach)
+    free, holes = free_cells(returns, traversable, rays, g.frame.up, uv, g.rows, g.cols,
+                             g.cell)
     return free.reshape(g.rows, g.cols), holes.reshape(g.rows, g.cols)

@@ -20,7 +20,7 @@ noisy or flying pixel in one frame is then enough, and over a long sequence they
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -55,30 +55,27 @@ def frame_cells(xyz: np.ndarray, score: np.ndarray, pose: np.ndarray, cell: floa
     best = np.full(len(cells), -np.inf)
     np.maximum.at(best, inverse.reshape(-1), s[keep])
     if rays is not None and len(cells):
-        free, holes = _free_cells(world, s[keep] <= threshold,
-                                  pose[:3, :3] @ rays.origin + pose[:3, 3], rays, cell, cells)
+        in_world = replace(rays, origin=pose[:3, :3] @ rays.origin + pose[:3, 3])
+        free, holes = _free_cells(world, s[keep] <= threshold, in_world, cell, cells)
         cells = np.concatenate([cells, free, holes])
         best = np.concatenate([best, np.full(len(free), -np.inf), np.full(len(holes), np.nan)])
     return cells.astype(np.int32), best.astype(np.float32)
 
 
-def _free_cells(returns: np.ndarray, traversable: np.ndarray, origin: np.ndarray,
-                rays, cell: float, held: np.ndarray):
+def _free_cells(returns: np.ndarray, traversable: np.ndarray, rays, cell: float,
+                held: np.ndarray):
     """(free, holes), (F, 2) and (H, 2) int64 world cells (i, j) free by ray and vetoed by
-    a hole (``tt3d.freespace.free_cells``), from the beams of ``origin`` to the (M, 3)
-    scored ``returns`` (world frame, +z up), less ``held`` (the cells of the frame's scored
-    points). The window: the cells the free stretches span.
+    a hole (``tt3d.freespace.free_cells``), from the beams of ``rays`` (its origin in the
+    world frame) to the (M, 3) scored ``returns`` (world frame, +z up), less ``held`` (the
+    cells of the frame's scored points). The window: the cells the free stretches span.
     """
-    from tt3d.freespace import across, free_cells, free_stretches
+    from tt3d.freespace import free_cells, stretch_starts
 
     up = np.array([0.0, 0.0, 1.0])
     ground = returns[traversable]
     if not len(ground):
         return np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64)
-    with np.errstate(divide="ignore"):  # a return right below the sensor: no cap
-        t0 = np.maximum(free_stretches(ground, origin, up, rays.clearance),
-                        1.0 - rays.reach / across(ground - origin, up))
-    start = origin + t0[:, None] * (ground - origin)
+    start = stretch_starts(ground, rays, up)
     both = np.concatenate([start[:, :2], ground[:, :2]]) / cell
     i0, j0 = np.floor(both.min(axis=0)).astype(np.int64)
     cols, rows = (np.floor(both.max(axis=0)).astype(np.int64) - (i0, j0) + 1)
@@ -91,8 +88,7 @@ def _free_cells(returns: np.ndarray, traversable: np.ndarray, origin: np.ndarray
     inside = (held[:, 0] >= i0) & (held[:, 0] < i0 + cols) & (held[:, 1] >= j0) & \
         (held[:, 1] < j0 + rows)
     out = []
-    for grid in free_cells(returns, traversable, origin, up, rays.clearance, uv, rows, cols,
-                           cell, rays.reach):
+    for grid in free_cells(returns, traversable, rays, up, uv, rows, cols, cell):
         grid = grid.reshape(rows, cols)
         grid[held[inside, 1] - j0, held[inside, 0] - i0] = False
         r, c = np.nonzero(grid)

@@ -48,6 +48,12 @@ CELLS_PER_POINT = 16  # and no more cells than this a point (+ 2^16): a scan wit
 #                       kilometres away gets coarser cells, not a grid of empty ones
 
 
+def box_corners(lo, hi) -> np.ndarray:
+    """(8, 3) float64 the corners of the box ``lo``..``hi`` (3,)."""
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                     for z in (lo[2], hi[2])], np.float64)
+
+
 def max_cells(points: int) -> int:
     """The most cells a grid for ``points`` points may have."""
     return min(MAX_CELLS, CELLS_PER_POINT * int(points) + 2**16)
@@ -73,10 +79,8 @@ class BareGrid:
         from tt3d.engine.terrain import ground_axes
 
         up = np.asarray(up, np.float64)
-        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                            for z in (lo[2], hi[2])], np.float64)
         axes = ground_axes(up)
-        a = np.array([corners @ e for e in axes])  # (2, 8)
+        a = np.array([box_corners(lo, hi) @ e for e in axes])  # (2, 8)
         start, span = a.min(axis=1), np.ptp(a, axis=1)
         cell = max(CELL, math.sqrt(float(span[0] + CELL) * float(span[1] + CELL)
                                    / max_cells(points)))

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from tt3d.arrays import magnitude_problem
-from tt3d.engine.bare import BareEarth, BareGrid, lowest
+from tt3d.engine.bare import BareEarth, BareGrid, box_corners, lowest
 from tt3d.engine.classify import auto_threshold
 from tt3d.engine.whole import (
     CloudStats,
@@ -290,9 +290,7 @@ def mosaic_cell(cfg: TilesConfig, first: np.ndarray | None, lo, hi,
 def plan_tiles(stats: CloudStats, whole: WholeCloud, params: ScoreParams,
                cfg: TilesConfig) -> TileGrid:
     """The lattice from the box's lowest ground coordinates (its 8 corners projected)."""
-    corners = np.array([[x, y, z] for x in (stats.lo[0], stats.hi[0])
-                        for y in (stats.lo[1], stats.hi[1])
-                        for z in (stats.lo[2], stats.hi[2])]) - whole.centre
+    corners = box_corners(stats.lo, stats.hi) - whole.centre
     return lattice(whole, params, corners, cfg.tile_m, cfg.halo_m)
 
 

@@ -142,12 +142,8 @@ class WorkFolder:
     @_writes
     def save_bare(self, bare: BareEarth) -> None:
         """The whole cloud's bare earth (method terrain), synced, before ``finish_index``."""
-        tmp = self.root / "bare_earth.tmp.npz"
-        with open(tmp, "wb") as f:
-            np.savez(f, **bare.arrays())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.root / "bare_earth.npz")
+        _write_synced(self.root / "bare_earth.npz", self.root / "bare_earth.tmp.npz",
+                      lambda f: np.savez(f, **bare.arrays()))
 
     def load_bare(self) -> BareEarth | None:
         """The bare earth ``save_bare`` wrote, or None (not method terrain, or a folder an
@@ -180,12 +176,7 @@ class WorkFolder:
         """A tile's result rows, atomically (temporary file, sync, rename)."""
         path = self.result_path(key)
         path.parent.mkdir(exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        with open(tmp, "wb") as f:
-            np.save(f, rows)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        _write_synced(path, path.with_suffix(".tmp"), lambda f: np.save(f, rows))
 
     def load_result(self, key) -> np.ndarray:
         return np.load(self.result_path(key))
@@ -202,3 +193,13 @@ class WorkFolder:
         if self._lock is not None:
             self._lock.close()
             self._lock = None
+
+
+def _write_synced(path: Path, tmp: Path, write) -> None:
+    """``write(f)`` into ``tmp`` opened for binary writing, synced, then renamed to
+    ``path``: the file is whole or not there."""
+    with open(tmp, "wb") as f:
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
