@@ -85,44 +85,61 @@ def cells_of(pts, edge, corner):
     return cell, np.array([pts[cell == c].mean(axis=0) for c in range(cell.max() + 1)])
 
 
-def cell_ball(pts, i, r, cells):
-    """Mask of the points whose cell (``cells_of``) has its centroid within r of point i."""
-    cell, centroid = cells
-    return (((centroid - pts[i]) ** 2).sum(axis=1) <= r * r)[cell]
+def cube_keys(pts, r0, k, corner):
+    """Each point's cube key (N, 3) at rung k of the support (tt3d.engine.support): the
+    chain's finest edge 0.6 r0 (even k) or 0.6 r0 sqrt 2 (odd k), halved k // 2 times
+    (floor), and that rung's edge."""
+    edge = 0.6 * r0 * np.sqrt(2.0) ** (k % 2)
+    key = np.floor((pts - corner) / edge).astype(np.int64) // 2 ** (k // 2)
+    return key, edge * 2 ** (k // 2)
 
 
-def grown_support(pts, r0, r_max, min_count, spread, cell_rungs=0, cell_edge=0.0):
-    """Per point: the first radius of r0 * sqrt(2)^k (<= r_max) whose ball holds
-    >= min_count points with middle covariance eigenvalue >= spread x largest, that ball's
-    covariance (3, 3) and the next radius's (the same where the ladder ends); NaN if none.
-    The first ``cell_rungs`` radii r take the points of the cells of ``cell_edge`` x r
-    (grid corner at the points' smallest coordinates) whose centroid is within r
-    (``cell_ball``) instead of the ball."""
+def support_weights(pts, i, r0, k, corner):
+    """(N,) weights of every point in point i's support at rung k, from the definition:
+    the 27 cubes around point i's own, per axis 1 - f below, 1 at, f above, f point i's
+    place in its own cube along that axis (clipped to 0..1)."""
+    key, edge = cube_keys(pts, r0, k, corner)
+    f = np.clip((pts[i] - corner) / edge - key[i], 0.0, 1.0)
+    w = np.ones(len(pts))
+    for d in range(3):
+        off = key[:, d] - key[i, d]
+        w *= np.select([off == -1, off == 0, off == 1], [1.0 - f[d], 1.0, f[d]], 0.0)
+    return w
+
+
+def grown_support(pts, r0, r_max, min_count, spread):
+    """Per point: the first rung r0 * sqrt(2)^k (<= r_max) whose support (``support_weights``)
+    weighs >= min_count with middle covariance eigenvalue >= spread x largest, that
+    support's weighted population covariance (3, 3), the next rung's (the same where the
+    ladder ends), and the chosen support's weight; NaN if none. The cubes start at the
+    points' smallest coordinates."""
     ladder = []
     k = 0
     while r0 * np.sqrt(2.0) ** k <= r_max * (1 + 1e-9):
         ladder.append(r0 * np.sqrt(2.0) ** k)
         k += 1
     n = len(pts)
+    corner = pts.min(axis=0)
     radius = np.full(n, np.nan)
+    weight = np.full(n, np.nan)
     cov = np.full((n, 3, 3), np.nan)
     wider = np.full((n, 3, 3), np.nan)
-    cells = [cells_of(pts, cell_edge * r, pts.min(axis=0)) for r in ladder[:cell_rungs]]
     for i in range(n):
         covs = []
-        for k, r in enumerate(ladder):
-            nb = pts[cell_ball(pts, i, r, cells[k]) if k < cell_rungs
-                     else in_ball(pts, i, r)]
-            c = nb - nb.mean(axis=0)
-            covs.append((len(nb), c.T @ c / len(nb)))
+        for k in range(len(ladder)):
+            w = support_weights(pts, i, r0, k, corner)
+            mean = (w[:, None] * pts).sum(axis=0) / w.sum()
+            c = pts - mean
+            covs.append((w.sum(), (w[:, None] * c).T @ c / w.sum()))
         for k, (cnt, c) in enumerate(covs):
-            w = np.linalg.eigvalsh(c)
-            if cnt >= min_count and w[2] > 0 and w[1] >= spread * w[2]:
+            e = np.linalg.eigvalsh(c)
+            if cnt >= min_count and e[2] > 0 and e[1] >= spread * e[2]:
                 radius[i] = ladder[k]
+                weight[i] = cnt
                 cov[i] = c
                 wider[i] = covs[min(k + 1, len(covs) - 1)][1]
                 break
-    return radius, cov, wider
+    return radius, cov, wider, weight
 
 
 def slope_of(c, up):

@@ -147,7 +147,7 @@ def test_typical_spacing_of_a_lattice_and_its_chunks(monkeypatch):
         stats.add(part)
     np.testing.assert_array_equal(np.sort(stats.cube_counts), np.sort(cube_counts(pts)))
     p = ScoreParams()
-    assert support_top(p, 2.0) == pytest.approx(2.0 * math.sqrt(50 / math.pi))
+    assert support_top(p, 2.0) == pytest.approx(2.0 * math.sqrt(50 / 1.2**2))  # 50 points
     assert support_top(p, 0.1) == p.max_support_radius
 
 

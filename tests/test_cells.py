@@ -1,5 +1,5 @@
-"""The support's cells (tt3d.engine.cells) and the walk over them (kdtree.item_balls)
-against plain numpy: every cell whose centroid lies within r of a point, all its points."""
+"""The support's grid cubes (tt3d.engine.cells) against plain numpy: the cubes and their
+moments, the coarser grids merged from finer ones, the 27 neighbours of a cube."""
 
 import numpy as np
 import pytest
@@ -16,98 +16,99 @@ def _clouds():
     return {"box": box, "lattice": lattice, "blob": blob}
 
 
-@pytest.mark.parametrize("name", ["box", "lattice", "blob"])
-def test_bins_are_the_grid_cells_with_their_moments(name):
-    pts = _clouds()[name]
-    corner = pts.min(axis=0) - 0.013
-    got = cells.bin_points(pts, 0.07, corner)
-    cell, centroid = bf.cells_of(pts, 0.07, corner)
-    # the same partition (numbering aside) and the same centroids
-    assert len(got.centroid) == len(centroid)
-    pairs = set(zip(got.cell_of.tolist(), cell.tolist()))
-    assert len(pairs) == len(centroid)
-    mine = dict(pairs)
-    for c, want in mine.items():
-        np.testing.assert_allclose(got.centroid[c], centroid[want], rtol=0, atol=1e-12)
-        members = pts[cell == want]
+def _check_cubes(got: cells.Cubes, pts: np.ndarray, key: np.ndarray) -> None:
+    """``got`` holds the cubes of the points grouped by ``key`` (N, 3), with their moments."""
+    keys, cube = np.unique(key, axis=0, return_inverse=True)
+    cube = cube.reshape(-1)
+    assert len(got.packed) == len(keys)
+    np.testing.assert_array_equal(got.key[got.cube_of], key)  # each point in its cube
+    assert (np.diff(got.flat) > 0).all()  # sorted, one key a cube
+    for c in range(len(keys)):
+        members = pts[cube == c]
+        mine = got.cube_of[cube == c][0]
         d = members - members.mean(axis=0)
         co = d.T @ d
-        assert got.packed[c, kdtree.COUNT] == len(members)
-        np.testing.assert_allclose(got.packed[c, kdtree.COMOMENT],
+        assert got.packed[mine, kdtree.COUNT] == len(members)
+        np.testing.assert_allclose(got.packed[mine, kdtree.MEAN], members.mean(axis=0),
+                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got.packed[mine, kdtree.COMOMENT],
                                    co[[0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]],
                                    rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("name", ["box", "lattice", "blob"])
-@pytest.mark.parametrize("radius, edge", [(0.1, 0.03), (0.25, 0.0722), (0.6, 0.3)])
-def test_cell_balls_match_brute_force(name, radius, edge):
+def test_cubes_and_the_coarser_cubes_are_the_grid_with_their_moments(name):
     pts = _clouds()[name]
-    tree = kdtree.build_tree(pts)
-    corner = tree.points.min(axis=0)
-    got = cells.cell_balls(tree, radius, edge, kdtree.query_groups(tree), corner)
-    both = bf.cells_of(tree.points, edge, corner)
-    for i in range(len(pts)):
-        nb = tree.points[bf.cell_ball(tree.points, i, radius, both)]
-        assert got[i, kdtree.COUNT] == len(nb), i
-        d = nb - nb.mean(axis=0)
-        cov = d.T @ d / len(nb)
-        np.testing.assert_allclose(got[i, kdtree.MEAN], nb.mean(axis=0), rtol=0, atol=1e-9)
-        np.testing.assert_allclose(got[i, kdtree.COMOMENT],
-                                   cov[[0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]],
-                                   rtol=0, atol=1e-9)
+    corner = pts.min(axis=0) - 0.013
+    got = cells.finest_cubes(pts, 0.07, corner)
+    key = np.floor((pts - corner) / 0.07).astype(np.int64)
+    _check_cubes(got, pts, key)
+    for level in (1, 2, 3):  # each the union of 8 finer cubes: the key halved
+        got = cells.coarser_cubes(got)
+        assert got.edge == 0.07 * 2**level
+        _check_cubes(got, pts, key // 2**level)
 
 
-def test_only_the_asked_groups_are_answered_and_a_far_query_sees_nothing():
-    pts = _clouds()["box"]
-    tree = kdtree.build_tree(pts)
-    groups = kdtree.query_groups(tree)
-    corner = tree.points.min(axis=0)
-    full = cells.cell_balls(tree, 0.2, 0.05, groups, corner)
-    some = cells.cell_balls(tree, 0.2, 0.05, groups[::3], corner)
-    for a, b in groups[::3]:
-        np.testing.assert_array_equal(some[a:b], full[a:b])
-    c = cells.bin_points(tree.points, 0.05, corner)
-    ctree = kdtree.build_tree(c.centroid)
-    items = c.packed[ctree.perm]
-    far = np.array([[100.0], [0.0], [0.0]])
-    out = kdtree.item_balls(ctree, kdtree.item_node_moments(ctree, items), items, far,
-                            np.array([[0, 1]]), 0.5)
-    assert out[0, kdtree.COUNT] == 0 and np.isnan(out[0, 1:]).all()
+@pytest.mark.parametrize("name", ["box", "blob"])
+def test_the_27_neighbours_of_a_cube_are_the_occupied_cubes_around_it(name):
+    pts = _clouds()[name]
+    cubes = cells.coarser_cubes(cells.finest_cubes(pts, 0.05, pts.min(axis=0)))
+    where = {tuple(k): c for c, k in enumerate(cubes.key.tolist())}
+    which = np.arange(0, len(cubes.key), 3)
+    got = cells.neighbour_cubes(cubes, which)
+    offsets = [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)]
+    for row, c in zip(got, which):
+        k = cubes.key[c]
+        want = [where.get((k[0] + a, k[1] + b, k[2] + e), -1) for a, b, e in offsets]
+        assert row.tolist() == want
+    assert (got[:, 13] == which).all()  # the middle one is the cube itself
 
 
-def test_a_grid_too_fine_for_one_sort_key_gives_the_same_cells(monkeypatch):
-    pts = _clouds()["lattice"]
-    want = cells.bin_points(pts, 0.05, pts.min(axis=0))
-    monkeypatch.setattr(cells, "ONE_KEY", 0.0)  # as if the cells were too many
-    got = cells.bin_points(pts, 0.05, pts.min(axis=0))
-    for a, b in zip(got, want):
-        np.testing.assert_array_equal(a, b)
+def test_a_cloud_too_wide_for_one_key_is_refused_and_a_wide_one_sorts_by_columns():
     far = np.array([[0.0, 0.0, 0.0], [1e6, 1e6, 1e6], [0.01, 0.0, 0.0]])
-    c = cells.bin_points(far, 1e-4, far.min(axis=0))  # 10^30 cells: the column sort
-    assert len(c.centroid) == 3 and c.packed[:, kdtree.COUNT].tolist() == [1.0] * 3
+    with pytest.raises(ValueError, match="64-bit key"):
+        cells.finest_cubes(far, 1e-4, far.min(axis=0))  # 10^30 cubes
+    wide = np.array([[0.0, 0.0, 0.0], [1.2e3] * 3, [0.01, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    got = cells.finest_cubes(wide, 1e-3, wide.min(axis=0))  # 1.7e18 keys x 4 > 2^62
+    assert got.packed[:, kdtree.COUNT].tolist() == [2.0, 1.0, 1.0]
+    assert got.cube_of.tolist() == [0, 2, 1, 0]
 
 
 def test_compiled_cell_kernels_equal_their_python_code_bit_for_bit():
     pts = _clouds()["box"][:150]
-    tree = kdtree.build_tree(pts)
-    corner = tree.points.min(axis=0)
-    c = cells.bin_points(tree.points, 0.04, corner)
-    keys, span = cells._grid_keys(tree.points, corner, 0.04)
-    for got, want in zip((keys, span), cells._grid_keys.py_func(tree.points, corner, 0.04)):
+    corner = pts.min(axis=0)
+    key = cells._cube_keys(pts, corner, 0.04)
+    np.testing.assert_array_equal(key, cells._cube_keys.py_func(pts, corner, 0.04))
+    lo, hi = cells._key_range(key)
+    for got, want in zip((lo, hi), cells._key_range.py_func(key)):
         np.testing.assert_array_equal(got, want)
-    flat = cells._flat_keys(keys, span)
-    np.testing.assert_array_equal(flat, cells._flat_keys.py_func(keys, span))
-    order = np.argsort(flat)
-    for got, want in zip(cells._cell_moments(tree.points, order, keys),
-                         cells._cell_moments.py_func(tree.points, order, keys)):
+    flat, span, low = cells._flatten(key)
+    np.testing.assert_array_equal(flat, cells._flat_keys.py_func(key, low, span))
+    order = np.argsort(flat, kind="stable")
+    for got, want in zip(cells._cell_moments(pts, order, key),
+                         cells._cell_moments.py_func(pts, order, key)):
         np.testing.assert_array_equal(got, want)
-    ctree = kdtree.build_tree(c.centroid)
-    items = c.packed[ctree.perm]
-    nodes = kdtree.item_node_moments(ctree, items)
-    np.testing.assert_array_equal(
-        nodes, kdtree._item_node_moments.py_func(ctree.start, ctree.end, ctree.left,
-                                                 ctree.right, items))
-    args = (len(tree.points), kdtree.query_groups(tree), ctree.xyz, 0.12 * 0.12, ctree.start,
-            ctree.end, ctree.left, ctree.right, ctree.box, items, nodes, tree.xyz)
-    np.testing.assert_array_equal(kdtree._walk(kdtree._item_balls, *args),
-                                  kdtree._walk(kdtree._item_balls.py_func, *args))
+    fine = cells.finest_cubes(pts, 0.04, corner)
+    half = fine.key // 2
+    hflat, _, _ = cells._flatten(half)
+    horder = np.argsort(hflat, kind="stable")
+    for got, want in zip(cells._merge_cubes(fine.packed, horder, hflat),
+                         cells._merge_cubes.py_func(fine.packed, horder, hflat)):
+        np.testing.assert_array_equal(got, want)
+    which = np.arange(len(fine.flat))
+    a = np.full((len(which), 27), -1, np.int64)
+    b = a.copy()
+    cells._neighbours(0, 9, fine.flat, which, fine.span, a)
+    cells._neighbours.py_func(0, 9, fine.flat, which, fine.span, b)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_cube_keys_of_the_twin_are_the_engines():
+    pts = _clouds()["lattice"]
+    corner = pts.min(axis=0)
+    cubes = cells.finest_cubes(pts, 0.6 * 0.1, corner)
+    for k in (0, 2, 4):
+        key, edge = bf.cube_keys(pts, 0.1, k, corner)
+        np.testing.assert_array_equal(cubes.key[cubes.cube_of], key)
+        assert cubes.edge == edge
+        cubes = cells.coarser_cubes(cubes)

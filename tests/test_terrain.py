@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from tests import bruteforce as bf
 from tests.scenes import box_on_ground, ditch, rough_ground
 from tt3d.cloud import Cloud
-from tt3d.engine import kdtree, terrain
+from tt3d.engine import terrain
 from tt3d.engine.ground import estimate_up
 from tt3d.engine.score import score_cloud
 from tt3d.engine.terrain import (
@@ -29,9 +29,6 @@ from tt3d.params import ScoreParams
 UP = np.array([0.0, 0.0, 1.0])
 
 
-CELLS = (terrain.CELL_RUNGS, terrain.CELL_EDGE)  # the support's cell rungs
-
-
 def _clouds():
     pts, _ = box_on_ground(300, 150, seed=3)
     lattice = np.round(rough_ground(300, seed=4) * 50) / 50  # 2 cm lattice: ties in distance
@@ -45,24 +42,25 @@ def _clouds():
 @pytest.mark.parametrize("name", ["box", "lattice", "sparse"])
 def test_grown_support_matches_brute_force(name):
     pts = _clouds()[name]
-    tree = kdtree.build_tree(pts)
-    chosen, wider = grown_support(tree, 0.1, 1.6, 10, 0.05)
-    radius, cov, wide = bf.grown_support(tree.points, 0.1, 1.6, 10, 0.05, *CELLS)
+    chosen, wider = grown_support(pts, 0.1, 1.6, 10, 0.05)
+    radius, cov, wide, weight = bf.grown_support(pts, 0.1, 1.6, 10, 0.05)
     np.testing.assert_array_equal(chosen.radius, radius)
     ok = np.isfinite(radius)
     assert ok.mean() > 0.5
+    if name == "sparse":  # its supports must grow
+        assert (radius[ok] > 0.1).mean() > 0.5
     packed = lambda c: c[:, [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]]  # noqa: E731
     np.testing.assert_allclose(chosen.cov[ok], packed(cov[ok]), rtol=0, atol=1e-9)
     np.testing.assert_allclose(wider.cov[ok], packed(wide[ok]), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(chosen.count[ok], weight[ok], rtol=1e-12, atol=0)
 
 
 @pytest.mark.parametrize("name", ["box", "lattice"])
 def test_slope_is_the_smaller_of_two_balls_folded_to_90(name):
     pts = _clouds()[name]
-    tree = kdtree.build_tree(pts)
-    parts = terrain_parts(tree, UP, r0=0.1, r_max=1.6, min_count=10, slope_limit=30.0,
+    parts = terrain_parts(pts, UP, r0=0.1, r_max=1.6, min_count=10, slope_limit=30.0,
                           step_limit=0.2)
-    _, cov, wide = bf.grown_support(tree.points, 0.1, 1.6, 10, 0.05, *CELLS)
+    _, cov, wide, _ = bf.grown_support(pts, 0.1, 1.6, 10, 0.05)
     want = np.array([np.fmin(bf.slope_of(a, UP), bf.slope_of(b, UP))
                      for a, b in zip(cov, wide)])
     np.testing.assert_allclose(parts.slope, want, rtol=0, atol=1e-7)
@@ -240,9 +238,8 @@ def test_nan_points_thinning_and_order_change_at_most_one_percent(demo_cloud):
 
 def test_support_normals_point_up():
     pts = rough_ground(400, seed=8)
-    tree = kdtree.build_tree(pts)
-    chosen, _ = grown_support(tree, 0.2, 0.8, 10, 0.05)
-    n = support_normals(tree, chosen, UP)
+    chosen, _ = grown_support(pts, 0.2, 0.8, 10, 0.05)
+    n = support_normals(pts, chosen, UP)
     ok = np.isfinite(n).all(axis=1)
     assert ok.mean() > 0.9 and (n[ok] @ UP > 0).all()
 

@@ -1,6 +1,7 @@
 """The engine's threads (tt3d/engine/threads.py): every iteration run once, errors raised in
 the caller, the count per calling thread, and results that do not depend on it."""
 
+import sys
 import threading
 
 import numpy as np
@@ -62,3 +63,56 @@ def test_any_thread_count_gives_bit_identical_results(method, monkeypatch):
         assert np.array_equal(r.score, runs[0].score, equal_nan=True)
         assert np.array_equal(r.normals, runs[0].normals, equal_nan=True)
         assert np.array_equal(r.label, runs[0].label)
+
+
+def _blas_threads() -> set[int]:
+    from threadpoolctl import threadpool_info
+
+    return {lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"}
+
+
+def test_blas_runs_on_one_thread_inside_the_engine_and_is_restored_after():
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=2, user_api="blas"):  # a caller's own setting
+        assert _blas_threads() == {2}
+        inside = []
+        with threads.engine_threads(2):
+            inside.append(_blas_threads())
+            with threads.engine_threads(1):  # nested: still one
+                inside.append(_blas_threads())
+            inside.append(_blas_threads())
+        assert inside == [{1}, {1}, {1}]
+        assert _blas_threads() == {2}  # the caller's setting back
+
+
+
+def test_concurrent_engine_blocks_share_one_blas_limit(monkeypatch):
+    calls = []
+
+    class Limiter:
+        def restore_original_limits(self):
+            calls.append("restore")
+
+    class Controller:
+        def limit(self, limits, user_api):
+            calls.append(("limit", limits, user_api))
+            return Limiter()
+
+    monkeypatch.setitem(threads._blas, "controller", Controller())
+    monkeypatch.setitem(threads._blas, "modules", len(sys.modules))
+    entered, leave = threading.Barrier(2), threading.Event()
+
+    def other():
+        with threads.engine_threads(1):
+            entered.wait()
+            leave.wait()
+
+    t = threading.Thread(target=other)
+    t.start()
+    with threads.engine_threads(1):
+        entered.wait()
+    assert calls == [("limit", 1, "blas")]  # the other block still runs: still limited
+    leave.set()
+    t.join()
+    assert calls == [("limit", 1, "blas"), "restore"]

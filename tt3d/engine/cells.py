@@ -1,11 +1,14 @@
-"""Points binned on a cubic grid fixed to the cloud's frame, with each cell's moments.
+"""Points binned on cubic grids fixed to the cloud's frame, with each cube's moments: the
+cubes of the terrain score's support (tt3d.engine.support).
 
-A cell of edge ``size`` metres holds the points ``p`` with ``floor((p - corner) / size)``
-equal per axis; ``corner`` is the whole cloud's smallest (centred) coordinates
-(``WholeCloud.corner``), so the cells move with the cloud and every tile of one cloud sees
-the same cells. Its moments are the count, the mean and the co-moment about the mean
-(``sum (p - mean)(p - mean)^T``, entries xx xy xz yy yz zz) of its points: the packed
-layout of ``kdtree`` (count, mean (3), co-moment (6)).
+A cube of edge ``e`` metres holds the points ``p`` with ``floor((p - corner) / e)`` equal
+per axis (its key); ``corner`` is the whole cloud's smallest (centred) coordinates
+(``WholeCloud.corner``), so the cubes move with the cloud and every tile of one cloud sees
+the same cubes. A coarser grid of edge 2e takes each key halved (floor): its cube is the
+union of 8 finer ones, its moments merged from theirs. A cube's moments are the count, the
+mean and the co-moment about the mean (``sum (p - mean)(p - mean)^T``, entries xx xy xz yy
+yz zz) of its points, in the packed layout of ``kdtree`` (count, mean (3), co-moment (6)),
+summed in the order of the points' indices.
 """
 
 from __future__ import annotations
@@ -15,87 +18,188 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from tt3d.engine import kdtree
+from tt3d.engine import threads
 
-ONE_KEY = 2.0 ** 62  # cells x points below this: one int64 sort key
+_KEY_LIMIT = 2.0 ** 62  # cube keys (and keys x counts) must fit one int64
 
 
-class Cells(NamedTuple):
-    """C occupied cells. packed : (C, 10) count, mean, co-moment of each cell's points.
-    cell_of : (M,) int64, each input point's cell (a row of ``packed``)."""
+class Cubes(NamedTuple):
+    """The occupied cubes of one rung, C of them in the order of their keys.
 
+    edge : metres. key : (C, 3) int64 cube indices, floor((p - corner) / edge) for the
+    finest cubes of a chain, halved (floor) per level above. flat : (C,) int64 sorted, one
+    key a cube (``_flatten``), for lookups. span, low : (3,) int64 of that key. packed :
+    (C, 10) count, mean, co-moment of each cube's points. cube_of : (M,) each point's
+    cube (a row)."""
+
+    edge: float
+    key: np.ndarray
+    flat: np.ndarray
+    span: np.ndarray
+    low: np.ndarray
     packed: np.ndarray
-    cell_of: np.ndarray
-
-    @property
-    def centroid(self) -> np.ndarray:
-        """(C, 3) metres, the mean of each cell's points (a view of ``packed``)."""
-        return self.packed[:, kdtree.MEAN]
+    cube_of: np.ndarray
 
 
-def bin_points(points: np.ndarray, size: float, corner: np.ndarray) -> Cells:
-    """The occupied cells of edge ``size`` (> 0) metres of finite (M >= 1, 3) ``points``,
-    the grid's first corner at ``corner`` (3,); cells in the order of their keys."""
-    pts = np.ascontiguousarray(points, np.float64)
-    keys, span = _grid_keys(pts, np.asarray(corner, np.float64), float(size))
-    m = len(pts)
-    if float(span[0]) * float(span[1]) * float(span[2]) * m < ONE_KEY:
-        # the point's index in the key makes every key distinct: any sort, one order
-        order = np.argsort(_flat_keys(keys, span))
-    else:  # too many cells for one 64-bit key: the same order, sorted by columns
-        order = np.lexsort((np.arange(m), keys[:, 2], keys[:, 1], keys[:, 0]))
-    packed, cell_of = _cell_moments(pts, order, keys)
-    return Cells(packed, cell_of)
-
-
-def cell_balls(tree: kdtree.KDTree, radius: float, edge: float, groups: np.ndarray,
-               corner: np.ndarray) -> np.ndarray:
-    """Packed moments (M, 10: count, mean, population covariance) of the points of
-    ``tree`` that lie in the cells of ``edge`` metres whose centroid is within ``radius``
-    metres of each point, for the points of ``groups`` (rows of ``kdtree.query_groups``;
-    other rows undefined); the grid starts at ``corner`` (3,). Rows are in tree order,
-    like ``kdtree.ball_moments_groups``."""
-    cells = bin_points(tree.points, edge, corner)
-    cell_tree = kdtree.build_tree(cells.centroid)
-    items = cells.packed[cell_tree.perm]
-    nodes = kdtree.item_node_moments(cell_tree, items)
-    return kdtree.item_balls(cell_tree, nodes, items, tree.xyz, groups, radius)
+def _flatten(key: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One int64 a cube key (K, 3): axis by axis from ``low`` = the smallest key less one,
+    with a span of the range plus two, so the neighbours of every cube (key +- 1 per axis)
+    have keys too; returns (flat (K,), span (3,), low (3,))."""
+    lo, hi = _key_range(key)
+    low = lo - 1
+    span = hi - low + 2
+    if float(span[0]) * float(span[1]) * float(span[2]) >= _KEY_LIMIT:
+        raise ValueError("the cloud spans too many support cubes for one 64-bit key")
+    return _flat_keys(key, low, span), span, low
 
 
 @njit(cache=True, nogil=True)
-def _grid_keys(pts, corner, size):
-    """Each point's cell indices (M, 3) int64, ``floor((p - corner) / size)`` less their
-    minimum per axis, and the span (3,) of each axis."""
-    m = pts.shape[0]
-    keys = np.empty((m, 3), np.int64)
-    lo = np.full(3, np.iinfo(np.int64).max)
-    hi = np.full(3, np.iinfo(np.int64).min)
-    for i in range(m):
+def _key_range(key):
+    lo = key[0].copy()
+    hi = key[0].copy()
+    for i in range(key.shape[0]):
         for d in range(3):
-            k = np.int64(np.floor((pts[i, d] - corner[d]) / size))
-            keys[i, d] = k
-            lo[d] = min(lo[d], k)
-            hi[d] = max(hi[d], k)
-    for i in range(m):
-        for d in range(3):
-            keys[i, d] -= lo[d]
-    return keys, hi - lo + 1
+            lo[d] = min(lo[d], key[i, d])
+            hi[d] = max(hi[d], key[i, d])
+    return lo, hi
 
 
 @njit(cache=True, nogil=True)
-def _flat_keys(keys, span):
-    """One int64 key a point, distinct and in the order of (cell key, point index)."""
-    m = keys.shape[0]
-    out = np.empty(m, np.int64)
+def _flat_keys(key, low, span):
+    out = np.empty(key.shape[0], np.int64)
+    for i in range(key.shape[0]):
+        out[i] = ((key[i, 0] - low[0]) * span[1] + key[i, 1] - low[1]) * span[2] + (
+            key[i, 2] - low[2])
+    return out
+
+
+def _sorted_by(flat: np.ndarray) -> np.ndarray:
+    """An order of ``flat`` (K,) keys, ties in index order (one quicksort of key x K +
+    index while that fits an int64, else a stable sort: the same order)."""
+    n = len(flat)
+    if (float(flat.max()) + 1.0) * n < _KEY_LIMIT:
+        return np.argsort(flat * n + np.arange(n))
+    return np.argsort(flat, kind="stable")
+
+
+def finest_cubes(points: np.ndarray, edge: float, corner: np.ndarray) -> Cubes:
+    """The occupied cubes of ``edge`` metres of finite (M >= 1, 3) ``points``, the grid's
+    first corner at ``corner`` (3,)."""
+    key = _cube_keys(points, corner, float(edge))
+    flat, span, low = _flatten(key)
+    order = _sorted_by(flat)
+    packed, cube_of = _cell_moments(points, order, key)
+    cube_flat = np.empty(len(packed), np.int64)
+    cube_flat[cube_of] = flat
+    cube_key = np.empty((len(packed), 3), np.int64)
+    cube_key[cube_of] = key
+    return Cubes(float(edge), cube_key, cube_flat, span, low, packed, cube_of)
+
+
+@njit(cache=True, nogil=True)
+def _cube_keys(points, corner, edge):
+    """(M, 3) int64 floor((p - corner) / edge)."""
+    m = points.shape[0]
+    key = np.empty((m, 3), np.int64)
     for i in range(m):
-        out[i] = ((keys[i, 0] * span[1] + keys[i, 1]) * span[2] + keys[i, 2]) * m + i
+        for d in range(3):
+            key[i, d] = np.int64(np.floor((points[i, d] - corner[d]) / edge))
+    return key
+
+
+def coarser_cubes(fine: Cubes) -> Cubes:
+    """The cubes of twice ``fine``'s edge: each the union of the (up to 8) fine cubes whose
+    keys halve (floor) to its key, with their moments merged."""
+    key = fine.key // 2
+    flat, span, low = _flatten(key)
+    order = _sorted_by(flat)
+    packed, parent = _merge_cubes(fine.packed, order, flat)
+    cube_flat = np.empty(len(packed), np.int64)
+    cube_flat[parent] = flat
+    cube_key = np.empty((len(packed), 3), np.int64)
+    cube_key[parent] = key
+    return Cubes(2.0 * fine.edge, cube_key, cube_flat, span, low, packed,
+                 parent[fine.cube_of])
+
+
+@njit(cache=True, nogil=True)
+def _merge_cubes(packed, order, flat):
+    """Packed moments (P, 10) of the runs of equal ``flat[order]`` (sorted) among the cubes
+    ``packed`` (C, 10), merged in that order (Chan et al.), and each cube's run (C,)."""
+    c = packed.shape[0]
+    runs = 0
+    for t in range(c):
+        if t == 0 or flat[order[t]] != flat[order[t - 1]]:
+            runs += 1
+    out = np.zeros((runs, 10))
+    parent = np.empty(c, np.int64)
+    p = -1
+    for t in range(c):
+        i = order[t]
+        if t == 0 or flat[i] != flat[order[t - 1]]:
+            p += 1
+            for k in range(10):
+                out[p, k] = packed[i, k]
+        else:
+            na = out[p, 0]
+            nb = packed[i, 0]
+            n = na + nb
+            d0 = packed[i, 1] - out[p, 1]
+            d1 = packed[i, 2] - out[p, 2]
+            d2 = packed[i, 3] - out[p, 3]
+            f = nb / n
+            g = na * nb / n
+            out[p, 0] = n
+            out[p, 1] += d0 * f
+            out[p, 2] += d1 * f
+            out[p, 3] += d2 * f
+            out[p, 4] += packed[i, 4] + d0 * d0 * g
+            out[p, 5] += packed[i, 5] + d0 * d1 * g
+            out[p, 6] += packed[i, 6] + d0 * d2 * g
+            out[p, 7] += packed[i, 7] + d1 * d1 * g
+            out[p, 8] += packed[i, 8] + d1 * d2 * g
+            out[p, 9] += packed[i, 9] + d2 * d2 * g
+        parent[i] = p
+    return out, parent
+
+
+def neighbour_cubes(cubes: Cubes, which: np.ndarray) -> np.ndarray:
+    """(len(which), 27) int64: for the cubes ``which``, the rows of the 27 cubes around each
+    (offsets -1, 0, 1 per axis, x slowest, z fastest; itself in the middle), -1 where a
+    cube holds no point."""
+    out = np.full((len(which), 27), -1, np.int64)
+    threads.split(_neighbours, 9, cubes.flat, np.ascontiguousarray(which, np.int64),
+                  cubes.span, out)
     return out
 
 
 @njit(cache=True, nogil=True)
+def _neighbours(lo9, hi9, flat, which, span, out):
+    """For the (x, y) offsets lo9..hi9 of 9, one forward sweep of the sorted keys each:
+    ``which`` is increasing, so are its cubes' keys and every offset of them."""
+    c = flat.shape[0]
+    for ab in range(lo9, hi9):
+        a = ab // 3 - 1
+        b = ab % 3 - 1
+        o = 3 * ab
+        shift = (a * span[1] + b) * span[2]
+        lo = 0
+        for t in range(which.shape[0]):
+            first = flat[which[t]] + shift - 1  # the column's lowest cube
+            while lo < c and flat[lo] < first:
+                lo += 1
+            j = lo
+            for dz in range(3):  # the column's three cubes are consecutive keys
+                while j < c and flat[j] < first + dz:
+                    j += 1
+                if j < c and flat[j] == first + dz:
+                    out[t, o + dz] = j
+
+
+@njit(cache=True, nogil=True)
 def _cell_moments(pts, order, keys):
-    """Packed moments (C, 10) of the cells of points ``pts[order]``, whose cell keys
-    ``keys[order]`` ((M, 3) rows) are sorted, and each input point's cell (M,)."""
+    """Packed moments (C, 10) of the cubes of points ``pts[order]``, whose keys
+    ``keys[order]`` ((M, 3) rows) are sorted, and each input point's cube (M,)."""
     m = pts.shape[0]
     n_cells = 0
     for t in range(m):

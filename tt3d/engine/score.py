@@ -177,17 +177,15 @@ def _score_terrain(cloud: Cloud, params: ScoreParams, whole: WholeCloud,
             "normals": np.full((m, 3), np.nan)}
     if m:
         pts = pts - whole.centre
-        with watch.stage("tree"):
-            tree = kdtree.build_tree(pts)
         with watch.stage("support"):
-            parts = terrain_parts(tree, whole.up, r0=params.support_radius,
+            parts = terrain_parts(pts, whole.up, r0=params.support_radius,
                                   r_max=whole.support_top or params.max_support_radius,
                                   min_count=params.support_points,
                                   slope_limit=params.slope_limit,
                                   step_limit=params.step_limit, anchor=whole.anchor,
                                   corner=whole.corner, bare=whole.bare)
         for name in flat:
-            flat[name][tree.perm] = getattr(parts, name)
+            flat[name] = getattr(parts, name)
     with watch.stage("classify"):
         threshold, _ = classify(flat["score"], params.threshold, params.auto_mads)
     parts_out = {"slope_deg": flat["slope"], "step_m": flat["step"],

@@ -3,15 +3,15 @@ above a slope-limited local ground, on neighbourhoods grown from the data.
 
 Three parts, each a pure function of (M, 3) float64 points (metres, centred):
 
-1. **Support from the data** (``grown_support``): each point's ball starts at ``r0`` and
-   grows by sqrt(2) until it holds at least ``min_count`` points that spread in two
-   directions (middle covariance eigenvalue >= ``spread`` x largest: not one lidar ring).
-   A ball still degenerate at ``r_max`` gives no normal: the point is unknown. The radius
-   depends on the point spacing around the point, not on the cloud's size, so dropping NaN
-   points, shuffling or thinning a cloud leaves it (almost) unchanged. The first
-   ``CELL_RUNGS`` radii take whole grid cubes of ``CELL_EDGE`` x r by their centroid
-   (``cells.cell_balls``; the grid's corner is the whole cloud's, ``corner``), the wider
-   ones exact balls.
+1. **Support from the data** (``tt3d.engine.support.grown_support``): each point's
+   neighbourhood starts at ``r0`` and grows by sqrt(2) until it holds at least
+   ``min_count`` points that spread in two directions (middle covariance eigenvalue >=
+   ``spread`` x largest: not one lidar ring). A support still degenerate at ``r_max`` gives
+   no normal: the point is unknown. A rung of radius r is the 27 grid cubes of 0.6 r around
+   the point, blended by the point's place in its own cube (the grid's corner is the whole
+   cloud's, ``corner``). The radius depends on the point spacing around the point, not on
+   the cloud's size, so dropping NaN points, shuffling or thinning a cloud leaves it
+   (almost) unchanged.
 2. **A ground reference obstacles cannot tilt** (tt3d.engine.ground): ``up`` given, else
    a RANSAC plane restricted to a cone around the sensor's usual up axis.
 3. **Slope and step** (``slope_degrees``, ``step_height``): slope is the angle between a
@@ -45,138 +45,22 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from tt3d.engine import cells, kdtree, threads
-from tt3d.engine.normals import eigenvalues3, normals_from_cov
+from tt3d.engine import threads
+from tt3d.engine.normals import normals_from_cov
+from tt3d.engine.support import SPREAD, Support, grown_support
 
-GROWTH = math.sqrt(2.0)
-SPREAD = 0.05  # a ball qualifies when its middle eigenvalue >= SPREAD x the largest
 CELL = 0.2  # metres: cells of the lower envelope
 REACH = 1.0  # metres: how far the envelope looks for lower ground
 GROUND_SLOPE = 10.0  # degrees: ground this steep gives no step
 #: the step envelope uses a dense grid of cells while it has at most this many per point
 DENSE_CELLS_PER_POINT = 16
-#: the ladder's first rungs take whole cells of CELL_EDGE x the radius (a cell's diagonal is
-#: half the radius) by their centroid (``cells.cell_balls``); the wider rungs exact balls
-CELL_RUNGS = 2
-CELL_EDGE = 1.0 / (2.0 * math.sqrt(3.0))
-
-
-class Support(NamedTuple):
-    """Per point in tree order: covariance (M, 6: xx xy xz yy yz zz) of the chosen ball,
-    its point count (M,) and radius (M,) in metres; NaN (count 0) where no ball qualified."""
-
-    cov: np.ndarray
-    count: np.ndarray
-    radius: np.ndarray
-
-    @classmethod
-    def empty(cls, m: int) -> Support:
-        return cls(np.full((m, 6), np.nan), np.zeros(m), np.full(m, np.nan))
-
-
-def radius_ladder(r0: float, r_max: float) -> list[float]:
-    """r0, r0 sqrt 2, r0 2, ... up to and including the last radius <= r_max (+1e-9).
-
-    >>> [round(r, 3) for r in radius_ladder(0.15, 0.6)]
-    [0.15, 0.212, 0.3, 0.424, 0.6]
-    """
-    out = []
-    k = 0
-    while True:
-        r = r0 * GROWTH ** k
-        if r > r_max * (1 + 1e-9):
-            return out
-        out.append(r)
-        k += 1
-
-
-def grown_support(tree: kdtree.KDTree, r0: float, r_max: float, min_count: int,
-                  spread: float, corner: np.ndarray | None = None
-                  ) -> tuple[Support, Support]:
-    """Grow each point's ball over ``radius_ladder(r0, r_max)`` until it qualifies (see
-    the module doc); returns that ball's moments and the next ball's (radius x sqrt 2, the
-    same ball where the ladder ends). Each radius is computed only for the query groups that
-    still need it; results per point do not depend on the grouping."""
-    m = tree.points.shape[0]
-    chosen, wider = Support.empty(m), Support.empty(m)
-    level = np.full(m, -1)  # ladder index of the chosen ball, -1 while none
-    groups = kdtree.query_groups(tree)
-    nodes = kdtree.position_node_moments(tree)
-    ladder = radius_ladder(r0, r_max)
-    if corner is None:  # the grid at the points' own corner: it moves with a translation
-        corner = tree.points.min(axis=0)
-    for k, r in enumerate(ladder):
-        if not len(groups):
-            break
-        if k < CELL_RUNGS:
-            packed = cells.cell_balls(tree, r, CELL_EDGE * r, groups, corner)
-        else:
-            packed = kdtree.ball_moments_groups(tree, nodes, r, groups)
-        rows = _group_rows(groups)
-        nxt = rows[level[rows] == k - 1] if k else rows[:0]
-        _store(wider, nxt, packed, r)
-        rows = rows[level[rows] < 0]
-        take = rows[_qualifies(packed[rows], float(min_count), float(spread))]
-        _store(chosen, take, packed, r)
-        level[take] = k
-        groups = groups[_groups_pending(groups, level, k)]
-    last = (level >= 0) & ~np.isfinite(wider.radius)  # chosen at the ladder's top rung
-    for mine, theirs in zip(wider, chosen):
-        mine[last] = theirs[last]
-    return chosen, wider
-
-
-def _store(support: Support, rows: np.ndarray, packed: np.ndarray, r) -> None:
-    support.cov[rows] = packed[rows, kdtree.COMOMENT]
-    support.count[rows] = packed[rows, kdtree.COUNT]
-    support.radius[rows] = r
-
-
-def _group_rows(groups: np.ndarray) -> np.ndarray:
-    lengths = groups[:, 1] - groups[:, 0]
-    starts = np.repeat(groups[:, 0] - np.cumsum(lengths) + lengths, lengths)
-    return starts + np.arange(int(lengths.sum()))
-
-
-@njit(cache=True, nogil=True)
-def _groups_pending(groups, level, k):
-    """Groups with a point that has no ball yet, or whose ball was chosen at step k (it
-    still needs the next, wider one)."""
-    keep = np.zeros(groups.shape[0], np.bool_)
-    for g in range(groups.shape[0]):
-        for i in range(groups[g, 0], groups[g, 1]):
-            if level[i] < 0 or level[i] == k:
-                keep[g] = True
-                break
-    return keep
-
-
-def _qualifies(packed: np.ndarray, min_count: float, spread: float) -> np.ndarray:
-    """(R,) bool: rows of packed ball moments (R, 10) whose count >= min_count and whose
-    middle covariance eigenvalue >= spread x the largest (Smith's closed-form
-    eigenvalues)."""
-    out = np.zeros(packed.shape[0], np.bool_)
-    threads.split(_qualifying_rows, packed.shape[0], packed, min_count, spread, out)
-    return out
-
-
-@njit(cache=True, nogil=True)
-def _qualifying_rows(i0, i1, packed, min_count, spread, out):
-    for i in range(i0, i1):
-        if not packed[i, 0] >= min_count:
-            continue
-        _, mid, big = eigenvalues3(packed[i, 4], packed[i, 5], packed[i, 6], packed[i, 7],
-                                   packed[i, 8], packed[i, 9])
-        out[i] = big > 0.0 and mid >= spread * big
-
-
-def support_normals(tree: kdtree.KDTree, support: Support, up: np.ndarray) -> np.ndarray:
-    """Unit PCA normals (M, 3) of the grown balls, tree order, on the side of ``up``; NaN
-    where no ball qualified."""
+def support_normals(points: np.ndarray, support: Support, up: np.ndarray) -> np.ndarray:
+    """Unit PCA normals (M, 3) of the grown supports of (M, 3) ``points``, on the side of
+    ``up``; NaN where no support qualified."""
     count = np.where(np.isfinite(support.radius), support.count, 0.0)
     cov = np.where(np.isfinite(support.cov), support.cov, 0.0)
     far = np.asarray(up, np.float64) * 1e12  # orientation toward "up": a point far above
-    return normals_from_cov(cov, count, tree.xyz, far, 3.0)
+    return normals_from_cov(cov, count, np.ascontiguousarray(points.T), far, 3.0)
 
 
 def slope_degrees(normals: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -461,7 +345,7 @@ def on_ground(step: np.ndarray, cell: float, rise: float) -> np.ndarray:
 
 
 class TerrainParts(NamedTuple):
-    """Per point, tree order: score (M,) (max of the two ratios below; NaN where no ball
+    """Per point: score (M,) (max of the two ratios below; NaN where no ball
     qualified), slope (M,) degrees (NaN there too), step (M,) metres, normals (M, 3),
     support radius (M,)."""
 
@@ -472,25 +356,27 @@ class TerrainParts(NamedTuple):
     radius: np.ndarray
 
 
-def terrain_parts(tree: kdtree.KDTree, up: np.ndarray, *, r0: float, r_max: float,
+def terrain_parts(points: np.ndarray, up: np.ndarray, *, r0: float, r_max: float,
                   min_count: int, slope_limit: float, step_limit: float,
                   spread: float = SPREAD, cell: float = CELL, reach: float = REACH,
                   ground_slope: float = GROUND_SLOPE,
                   anchor: np.ndarray | None = None,
                   corner: np.ndarray | None = None, bare=None) -> TerrainParts:
-    """The terrain score's parts for every tree point (see the module doc); ``up`` (3,) is
-    a unit vector, ``anchor`` the step cells' corner (``step_height``), ``corner`` (3,) the
-    support cells' (``grown_support``); ``bare`` the whole cloud's bare earth
+    """The terrain score's parts for every point of (M, 3) ``points`` (metres, centred; see
+    the module doc); ``up`` (3,) is a unit vector, ``anchor`` the step cells' corner
+    (``step_height``), ``corner`` (3,) the support cubes' (``support.grown_support``);
+    ``bare`` the whole cloud's bare earth
     (``tt3d.engine.bare.BareEarth``, or None): a point's step is the larger of its height
     above the local envelope and above the bare earth."""
-    support, wider = grown_support(tree, r0, r_max, min_count, spread, corner)
-    normals = support_normals(tree, support, up)
+    points = np.ascontiguousarray(points, np.float64)
+    support, wider = grown_support(points, r0, r_max, min_count, spread, corner)
+    normals = support_normals(points, support, up)
     slope = np.fmin(slope_degrees(normals, up),
-                    slope_degrees(support_normals(tree, wider, up), up))
+                    slope_degrees(support_normals(points, wider, up), up))
     rise = math.tan(math.radians(ground_slope))
-    step, hollow = ground_envelope(tree.points, up, cell, reach, rise, anchor)
+    step, hollow = ground_envelope(points, up, cell, reach, rise, anchor)
     if bare is not None:
-        step = np.fmax(step, bare.height_above(tree.points))  # NaN: not raised
+        step = np.fmax(step, bare.height_above(points))  # NaN: not raised
     ground = on_ground(step, cell, rise) & ~hollow
     score = np.fmax(np.where(ground, 0.0, slope / slope_limit), step / step_limit)
     score[~np.isfinite(slope)] = np.nan  # no surface: unknown, never an obstacle

@@ -7,13 +7,18 @@ and start a threading layer in every process. A kernel's iterations write disjoi
 so the result does not depend on the thread count (tested).
 
 ``engine_threads(n)`` sets the count for the calling thread (as ``numba.set_num_threads``
-did: concurrent callers keep their own) and restores it after.
+did: concurrent callers keep their own) and restores it after. While any engine block
+runs, BLAS (numpy's OpenBLAS, through threadpoolctl) uses one thread (``blas_serial``):
+OpenBLAS's own workers spin for a while after each call and took the cores from the
+engine's threads (the demo frame's whole score 156 -> 103 ms on 2 cores, measured in
+``bench/run.py``; outputs bit for bit the same on every cloud of ``bench/accuracy.py``).
 """
 
 from __future__ import annotations
 
 import itertools
 import os
+import sys
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
@@ -44,9 +49,39 @@ def engine_threads(n: int):
     before = getattr(_local, "count", 0)
     _local.count = max(1, min(int(n), max_threads()))
     try:
-        yield
+        with blas_serial():
+            yield
     finally:
         _local.count = before
+
+
+_blas_lock = threading.Lock()
+_blas = {"users": 0, "limiter": None, "controller": None, "modules": 0}
+
+
+@contextmanager
+def blas_serial():
+    """BLAS libraries on one thread while the block runs (nested and concurrent blocks
+    share one limit: the first sets it, the last restores what was there before). The
+    libraries are found once (1.6 ms) and again whenever modules were imported since
+    (scipy loads a BLAS of its own)."""
+    with _blas_lock:
+        if _blas["users"] == 0:
+            if _blas["controller"] is None or _blas["modules"] != len(sys.modules):
+                from threadpoolctl import ThreadpoolController
+
+                _blas["controller"] = ThreadpoolController()
+                _blas["modules"] = len(sys.modules)
+            _blas["limiter"] = _blas["controller"].limit(limits=1, user_api="blas")
+        _blas["users"] += 1
+    try:
+        yield
+    finally:
+        with _blas_lock:
+            _blas["users"] -= 1
+            if _blas["users"] == 0:
+                _blas["limiter"].restore_original_limits()
+                _blas["limiter"] = None
 
 
 def _pool() -> ThreadPoolExecutor:

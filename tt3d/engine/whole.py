@@ -180,12 +180,14 @@ def typical_spacing(counts: np.ndarray) -> float:
 
 
 def support_top(params: ScoreParams, spacing: float) -> float:
-    """The ladder's top radius (metres): ``max_support_radius``, or, for a sparser cloud, a
-    ball that holds ``BALL_SPACINGS`` x ``support_points`` points at its typical spacing
-    (an airborne survey at 1.5-2.5 m spacing: 6-10 m; a lidar scan or a camera frame: the
-    parameter)."""
+    """The ladder's top radius (metres): ``max_support_radius``, or, for a sparser cloud,
+    the rung whose support holds ``BALL_SPACINGS`` x ``support_points`` points of a level
+    surface at its typical spacing (``support.FOOTPRINT`` r^2 of surface: an airborne
+    survey at 1.5-2.5 m spacing: 9-15 m; a lidar scan or a camera frame: the parameter)."""
+    from tt3d.engine.support import FOOTPRINT
+
     return max(params.max_support_radius,
-               spacing * math.sqrt(BALL_SPACINGS * params.support_points / math.pi))
+               spacing * math.sqrt(BALL_SPACINGS * params.support_points / FOOTPRINT))
 
 
 def given_up(params: ScoreParams) -> tuple[np.ndarray | None, str | None]:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tt3d.engine import terrain
+from tt3d.engine import support, terrain
 from tt3d.errors import ParameterError
 from tt3d.params import ScoreParams
 
@@ -31,16 +31,19 @@ def check_tile_fits(side: float, halo: float) -> None:
                                        "use larger tiles")
 
 
-def reach(params: ScoreParams, size: int, support_top: float | None = None) -> float:
+def reach(params: ScoreParams, size: int, support_top: float | None = None,
+          up: np.ndarray | None = None) -> float:
     """Metres: every point that can change a point's score lies within this distance of it
-    (in 3D, hence also on the ground plane), for a cloud of ``size`` points.
+    along both tile axes (``tile_axes(up)``), for a cloud of ``size`` points.
 
-    terrain: the largest support ball (``support_top``, the whole cloud's ladder top;
-    default ``max_support_radius``), or twice the step envelope's reach plus two cells'
-    diagonals: a point's cell looks ``REACH`` for its envelope and for the rims of a hollow,
-    each rim cell one cell around it, each cell's lowest height ``REACH`` farther for a lone
-    low, and a cell's points lie within half a diagonal of its centre (the support's grid
-    cubes at the two finest rungs reach 1.5 x 0.21 m at most: within the ball's bound).
+    terrain: the widest support's reach, or twice the step envelope's reach plus two
+    cells' diagonals. A support's points lie within 2 cube edges (2 x ``support.EDGE`` x
+    the ladder's top ``support_top``, the whole cloud's; default ``max_support_radius``) of
+    the point along each world axis, so within that times the axis's L1 norm along a tile
+    axis (1 for the x and y of an up along z, at most sqrt 3). A point's
+    cell looks ``REACH`` for its envelope and for the rims of a hollow, each rim cell one
+    cell around it, each cell's lowest height ``REACH`` farther for a lone low, and a
+    cell's points lie within half a diagonal of its centre.
     The bare earth is the whole cloud's, looked up by a tile, not computed from its halo.
     paper: a point's ball of the coarse radius, whose points each take their normal from a
     ball of that radius (twice the radius); slope and don: the point's own balls. Base
@@ -49,7 +52,9 @@ def reach(params: ScoreParams, size: int, support_top: float | None = None) -> f
     """
     p = params.validate()
     if p.method == "terrain":
-        far = max(p.max_support_radius if support_top is None else support_top,
+        top = p.max_support_radius if support_top is None else support_top
+        l1 = max(float(np.abs(axis).sum()) for axis in tile_axes(up))
+        far = max(2.0 * support.EDGE * top * l1,
                   2.0 * terrain.REACH + 2.0 * terrain.CELL * math.sqrt(2.0))
     else:
         fine, coarse = p.radii_for(size)
@@ -159,5 +164,5 @@ def lattice(whole, params: ScoreParams, centred: np.ndarray, side: float,
     a, b = (terrain.along(centred, axes[0]), terrain.along(centred, axes[1]))
     corner = np.array([a.min(), b.min()]) if len(a) else np.zeros(2)
     return TileGrid(axes, corner, float(side),
-                    reach(params, whole.size, whole.support_top) if halo is None
+                    reach(params, whole.size, whole.support_top, whole.up) if halo is None
                     else float(halo))
