@@ -169,7 +169,13 @@ def hollow_cells(cells: np.ndarray, low: np.ndarray, span: int, dense: bool, rea
     every cell, inf where empty. Returns bool, low's shape.
     """
     steps = int(math.floor(reach / cell))
-    return _hollows(cells, low, span, dense, HOLLOW_LINES, RING, steps, reach, cell, rise)
+    level = np.zeros(low.shape[0], np.bool_)
+    threads.split(_level_rows, cells.shape[0], cells, low, span, dense, RING, cell, rise,
+                  level)
+    out = np.zeros(low.shape[0], np.bool_)
+    threads.split(_hollow_rows, cells.shape[0], cells, low, span, dense, HOLLOW_LINES,
+                  steps, reach, cell, rise, level, out)
+    return out
 
 
 @njit(cache=True, nogil=True)
@@ -192,13 +198,9 @@ def _slot(cells, low, span, dense, u, v):
 
 
 @njit(cache=True, nogil=True)
-def _hollows(cells, low, span, dense, lines, ring, steps, reach, cell, rise):
-    """``hollow_cells``: a pass for level ground, a pass along the lines. Serial: a few
-    milliseconds a scan, and a parallel kernel would cost seconds of compiling on the first
-    run after an install."""
-    n = cells.shape[0]
-    level = np.zeros(low.shape[0], np.bool_)
-    for i in range(n):
+def _level_rows(lo, hi, cells, low, span, dense, ring, cell, rise, level):
+    """``hollow_cells``' first pass for the occupied cells lo..hi: level ground."""
+    for i in range(lo, hi):
         own = cells[i] if dense else np.int64(i)
         cu = cells[i] // span
         cv = cells[i] % span
@@ -208,8 +210,13 @@ def _hollows(cells, low, span, dense, lines, ring, steps, reach, cell, rise):
             if j >= 0 and low[j] < lowest:
                 lowest = low[j]
         level[own] = low[own] < NO_GROUND and low[own] <= lowest + rise * cell * math.sqrt(2.0)
-    out = np.zeros(low.shape[0], np.bool_)
-    for i in range(n):
+
+
+@njit(cache=True, nogil=True)
+def _hollow_rows(lo, hi, cells, low, span, dense, lines, steps, reach, cell, rise, level,
+                 out):
+    """``hollow_cells``' second pass for the occupied cells lo..hi: along the lines."""
+    for i in range(lo, hi):
         own = cells[i] if dense else np.int64(i)
         cu = cells[i] // span
         cv = cells[i] % span
@@ -229,7 +236,6 @@ def _hollows(cells, low, span, dense, lines, ring, steps, reach, cell, rise):
             if lower_side > low[own]:
                 out[own] = True
                 break
-    return out
 
 
 #: the lowest height of an occupied cell that holds no ground of its own (``lone_lows``):
