@@ -107,6 +107,13 @@ def _cube_keys(points, corner, edge):
     return key
 
 
+def cube_order(points: np.ndarray, edge: float, corner: np.ndarray) -> np.ndarray:
+    """(M,) an order of (M >= 1, 3) ``points`` by their cube of ``edge`` metres (keys x,
+    then y, then z; ties in index order): neighbours in space come near in memory."""
+    flat, _, _ = _flatten(_cube_keys(points, np.asarray(corner, np.float64), float(edge)))
+    return _sorted_by(flat)
+
+
 def coarser_cubes(fine: Cubes) -> Cubes:
     """The cubes of twice ``fine``'s edge: each the union of the (up to 8) fine cubes whose
     keys halve (floor) to its key, with their moments merged."""

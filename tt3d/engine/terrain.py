@@ -45,9 +45,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from tt3d.engine import threads
+from tt3d.engine import cells, threads
 from tt3d.engine.normals import normals_from_cov
-from tt3d.engine.support import SPREAD, Support, grown_support
+from tt3d.engine.support import EDGE, SPREAD, Support, grown_support
 
 CELL = 0.2  # metres: cells of the lower envelope
 REACH = 1.0  # metres: how far the envelope looks for lower ground
@@ -375,6 +375,26 @@ def terrain_parts(points: np.ndarray, up: np.ndarray, *, r0: float, r_max: float
     (``tt3d.engine.bare.BareEarth``, or None): a point's step is the larger of its height
     above the local envelope and above the bare earth."""
     points = np.ascontiguousarray(points, np.float64)
+    if corner is None:  # the cubes at the points' own corner: they move with a translation
+        corner = np.array([points[:, k].min() for k in range(3)]) if len(points) else None
+    # computed in the order of the finest support cubes, so that neighbours in space are
+    # near in memory (10^6 shuffled points 1.4x as fast), and returned in the points' order
+    order = cells.cube_order(points, EDGE * r0, corner) if len(points) else np.arange(0)
+    parts = _ordered_parts(points[order], up, r0, r_max, min_count, slope_limit,
+                           step_limit, spread, cell, reach, ground_slope, anchor, corner,
+                           bare)
+    return TerrainParts(*(_unordered(a, order) for a in parts))
+
+
+def _unordered(a: np.ndarray, order: np.ndarray) -> np.ndarray:
+    out = np.empty_like(a)
+    out[order] = a
+    return out
+
+
+def _ordered_parts(points, up, r0, r_max, min_count, slope_limit, step_limit, spread, cell,
+                   reach, ground_slope, anchor, corner, bare) -> TerrainParts:
+    """``terrain_parts`` of points in cube order."""
     support, wider = grown_support(points, r0, r_max, min_count, spread, corner)
     normals = support_normals(points, support, up)
     slope = np.fmin(slope_degrees(normals, up),
