@@ -61,3 +61,23 @@ def test_plane_counts_are_numpys_counts(p, h, seed, tol):
     height = dots - offset
     np.testing.assert_array_equal(inside, (np.abs(height) < tol).sum(axis=0))
     np.testing.assert_array_equal(below, (height < -tol).sum(axis=0))
+
+
+def test_the_refit_inliers_and_their_moments_are_numpys():
+    """``_inlier_moments`` (one compiled pass for the refits) against plain numpy: the
+    points within tol of the plane, their mean and np.cov; and its compiled code equals
+    its Python code bit for bit."""
+    from tt3d.engine.ground import _inlier_moments
+
+    rng = np.random.default_rng(11)
+    pts = np.c_[rng.uniform(-3, 3, (4000, 2)), 0.05 * rng.normal(size=4000)]
+    pts[::7, 2] += rng.uniform(0.2, 1.0, len(pts[::7]))  # clutter off the plane
+    up = np.array([0.02, -0.03, 1.0]) / np.linalg.norm([0.02, -0.03, 1.0])
+    inside, centre, cov = _inlier_moments(pts, up, 0.01, 0.08)
+    h = (pts[:, 0] * up[0] + pts[:, 1] * up[1]) + pts[:, 2] * up[2] - 0.01
+    np.testing.assert_array_equal(inside, np.abs(h) < 0.08)
+    assert 2000 < inside.sum() < len(pts)
+    np.testing.assert_allclose(centre, pts[inside].mean(axis=0), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(cov, np.cov(pts[inside].T), rtol=0, atol=1e-12)
+    for a, b in zip((inside, centre, cov), _inlier_moments.py_func(pts, up, 0.01, 0.08)):
+        np.testing.assert_array_equal(a, b)

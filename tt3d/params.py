@@ -84,11 +84,12 @@ class ScoreParams:
         (``tt3d.engine.ground``).
     slope_limit : degrees; "terrain" calls a surface steeper than this an obstacle.
     step_limit : metres; "terrain" calls a point this far above the local ground an obstacle.
-    support_radius, max_support_radius : metres; "terrain" grows each point's ball from the
-        first to at most the second, or farther in a cloud sparser than that allows
+    support_radius, max_support_radius : metres; "terrain" grows each point's support (the
+        blended grid cubes of ``tt3d.engine.support``) from the first radius to at most the
+        second, or farther in a cloud sparser than that allows
         (``tt3d.engine.whole.support_top``); ``radius`` overrides nothing here: it is the
         paper's.
-    support_points : fewest points of a "terrain" ball.
+    support_points : fewest points (the weights' sum) of a "terrain" support.
     """
 
     method: str = "terrain"

@@ -171,14 +171,47 @@ def _refine(sample: np.ndarray, normal: np.ndarray, offset: float, tol: float,
     three robust deviations (1.4826 MAD) of the inliers' residuals (never below 1 mm);
     the unit normal (3,) on the side of ``prior``."""
     up = normal
+    pts = np.ascontiguousarray(sample, np.float64)
     for _ in range(_REFINE):
-        inliers = sample[np.abs(sample @ up - offset) < tol]
-        if len(inliers) < 3:
+        inside, centre, cov = _inlier_moments(pts, np.ascontiguousarray(up, np.float64),
+                                              float(offset), float(tol))
+        if inside.sum() < 3:
             break
-        centre = inliers.mean(axis=0)
-        _, vecs = np.linalg.eigh(np.cov((inliers - centre).T))
+        _, vecs = np.linalg.eigh(cov)
         up = vecs[:, 0] if vecs[:, 0] @ prior >= 0 else -vecs[:, 0]
         offset = float(centre @ up)
+        inliers = pts[inside]
         spread = 1.4826 * float(np.median(np.abs(inliers @ up - offset)))
         tol = max(min(tol, 3.0 * spread), 1e-3)
     return up
+
+
+@njit(cache=True, nogil=True)
+def _inlier_moments(pts, up, offset, tol):
+    """The points of (M, 3) ``pts`` within ``tol`` of the plane (``up``, ``offset``): a
+    mask (M,), their mean (3,) and sample covariance (3, 3) (``np.cov``'s normalisation,
+    M - 1); one pass for the mask and the sums, one for the co-moments."""
+    m = pts.shape[0]
+    inside = np.zeros(m, np.bool_)
+    n = 0
+    s = np.zeros(3)
+    for i in range(m):
+        h = pts[i, 0] * up[0] + pts[i, 1] * up[1] + pts[i, 2] * up[2] - offset
+        if abs(h) < tol:
+            inside[i] = True
+            n += 1
+            for d in range(3):
+                s[d] += pts[i, d]
+    centre = s / max(n, 1)
+    cov = np.zeros((3, 3))
+    for i in range(m):
+        if inside[i]:
+            for a in range(3):
+                da = pts[i, a] - centre[a]
+                for b in range(a, 3):
+                    cov[a, b] += da * (pts[i, b] - centre[b])
+    for a in range(3):
+        for b in range(a, 3):
+            cov[a, b] /= max(n - 1, 1)
+            cov[b, a] = cov[a, b]
+    return inside, centre, cov

@@ -213,22 +213,6 @@ def _put(packed, t, r, cov, count, radius, i):
     radius[i] = r
 
 
-def qualifies(packed: np.ndarray, min_count: float, spread: float) -> np.ndarray:
-    """(R,) bool: rows of packed moments (R, 10) whose weight >= min_count and whose
-    middle covariance eigenvalue >= spread x the largest (Smith's closed-form
-    eigenvalues)."""
-    out = np.zeros(packed.shape[0], np.bool_)
-    threads.split(_qualifying_rows, packed.shape[0], np.ascontiguousarray(packed),
-                  min_count, spread, out)
-    return out
-
-
-@njit(cache=True, nogil=True)
-def _qualifying_rows(i0, i1, packed, min_count, spread, out):
-    for i in range(i0, i1):
-        out[i] = _qualifying(packed, i, min_count, spread)
-
-
 @njit(cache=True, nogil=True, inline="always")
 def _qualifying(packed, i, min_count, spread):
     if not packed[i, 0] >= min_count:

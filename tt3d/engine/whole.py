@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from tt3d.engine.bare import BareEarth, BareGrid, lowest
+from tt3d.engine.support import FOOTPRINT
 from tt3d.params import ScoreParams
 
 SPACING_CUBE = 4.0  # metres: the world cubes the typical point spacing is counted in
@@ -192,8 +193,6 @@ def support_top(params: ScoreParams, spacing: float) -> float:
     the rung whose support holds ``BALL_SPACINGS`` x ``support_points`` points of a level
     surface at its typical spacing (``support.FOOTPRINT`` r^2 of surface: an airborne
     survey at 1.5-2.5 m spacing: 9-15 m; a lidar scan or a camera frame: the parameter)."""
-    from tt3d.engine.support import FOOTPRINT
-
     return max(params.max_support_radius,
                spacing * math.sqrt(BALL_SPACINGS * params.support_points / FOOTPRINT))
 
