@@ -64,14 +64,32 @@ def test_the_27_neighbours_of_a_cube_are_the_occupied_cubes_around_it(name):
     assert (got[:, 13] == which).all()  # the middle one is the cube itself
 
 
-def test_a_cloud_too_wide_for_one_key_is_refused_and_a_wide_one_sorts_by_columns():
-    far = np.array([[0.0, 0.0, 0.0], [1e6, 1e6, 1e6], [0.01, 0.0, 0.0]])
-    with pytest.raises(ValueError, match="64-bit key"):
-        cells.finest_cubes(far, 1e-4, far.min(axis=0))  # 10^30 cubes
-    wide = np.array([[0.0, 0.0, 0.0], [1.2e3] * 3, [0.01, 0.0, 0.0], [0.0, 0.0, 0.0]])
-    got = cells.finest_cubes(wide, 1e-3, wide.min(axis=0))  # 1.7e18 keys x 4 > 2^62
-    assert got.packed[:, kdtree.COUNT].tolist() == [2.0, 1.0, 1.0]
-    assert got.cube_of.tolist() == [0, 2, 1, 0]
+def test_a_cloud_wider_than_one_key_packs_its_keys_with_the_same_cubes_and_neighbours():
+    """A far outlier in all three axes (10^30 cubes of 0.1 mm between them): each axis's
+    keys are packed (consecutive values stay consecutive, a wider gap becomes 2), so the
+    cubes, their order and their neighbours are those the plain keys give."""
+    rng = np.random.default_rng(1)
+    near = rng.uniform(0, 2e-3, (300, 3))
+    far = np.r_[near, [[1e6, 1e6, 1e6]], near[:5] + 1e6]
+    corner = far.min(axis=0)
+    got = cells.finest_cubes(far, 1e-4, corner)
+    want = cells.finest_cubes(near, 1e-4, corner)
+    np.testing.assert_array_equal(got.key[:len(want.key)], want.key)  # the near cubes first
+    np.testing.assert_array_equal(got.packed[:len(want.key)], want.packed)
+    np.testing.assert_array_equal(got.cube_of[:300], want.cube_of)
+    which = np.arange(len(want.key))
+    np.testing.assert_array_equal(cells.neighbour_cubes(got, which),
+                                  cells.neighbour_cubes(want, which))
+    assert len(got.key) == len(want.key) + len(np.unique(got.key[got.cube_of[300:]], axis=0))
+
+
+def test_a_cloud_with_too_many_distinct_places_is_refused_in_one_line(monkeypatch):
+    from tt3d.errors import GeometryError
+
+    pts = np.random.default_rng(2).uniform(0, 100, (50, 3))
+    monkeypatch.setattr(cells, "_KEY_LIMIT", 1000.0)  # as if 10^6 places a side
+    with pytest.raises(GeometryError, match="too far apart for the support's grid"):
+        cells.finest_cubes(pts, 1.0, pts.min(axis=0))
 
 
 def test_compiled_cell_kernels_equal_their_python_code_bit_for_bit():
@@ -82,15 +100,15 @@ def test_compiled_cell_kernels_equal_their_python_code_bit_for_bit():
     lo, hi = cells._key_range(key)
     for got, want in zip((lo, hi), cells._key_range.py_func(key)):
         np.testing.assert_array_equal(got, want)
-    flat, span, low = cells._flatten(key)
-    np.testing.assert_array_equal(flat, cells._flat_keys.py_func(key, low, span))
+    flat, span = cells._flatten(key)
+    np.testing.assert_array_equal(flat, cells._flat_keys.py_func(key, lo - 1, span))
     order = np.argsort(flat, kind="stable")
     for got, want in zip(cells._cell_moments(pts, order, key),
                          cells._cell_moments.py_func(pts, order, key)):
         np.testing.assert_array_equal(got, want)
     fine = cells.finest_cubes(pts, 0.04, corner)
     half = fine.key // 2
-    hflat, _, _ = cells._flatten(half)
+    hflat, _ = cells._flatten(half)
     horder = np.argsort(hflat, kind="stable")
     for got, want in zip(cells._merge_cubes(fine.packed, horder, hflat),
                          cells._merge_cubes.py_func(fine.packed, horder, hflat)):

@@ -304,3 +304,16 @@ def test_the_ground_fit_samples_points_in_lexicographic_order(seed, lattice):
         pts = np.round(pts / lattice) * lattice
     np.testing.assert_array_equal(pts[_coordinate_order(pts)],
                                   pts[np.lexsort((pts[:, 2], pts[:, 1], pts[:, 0]))])
+
+
+def test_a_return_far_out_in_all_three_axes_is_unknown_and_changes_nothing_else():
+    """One return 300 km away along x, y and z: 10^19 support cubes between it and the
+    rest, more than one int64 key holds. The cubes' keys are packed, the rest scores as
+    without it, the stray return has no surface."""
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-5, 5, (3000, 3)) * [1, 1, 0.01]
+    alone = score_cloud(Cloud.from_xyz(pts, origin=[0, 0, 1.5]))
+    stray = score_cloud(Cloud.from_xyz(np.r_[pts, [[3e5, 3e5, 3e5]]], origin=[0, 0, 1.5]))
+    np.testing.assert_array_equal(stray.label[:-1], alone.label)
+    np.testing.assert_array_equal(stray.score[:-1], alone.score)
+    assert stray.label[-1] == -1

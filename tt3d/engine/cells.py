@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 from tt3d.engine import threads
+from tt3d.errors import GeometryError
 
 _KEY_LIMIT = 2.0 ** 62  # cube keys (and keys x counts) must fit one int64
 
@@ -28,7 +29,7 @@ class Cubes(NamedTuple):
 
     edge : metres. key : (C, 3) int64 cube indices, floor((p - corner) / edge) for the
     finest cubes of a chain, halved (floor) per level above. flat : (C,) int64 sorted, one
-    key a cube (``_flatten``), for lookups. span, low : (3,) int64 of that key. packed :
+    key a cube (``_flatten``), for lookups. span : (3,) int64 of that key. packed :
     (C, 10) count, mean, co-moment of each cube's points. cube_of : (M,) each point's
     cube (a row)."""
 
@@ -36,21 +37,34 @@ class Cubes(NamedTuple):
     key: np.ndarray
     flat: np.ndarray
     span: np.ndarray
-    low: np.ndarray
     packed: np.ndarray
     cube_of: np.ndarray
 
 
-def _flatten(key: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One int64 a cube key (K, 3): axis by axis from ``low`` = the smallest key less one,
-    with a span of the range plus two, so the neighbours of every cube (key +- 1 per axis)
-    have keys too; returns (flat (K,), span (3,), low (3,))."""
+def _flatten(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One int64 a cube key (K, 3), in the keys' lexicographic order, with room for the
+    neighbours of every cube (key +- 1 per axis): returns (flat (K,), span (3,)), flat =
+    (x span_y + y) span_z + z of coordinates >= 1 and < span - 1.
+
+    The coordinates are the keys less their smallest, plus one; for a cloud too wide for
+    that in one int64 (a far outlier in all three axes), each axis's keys are packed
+    instead: consecutive values stay consecutive and a wider gap becomes 2, which keeps
+    every pair of neighbours (and every non-neighbour) as it was."""
     lo, hi = _key_range(key)
-    low = lo - 1
-    span = hi - low + 2
+    span = hi - lo + 3
+    if float(span[0]) * float(span[1]) * float(span[2]) < _KEY_LIMIT:
+        return _flat_keys(key, lo - 1, span), span
+    packed = np.empty_like(key)
+    for d in range(3):
+        values, inverse = np.unique(key[:, d], return_inverse=True)
+        place = np.concatenate([[1], 1 + np.cumsum(np.minimum(np.diff(values), 2))])
+        packed[:, d] = place[inverse.ravel()]
+    span = packed.max(axis=0) + 2
     if float(span[0]) * float(span[1]) * float(span[2]) >= _KEY_LIMIT:
-        raise ValueError("the cloud spans too many support cubes for one 64-bit key")
-    return _flat_keys(key, low, span), span, low
+        raise GeometryError(f"the points lie too far apart for the support's grid "
+                            f"({int(span[0])} x {int(span[1])} x {int(span[2])} cubes of "
+                            f"distinct places): remove the returns far from the rest")
+    return _flat_keys(packed, np.zeros(3, np.int64), span), span
 
 
 @njit(cache=True, nogil=True)
@@ -86,14 +100,14 @@ def finest_cubes(points: np.ndarray, edge: float, corner: np.ndarray) -> Cubes:
     """The occupied cubes of ``edge`` metres of finite (M >= 1, 3) ``points``, the grid's
     first corner at ``corner`` (3,)."""
     key = _cube_keys(points, corner, float(edge))
-    flat, span, low = _flatten(key)
+    flat, span = _flatten(key)
     order = _sorted_by(flat)
     packed, cube_of = _cell_moments(points, order, key)
     cube_flat = np.empty(len(packed), np.int64)
     cube_flat[cube_of] = flat
     cube_key = np.empty((len(packed), 3), np.int64)
     cube_key[cube_of] = key
-    return Cubes(float(edge), cube_key, cube_flat, span, low, packed, cube_of)
+    return Cubes(float(edge), cube_key, cube_flat, span, packed, cube_of)
 
 
 @njit(cache=True, nogil=True)
@@ -110,7 +124,7 @@ def _cube_keys(points, corner, edge):
 def cube_order(points: np.ndarray, edge: float, corner: np.ndarray) -> np.ndarray:
     """(M,) an order of (M >= 1, 3) ``points`` by their cube of ``edge`` metres (keys x,
     then y, then z; ties in index order): neighbours in space come near in memory."""
-    flat, _, _ = _flatten(_cube_keys(points, np.asarray(corner, np.float64), float(edge)))
+    flat, _ = _flatten(_cube_keys(points, np.asarray(corner, np.float64), float(edge)))
     return _sorted_by(flat)
 
 
@@ -118,14 +132,14 @@ def coarser_cubes(fine: Cubes) -> Cubes:
     """The cubes of twice ``fine``'s edge: each the union of the (up to 8) fine cubes whose
     keys halve (floor) to its key, with their moments merged."""
     key = fine.key // 2
-    flat, span, low = _flatten(key)
+    flat, span = _flatten(key)
     order = _sorted_by(flat)
     packed, parent = _merge_cubes(fine.packed, order, flat)
     cube_flat = np.empty(len(packed), np.int64)
     cube_flat[parent] = flat
     cube_key = np.empty((len(packed), 3), np.int64)
     cube_key[parent] = key
-    return Cubes(2.0 * fine.edge, cube_key, cube_flat, span, low, packed,
+    return Cubes(2.0 * fine.edge, cube_key, cube_flat, span, packed,
                  parent[fine.cube_of])
 
 
