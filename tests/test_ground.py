@@ -81,3 +81,27 @@ def test_the_refit_inliers_and_their_moments_are_numpys():
     np.testing.assert_allclose(cov, np.cov(pts[inside].T), rtol=0, atol=1e-12)
     for a, b in zip((inside, centre, cov), _inlier_moments.py_func(pts, up, 0.01, 0.08)):
         np.testing.assert_array_equal(a, b)
+
+
+def test_the_local_planes_neighbours_are_the_nearest_points_ties_to_the_lower_index():
+    """``nearest_in_x_order`` against a stable argsort of all distances (ties to the lower
+    index), on continuous points and on a lattice full of ties; compiled = Python code."""
+    import pytest
+
+    from tt3d.engine.ground import _coordinate_order, _nearest_rows, nearest_in_x_order
+
+    rng = np.random.default_rng(4)
+    for pts in (rng.normal(size=(500, 3)),
+                np.round(rng.uniform(0, 1, (500, 3)) * 5) / 5):  # 6^3 lattice: ties
+        pts = pts[_coordinate_order(pts)]
+        seeds = rng.integers(0, len(pts), 40)
+        got = nearest_in_x_order(pts, seeds, 24)
+        for s, row in zip(seeds, got):
+            d = (((pts[:, 0] - pts[s, 0]) ** 2 + (pts[:, 1] - pts[s, 1]) ** 2)
+                 + (pts[:, 2] - pts[s, 2]) ** 2)
+            np.testing.assert_array_equal(row, np.argsort(d, kind="stable")[:24])
+        slow = np.empty_like(got)
+        _nearest_rows.py_func(0, len(seeds), pts, seeds, slow)
+        np.testing.assert_array_equal(got, slow)
+    with pytest.raises(ValueError, match="sorted by x"):
+        nearest_in_x_order(np.array([[1.0, 0, 0], [0.0, 0, 0]]), np.array([0]), 1)

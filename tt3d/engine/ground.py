@@ -27,6 +27,8 @@ import math
 import numpy as np
 from numba import njit
 
+from tt3d.engine import threads
+
 GEO_OFFSET = 10_000.0  # metres
 CONE_DEG = 35.0
 MIN_INLIERS = 0.05
@@ -142,18 +144,12 @@ def _hypotheses(sample: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarra
     of a random point's ``_LOCAL_K`` nearest neighbours, so a ground that holds a tenth of
     the points (a table seen at a grazing angle) is still proposed: three random points lie
     on it once in a thousand draws, a local plane once in ten."""
-    from tt3d.engine import kdtree
-
     triples = rng.integers(0, len(sample), (_HYPOTHESES, 3))
     a, b, c = (sample[triples[:, k]] for k in range(3))
     n = np.cross(b - a, c - a)
     k = min(_LOCAL_K, len(sample))
     seeds = rng.integers(0, len(sample), _HYPOTHESES)
-    tree = kdtree.build_tree(sample)  # the engine's tree: no scipy.spatial import (0.3 s)
-    rank = np.empty(len(sample), np.int64)
-    rank[tree.perm] = np.arange(len(sample))
-    near = tree.perm[kdtree.knn(tree, k, rank[seeds])]
-    local = sample[near]
+    local = sample[nearest_in_x_order(sample, seeds, k)]
     centres = local.mean(axis=1)
     d = local - centres[:, None]
     _, vecs = np.linalg.eigh(np.einsum("hki,hkj->hij", d, d))
@@ -162,6 +158,54 @@ def _hypotheses(sample: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarra
     norm = np.linalg.norm(n, axis=1)
     good = norm > 0
     return n[good] / norm[good, None], a[good]
+
+
+def nearest_in_x_order(points: np.ndarray, seeds: np.ndarray, k: int) -> np.ndarray:
+    """(S, k) int64: the indices of the ``k`` points of (M, 3) ``points``, sorted by x,
+    nearest each of ``points[seeds]`` (S,), itself included, nearest first, ties to the
+    lower index (a stable argsort of the distances). Each seed scans outward along x on
+    both sides until the x gap alone exceeds its k-th distance: the ground fit's 256 seeds
+    in 20,000 points in a fraction of a millisecond, where a k-d tree took 5 ms to build
+    (and 4 s to compile on a first run)."""
+    pts = np.ascontiguousarray(points, np.float64)
+    if len(pts) > 1 and not (np.diff(pts[:, 0]) >= 0).all():
+        raise ValueError("points must be sorted by x")
+    out = np.empty((len(seeds), k), np.int64)
+    threads.split(_nearest_rows, len(seeds), pts, np.ascontiguousarray(seeds, np.int64),
+                  out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _nearest_rows(lo, hi, points, seeds, out):
+    k = out.shape[1]
+    m = points.shape[0]
+    best = np.empty(k)
+    for s in range(lo, hi):
+        q = seeds[s]
+        filled = 0
+        for side in (1, -1):
+            i = q if side == 1 else q - 1
+            while 0 <= i < m:
+                dx = points[i, 0] - points[q, 0]
+                if filled == k and dx * dx > best[k - 1]:
+                    break  # every point farther along this side is farther in x alone
+                dy = points[i, 1] - points[q, 1]
+                dz = points[i, 2] - points[q, 2]
+                d = (dx * dx + dy * dy) + dz * dz
+                if filled < k or d < best[k - 1] or (d == best[k - 1]
+                                                     and i < out[s, k - 1]):
+                    j = filled if filled < k else k - 1
+                    while j > 0 and (best[j - 1] > d or (best[j - 1] == d
+                                                         and out[s, j - 1] > i)):
+                        best[j] = best[j - 1]
+                        out[s, j] = out[s, j - 1]
+                        j -= 1
+                    best[j] = d
+                    out[s, j] = i
+                    if filled < k:
+                        filled += 1
+                i += side
 
 
 def _refine(sample: np.ndarray, normal: np.ndarray, offset: float, tol: float,
