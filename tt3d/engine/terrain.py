@@ -28,11 +28,11 @@ The score is ``max(slope / slope_limit, step / step_limit)``: dimensionless, an 
 above 1 (either limit crossed). The slope counts only where the point stands above the
 ground by more than the ground itself may rise within one cell (``on_ground``:
 ``cell x tan(ground_slope)``, 3.5 cm): a point on the lower envelope *is* the ground, and
-a steep ball there is tilted by the obstacle beside it (the foot of a rock, a box, a
+a steep support there is tilted by the obstacle beside it (the foot of a rock, a box, a
 trunk), not by its own surface. Except in a hollow (``hollow_cells``: level ground higher
 on two opposite sides than ground may rise): there the lowest points are the hollow's own
 floor and walls (a ditch, whose floor the sensor often cannot see, so that the foot of its
-far wall is the lowest return), and their slope counts. A point whose ball never qualified
+far wall is the lowest return), and their slope counts. A point whose support never qualified
 (a lone ring far away, an isolated return, a degenerate cloud) has no surface and is
 unknown (NaN).
 """
@@ -351,7 +351,7 @@ def on_ground(step: np.ndarray, cell: float, rise: float) -> np.ndarray:
 
 
 class TerrainParts(NamedTuple):
-    """Per point: score (M,) (max of the two ratios below; NaN where no ball
+    """Per point: score (M,) (max of the two ratios below; NaN where no support
     qualified), slope (M,) degrees (NaN there too), step (M,) metres, normals (M, 3),
     support radius (M,)."""
 
