@@ -167,25 +167,23 @@ def _score_radii(cloud: Cloud, params: ScoreParams, whole: WholeCloud,
 def _score_terrain(cloud: Cloud, params: ScoreParams, whole: WholeCloud,
                    watch: _Stopwatch) -> ScoreResult:
     """Method "terrain" (tt3d.engine.terrain): score, label, normals and parts."""
-    from tt3d.engine.terrain import terrain_parts
+    from tt3d.engine.terrain import TerrainParts, terrain_parts
 
     valid = cloud.valid
     pts = cloud.xyz[valid]
     m = pts.shape[0]
-    flat = {"score": np.full(m, np.nan), "slope": np.full(m, np.nan),
-            "step": np.full(m, np.nan), "radius": np.full(m, np.nan),
-            "normals": np.full((m, 3), np.nan)}
     if m:
-        pts = pts - whole.centre
         with watch.stage("support"):
-            parts = terrain_parts(pts, whole.up, r0=params.support_radius,
+            parts = terrain_parts(pts - whole.centre, whole.up, r0=params.support_radius,
                                   r_max=whole.support_top or params.max_support_radius,
                                   min_count=params.support_points,
                                   slope_limit=params.slope_limit,
                                   step_limit=params.step_limit, anchor=whole.anchor,
                                   corner=whole.corner, bare=whole.bare)
-        for name in flat:
-            flat[name] = getattr(parts, name)
+        flat = parts._asdict()
+    else:
+        flat = {name: np.full((0, 3) if name == "normals" else 0, np.nan)
+                for name in TerrainParts._fields}
     with watch.stage("classify"):
         threshold, _ = classify(flat["score"], params.threshold, params.auto_mads)
     parts_out = {"slope_deg": flat["slope"], "step_m": flat["step"],

@@ -378,7 +378,10 @@ def terrain_parts(points: np.ndarray, up: np.ndarray, *, r0: float, r_max: float
     if corner is None:  # the cubes at the points' own corner: they move with a translation
         corner = np.array([points[:, k].min() for k in range(3)]) if len(points) else None
     # computed in the order of the finest support cubes, so that neighbours in space are
-    # near in memory (10^6 shuffled points 1.4x as fast), and returned in the points' order
+    # near in memory (10^6 shuffled points 1.4x as fast), and returned in the points' order.
+    # The support builds those cubes again from the sorted points: building them once from
+    # the unsorted ones and reordering was measured slower (10^6 shuffled: 313 against
+    # 260 ms; the moments then gather the points out of order)
     order = cells.cube_order(points, EDGE * r0, corner) if len(points) else np.arange(0)
     parts = _ordered_parts(points[order], up, r0, r_max, min_count, slope_limit,
                            step_limit, spread, cell, reach, ground_slope, anchor, corner,
