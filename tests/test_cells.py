@@ -113,6 +113,10 @@ def test_compiled_cell_kernels_equal_their_python_code_bit_for_bit():
     for got, want in zip(cells._merge_cubes(fine.packed, horder, hflat),
                          cells._merge_cubes.py_func(fine.packed, horder, hflat)):
         np.testing.assert_array_equal(got, want)
+    for got, want in zip(cells._keys_of_cubes(fine.cube_of, flat, key, len(fine.flat)),
+                         cells._keys_of_cubes.py_func(fine.cube_of, flat, key,
+                                                      len(fine.flat))):
+        np.testing.assert_array_equal(got, want)
     which = np.arange(len(fine.flat))
     a = np.full((len(which), 27), -1, np.int64)
     b = a.copy()
@@ -130,3 +134,10 @@ def test_cube_keys_of_the_twin_are_the_engines():
         np.testing.assert_array_equal(cubes.key[cubes.cube_of], key)
         assert cubes.edge == edge
         cubes = cells.coarser_cubes(cubes)
+
+
+def test_the_order_of_cube_keys_is_a_stable_sort_sorted_or_not():
+    rng = np.random.default_rng(6)
+    for flat in (np.sort(rng.integers(0, 50, 400)), rng.integers(0, 50, 400),
+                 np.zeros(5, np.int64), np.arange(1), np.arange(7)[::-1].copy()):
+        np.testing.assert_array_equal(cells._sorted_by(flat), np.argsort(flat, kind="stable"))

@@ -222,6 +222,69 @@ def test_pca_normals_match_lapack(shape):
     assert (np.einsum("ij,j->i", got, [5.0, 7, 9]) > 0).all()  # toward the origin given
 
 
+@pytest.mark.parametrize("shape", ["plane", "round", "line", "blob"])
+def test_slopes_from_covariances_are_the_angle_of_lapacks_normal_to_up(shape):
+    """``slopes_from_cov``: the angle between ``up`` and eigh's smallest eigenvector,
+    folded to 0..90 degrees; NaN for a line, a count below the minimum or a NaN entry; and
+    its compiled code equals its Python code bit for bit."""
+    from tt3d.engine.normals import _slopes_from_cov, slopes_from_cov
+
+    rng = np.random.default_rng(12)
+    scale = {"plane": [1.0, 0.5, 0.01], "round": [1.0, 1.0, 0.99995], "line": [1.0, 0.0, 0.0],
+             "blob": [1.0, 0.3, 0.2]}[shape]
+    up = np.array([0.3, -0.2, 0.9]) / np.linalg.norm([0.3, -0.2, 0.9])
+    covs, want = [], []
+    for _ in range(300):
+        rot, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        c = rot @ np.diag(np.square(scale)) @ rot.T
+        covs.append(c[[0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]])
+        w, v = np.linalg.eigh(c)
+        want.append(np.degrees(np.arccos(min(abs(v[:, 0] @ up), 1.0)))
+                    if w[1] > 1e-12 * w[2] else np.nan)
+    covs, want = np.array(covs), np.array(want)
+    count = np.full(300, 10.0)
+    count[::7] = 2.0  # too few points
+    covs[5::11, 2] = np.nan  # an unsupported point's covariance
+    want[::7] = np.nan
+    want[5::11] = np.nan
+    got = slopes_from_cov(covs, count, up, 3.0)
+    if shape == "line":
+        assert np.isnan(got).all()
+        return
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    tol = 1e-6 if shape == "round" else 1e-9  # degrees; Jacobi branch ill-conditioned
+    np.testing.assert_allclose(got, want, rtol=0, atol=tol)
+    assert ((got[np.isfinite(got)] >= 0) & (got[np.isfinite(got)] <= 90)).all()
+    twin = np.empty(300)
+    _slopes_from_cov.py_func(0, 2, covs, count, up, 3.0, twin)
+    np.testing.assert_array_equal(twin, got)
+
+
+def test_assemble_places_values_given_in_another_order_where_rows_say():
+    """``assemble`` with ``rows`` (the flat places of a permutation of the valid points)
+    gives the result of the values in the valid points' own order."""
+    from tt3d.engine.score import assemble
+    from tt3d.engine.whole import WholeCloud
+
+    rng = np.random.default_rng(3)
+    valid = rng.random((9, 7)) < 0.7
+    m = int(valid.sum())
+    score, normals = rng.normal(size=m), rng.normal(size=(m, 3))
+    part = {"slope_deg": rng.normal(size=m)}
+    order = rng.permutation(m)
+    whole = WholeCloud(np.zeros(3), valid.size)
+    params = ScoreParams(method="terrain")
+    plain = assemble(valid, params, whole, 0.1, score, normals, parts=part)
+    moved = assemble(valid, params, whole, 0.1, score[order], normals[order],
+                     parts={"slope_deg": part["slope_deg"][order]},
+                     rows=np.flatnonzero(valid)[order])
+    for a, b in ((plain.score, moved.score), (plain.label, moved.label),
+                 (plain.normals, moved.normals), (plain.tau, moved.tau),
+                 (plain.parts["slope_deg"], moved.parts["slope_deg"])):
+        np.testing.assert_array_equal(a, b)
+    assert np.isnan(moved.score[~valid]).all() and (moved.label[~valid] == -1).all()
+
+
 @pytest.mark.parametrize("method", ["don", "slope", "unevenness"])
 def test_other_methods_match_brute_force(method):
     pts, is_box = box_on_ground(350, 150, seed=12)

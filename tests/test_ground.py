@@ -48,17 +48,21 @@ def test_the_coordinate_order_is_lexsorts_with_and_without_ties():
 
 @settings(max_examples=30, deadline=None)
 @given(p=st.integers(1, 300), h=st.integers(1, 40), seed=st.integers(0, 2**31),
-       tol=st.floats(0.0, 2.0))
-def test_plane_counts_are_numpys_counts(p, h, seed, tol):
+       tol=st.floats(0.0, 2.0), threads=st.sampled_from([1, 2]))
+def test_plane_counts_are_numpys_counts(p, h, seed, tol, threads):
     """The fused kernel against the plain numpy of its definition, on heights with ties
-    at +-tol (a lattice of quarter steps)."""
+    at +-tol: coordinates and normals on a lattice of quarter steps, so that every height
+    is exact whatever the order of its sums."""
     from tt3d.engine.ground import plane_counts
+    from tt3d.engine.threads import engine_threads
 
     rng = np.random.default_rng(seed)
-    dots = np.round(rng.normal(size=(p, h)) * 4) / 4
+    probe = np.round(rng.normal(size=(p, 3)) * 4) / 4
+    normals = np.round(rng.normal(size=(h, 3)) * 4) / 4  # not unit: the counts don't care
     offset = np.round(rng.normal(size=h) * 4) / 4
-    inside, below = plane_counts(dots, offset, tol)
-    height = dots - offset
+    with engine_threads(threads):
+        inside, below = plane_counts(probe, normals, offset, tol)
+    height = probe @ normals.T - offset
     np.testing.assert_array_equal(inside, (np.abs(height) < tol).sum(axis=0))
     np.testing.assert_array_equal(below, (height < -tol).sum(axis=0))
 
@@ -81,6 +85,21 @@ def test_the_refit_inliers_and_their_moments_are_numpys():
     np.testing.assert_allclose(cov, np.cov(pts[inside].T), rtol=0, atol=1e-12)
     for a, b in zip((inside, centre, cov), _inlier_moments.py_func(pts, up, 0.01, 0.08)):
         np.testing.assert_array_equal(a, b)
+
+
+def test_the_refits_heights_are_the_inliers_distances_to_the_plane():
+    """``_abs_heights`` against numpy: the inliers' |height|, in their order (to 1e-15:
+    numpy's product may fuse its multiply-adds); compiled = Python code."""
+    from tt3d.engine.ground import _abs_heights
+
+    rng = np.random.default_rng(5)
+    pts = rng.normal(size=(3000, 3))
+    up = np.array([0.1, -0.2, 0.97]) / np.linalg.norm([0.1, -0.2, 0.97])
+    inside = rng.random(3000) < 0.6
+    got = _abs_heights(pts, inside, up, 0.3)
+    np.testing.assert_allclose(got, np.abs(pts[inside] @ up - 0.3), rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(got, _abs_heights.py_func(pts, inside, up, 0.3))
+    assert _abs_heights(pts, np.zeros(3000, bool), up, 0.3).shape == (0,)
 
 
 def test_the_local_planes_neighbours_are_the_nearest_points_ties_to_the_lower_index():

@@ -20,9 +20,12 @@ from tt3d.engine.terrain import (
     ground_axes,
     ground_envelope,
     grown_support,
+    slope_degrees,
     step_height,
     support_normals,
+    support_slopes,
     terrain_parts,
+    terrain_parts_in_cube_order,
 )
 from tt3d.params import ScoreParams
 
@@ -242,6 +245,28 @@ def test_support_normals_point_up():
     n = support_normals(pts, chosen, UP)
     ok = np.isfinite(n).all(axis=1)
     assert ok.mean() > 0.9 and (n[ok] @ UP > 0).all()
+
+
+def test_support_slopes_are_the_slopes_of_the_support_normals():
+    pts, _ = box_on_ground(300, 120, seed=9)
+    pts = np.r_[pts, [[40.0, 40.0, 0.0]]]  # a lone return: no support
+    chosen, wider = grown_support(pts, 0.15, 1.2, 10, 0.05)
+    for support in (chosen, wider):
+        want = slope_degrees(support_normals(pts, support, UP), UP)
+        got = support_slopes(support, UP)
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+        assert np.isnan(got).any() and np.isfinite(got).mean() > 0.8
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+
+
+def test_the_parts_in_cube_order_are_the_parts_of_the_points_in_that_order():
+    pts, _ = box_on_ground(300, 120, seed=10)
+    kw = dict(r0=0.1, r_max=1.6, min_count=10, slope_limit=30.0, step_limit=0.2)
+    parts, order = terrain_parts_in_cube_order(pts, UP, **kw)
+    plain = terrain_parts(pts, UP, **kw)
+    assert np.array_equal(np.sort(order), np.arange(len(pts)))
+    for got, want in zip(parts, plain):
+        np.testing.assert_array_equal(got, want[order])
 
 
 @pytest.mark.parametrize("kwargs, message", [

@@ -91,6 +91,8 @@ def _sorted_by(flat: np.ndarray) -> np.ndarray:
     """An order of ``flat`` (K,) keys, ties in index order (one quicksort of key x K +
     index while that fits an int64, else a stable sort: the same order)."""
     n = len(flat)
+    if n < 2 or bool((flat[1:] >= flat[:-1]).all()):  # sorted already (the points in cube
+        return np.arange(n)                           # order): ties are in index order
     if (float(flat.max()) + 1.0) * n < _KEY_LIMIT:
         return np.argsort(flat * n + np.arange(n))
     return np.argsort(flat, kind="stable")
@@ -103,11 +105,24 @@ def finest_cubes(points: np.ndarray, edge: float, corner: np.ndarray) -> Cubes:
     flat, span = _flatten(key)
     order = _sorted_by(flat)
     packed, cube_of = _cell_moments(points, order, key)
-    cube_flat = np.empty(len(packed), np.int64)
-    cube_flat[cube_of] = flat
-    cube_key = np.empty((len(packed), 3), np.int64)
-    cube_key[cube_of] = key
+    cube_flat, cube_key = _keys_of_cubes(cube_of, flat, key, len(packed))
     return Cubes(float(edge), cube_key, cube_flat, span, packed, cube_of)
+
+
+@njit(cache=True, nogil=True)
+def _keys_of_cubes(cube_of, flat, key, c):
+    """Each of the ``c`` cubes' flat key (C,) and key (C, 3), from its members': row i
+    (of ``flat`` (K,), ``key`` (K, 3)) belongs to cube ``cube_of[i]`` (numpy's scatter
+    ``out[cube_of] = key`` took a millisecond a frame)."""
+    cube_flat = np.empty(c, np.int64)
+    cube_key = np.empty((c, 3), np.int64)
+    for i in range(cube_of.shape[0]):
+        j = cube_of[i]
+        cube_flat[j] = flat[i]
+        cube_key[j, 0] = key[i, 0]
+        cube_key[j, 1] = key[i, 1]
+        cube_key[j, 2] = key[i, 2]
+    return cube_flat, cube_key
 
 
 @njit(cache=True, nogil=True)
@@ -135,10 +150,7 @@ def coarser_cubes(fine: Cubes) -> Cubes:
     flat, span = _flatten(key)
     order = _sorted_by(flat)
     packed, parent = _merge_cubes(fine.packed, order, flat)
-    cube_flat = np.empty(len(packed), np.int64)
-    cube_flat[parent] = flat
-    cube_key = np.empty((len(packed), 3), np.int64)
-    cube_key[parent] = key
+    cube_flat, cube_key = _keys_of_cubes(parent, flat, key, len(packed))
     return Cubes(2.0 * fine.edge, cube_key, cube_flat, span, packed,
                  parent[fine.cube_of])
 

@@ -100,7 +100,7 @@ def estimate_up(points: np.ndarray, origin: np.ndarray, tol: float | None = None
     probe = sample if len(sample) <= _PROBE else sample[rng.choice(len(sample), _PROBE,
                                                                     replace=False)]
     offset = np.einsum("ij,ij->i", a, n)
-    inlying, below = plane_counts(probe @ n.T, offset, tol)
+    inlying, below = plane_counts(probe, n, offset, tol)
     best = int(np.argmax(inlying - below))
     if inlying[best] < MIN_INLIERS * len(probe):
         return prior, f"{name} (no ground plane found)"
@@ -110,31 +110,36 @@ def estimate_up(points: np.ndarray, origin: np.ndarray, tol: float | None = None
     return up / np.linalg.norm(up), f"ground plane (RANSAC near {name})"
 
 
-def plane_counts(dots: np.ndarray, offset: np.ndarray, tol: float
+def plane_counts(probe: np.ndarray, normals: np.ndarray, offset: np.ndarray, tol: float
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Per plane (H,): how many probe points lie within ``tol`` metres of it, and how many
-    more than ``tol`` below it. ``dots`` (P, H): each probe point's coordinate along each
-    plane's normal; ``offset`` (H,): the planes' offsets (height = dots - offset). One pass,
-    no (P, H) temporaries; the same comparisons as numpy's on the same heights."""
-    return _plane_counts(np.ascontiguousarray(dots, np.float64),
-                         np.ascontiguousarray(offset, np.float64), float(tol))
+    """Per plane (H,): how many of the (P, 3) ``probe`` points lie within ``tol`` metres of
+    it, and how many more than ``tol`` below it. Plane j is ``normals[j]`` (H, 3, unit) and
+    ``offset[j]`` (H,): a point's height is (x n0 + y n1) + z n2 - offset. One pass over the
+    planes on the engine's threads, no (P, H) temporaries (the matrix of heights was 16 MB
+    a frame, and writing and reading it cost more than the comparisons)."""
+    columns = np.ascontiguousarray(np.asarray(probe, np.float64).T)
+    normals = np.ascontiguousarray(normals, np.float64)
+    inside = np.zeros(len(normals), np.int64)
+    under = np.zeros(len(normals), np.int64)
+    threads.split(_plane_counts, len(normals), columns, normals,
+                  np.ascontiguousarray(offset, np.float64), float(tol), inside, under)
+    return inside, under
 
 
 @njit(cache=True, nogil=True)
-def _plane_counts(dots, offset, tol):
-    """Serial: a few milliseconds, and a parallel kernel would cost seconds of compiling
-    on the first run after an install."""
-    p, h = dots.shape
-    inside = np.zeros(h, np.int64)
-    under = np.zeros(h, np.int64)
-    for i in range(p):
-        for j in range(h):
-            height = dots[i, j] - offset[j]
-            if abs(height) < tol:
-                inside[j] += 1
-            if height < -tol:
-                under[j] += 1
-    return inside, under
+def _plane_counts(lo, hi, columns, normals, offset, tol, inside, under):
+    """``plane_counts`` for the planes lo..hi; ``columns`` (3, P) the probe's x, y, z."""
+    x, y, z = columns[0], columns[1], columns[2]
+    for j in range(lo, hi):
+        n0, n1, n2, off = normals[j, 0], normals[j, 1], normals[j, 2], offset[j]
+        a = 0
+        b = 0
+        for i in range(x.shape[0]):
+            height = (x[i] * n0 + y[i] * n1) + z[i] * n2 - off
+            a += abs(height) < tol
+            b += height < -tol
+        inside[j] = a
+        under[j] = b
 
 
 def _hypotheses(sample: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray,
@@ -224,10 +229,23 @@ def _refine(sample: np.ndarray, normal: np.ndarray, offset: float, tol: float,
         _, vecs = np.linalg.eigh(cov)
         up = vecs[:, 0] if vecs[:, 0] @ prior >= 0 else -vecs[:, 0]
         offset = float(centre @ up)
-        inliers = pts[inside]
-        spread = 1.4826 * float(np.median(np.abs(inliers @ up - offset)))
+        spread = 1.4826 * float(np.median(_abs_heights(pts, inside, up, offset)))
         tol = max(min(tol, 3.0 * spread), 1e-3)
     return up
+
+
+@njit(cache=True, nogil=True)
+def _abs_heights(pts, inside, up, offset):
+    """(K,) |height| above the plane (``up``, ``offset``) of the K points of (M, 3) ``pts``
+    where ``inside``, in their order (a boolean gather of the points and a product took
+    half a millisecond a refit on a frame)."""
+    out = np.empty(pts.shape[0])
+    k = 0
+    for i in range(pts.shape[0]):
+        if inside[i]:
+            out[k] = abs((pts[i, 0] * up[0] + pts[i, 1] * up[1]) + pts[i, 2] * up[2] - offset)
+            k += 1
+    return out[:k]
 
 
 @njit(cache=True, nogil=True)

@@ -212,6 +212,44 @@ def normals_from_cov(cov: np.ndarray, count: np.ndarray, xyz: np.ndarray,
     return out
 
 
+def slopes_from_cov(cov: np.ndarray, count: np.ndarray, up: np.ndarray,
+                    min_points: float) -> np.ndarray:
+    """Degrees (M,) between ``up`` (3,) and the PCA normal of each covariance ``cov`` (M,
+    6, as ``normals_from_cov``) of ``count`` (M,) points, folded to 0..90; NaN where the
+    normal is (count below ``min_points``, a degenerate or non-finite covariance). The
+    same normal as ``normals_from_cov``'s, without its orientation or an (M, 3) array."""
+    m = cov.shape[0]
+    out = np.empty(m)
+    threads.split(_slopes_from_cov, _chunks(m), cov, count,
+                  np.asarray(up, np.float64), float(min_points), out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _slopes_from_cov(lo, hi, cov, count, up, min_points, out):
+    """``slopes_from_cov`` for the chunks ``lo`` to ``hi`` of ``_CHUNK`` rows."""
+    m = cov.shape[0]
+    far = up * 1e12
+    for c in range(lo, hi):
+        a = np.empty((3, 3))
+        v = np.empty((3, 3))
+        n = np.empty((1, 3))
+        for i in range(c * _CHUNK, min(m, (c + 1) * _CHUNK)):
+            finite = True
+            for k in range(6):
+                finite = finite and np.isfinite(cov[i, k])
+            if not (finite and count[i] >= min_points):
+                out[i] = np.nan
+                continue
+            _normal_of(cov[i, 0], cov[i, 1], cov[i, 2], cov[i, 3], cov[i, 4], cov[i, 5],
+                       0.0, 0.0, 0.0, far, a, v, n, 0)
+            if np.isnan(n[0, 0]):
+                out[i] = np.nan
+                continue
+            cos = abs(n[0, 0] * up[0] + n[0, 1] * up[1] + n[0, 2] * up[2])
+            out[i] = np.degrees(np.arccos(min(cos, 1.0)))
+
+
 def _chunks(m: int) -> int:
     return (m + _CHUNK - 1) // _CHUNK
 

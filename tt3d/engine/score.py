@@ -112,28 +112,31 @@ def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams(),
     True
     """
     from tt3d.engine.compiled import tell_if_compiling
+    from tt3d.engine.heap import retain_freed_memory
 
     params = params.validate()
     cloud = Cloud.of(cloud)
     tell_if_compiling()
+    retain_freed_memory()  # the arrays of one score reused by the next (tt3d.engine.heap)
     watch = _Stopwatch()
     with engine_threads(params.thread_count()):
+        valid = cloud.valid
+        pts = cloud.xyz[valid]
         if whole is None:
             with watch.stage("ground"):
-                whole = WholeCloud.of(cloud.xyz[cloud.valid], cloud.origin, cloud.size, params)
+                whole = WholeCloud.of(pts, cloud.origin, cloud.size, params)
         if params.method == "terrain":
-            return _score_terrain(cloud, params, whole, watch)
-        return _score_radii(cloud, params, whole, watch)
+            return _score_terrain(cloud, valid, pts, params, whole, watch)
+        return _score_radii(cloud, valid, pts, params, whole, watch)
 
 
-def _score_radii(cloud: Cloud, params: ScoreParams, whole: WholeCloud,
-                 watch: _Stopwatch) -> ScoreResult:
-    """The methods of the paper's radius rule (paper, slope, don, unevenness)."""
-    valid = cloud.valid
+def _score_radii(cloud: Cloud, valid: np.ndarray, pts: np.ndarray, params: ScoreParams,
+                 whole: WholeCloud, watch: _Stopwatch) -> ScoreResult:
+    """The methods of the paper's radius rule (paper, slope, don, unevenness), on the
+    cloud's ``valid`` mask and its (M, 3) valid points ``pts``."""
     radii = params.radii_for(whole.size)
     scales = params.scales if params.radii is None else (None, None)
 
-    pts = cloud.xyz[valid]
     m = pts.shape[0]
     paper = params.method == "paper"
     flat_normals = np.full((m, 3), np.nan)
@@ -164,22 +167,23 @@ def _score_radii(cloud: Cloud, params: ScoreParams, whole: WholeCloud,
                     timings=watch.seconds)
 
 
-def _score_terrain(cloud: Cloud, params: ScoreParams, whole: WholeCloud,
-                   watch: _Stopwatch) -> ScoreResult:
-    """Method "terrain" (tt3d.engine.terrain): score, label, normals and parts."""
-    from tt3d.engine.terrain import TerrainParts, terrain_parts
+def _score_terrain(cloud: Cloud, valid: np.ndarray, pts: np.ndarray, params: ScoreParams,
+                   whole: WholeCloud, watch: _Stopwatch) -> ScoreResult:
+    """Method "terrain" (tt3d.engine.terrain): score, label, normals and parts, on the
+    cloud's ``valid`` mask and its (M, 3) valid points ``pts``."""
+    from tt3d.engine.terrain import TerrainParts, terrain_parts_in_cube_order
 
-    valid = cloud.valid
-    pts = cloud.xyz[valid]
     m = pts.shape[0]
+    rows = None
     if m:
         with watch.stage("support"):
-            parts = terrain_parts(pts - whole.centre, whole.up, r0=params.support_radius,
-                                  r_max=whole.support_top or params.max_support_radius,
-                                  min_count=params.support_points,
-                                  slope_limit=params.slope_limit,
-                                  step_limit=params.step_limit, anchor=whole.anchor,
-                                  corner=whole.corner, bare=whole.bare)
+            parts, order = terrain_parts_in_cube_order(
+                pts - whole.centre, whole.up, r0=params.support_radius,
+                r_max=whole.support_top or params.max_support_radius,
+                min_count=params.support_points, slope_limit=params.slope_limit,
+                step_limit=params.step_limit, anchor=whole.anchor, corner=whole.corner,
+                bare=whole.bare)
+            rows = np.flatnonzero(valid)[order]  # where each computed value goes
         flat = parts._asdict()
     else:
         flat = {name: np.full((0, 3) if name == "normals" else 0, np.nan)
@@ -189,25 +193,34 @@ def _score_terrain(cloud: Cloud, params: ScoreParams, whole: WholeCloud,
     parts_out = {"slope_deg": flat["slope"], "step_m": flat["step"],
                  "support_m": flat["radius"]}
     return assemble(valid, params, whole, threshold, flat["score"], flat["normals"],
-                    parts=parts_out, timings=watch.seconds)
+                    parts=parts_out, timings=watch.seconds, rows=rows)
 
 
 def assemble(valid: np.ndarray, params: ScoreParams, whole: WholeCloud, threshold: float,
              score: np.ndarray, normals: np.ndarray, tau: np.ndarray | None = None,
-             parts: dict | None = None, timings: dict | None = None) -> ScoreResult:
+             parts: dict | None = None, timings: dict | None = None,
+             rows: np.ndarray | None = None) -> ScoreResult:
     """The ScoreResult of a cloud whose valid points (``valid``, shape S) have the results
     ``score`` (M,), ``normals`` (M, 3), ``tau`` (T, M, 3) and ``parts`` ({name: (M,)}):
-    every array placed in shape S (NaN, label -1 elsewhere), labels at ``threshold``."""
+    every array placed in shape S (NaN, label -1 elsewhere), labels at ``threshold``.
+    The values are the valid points' in their order, or where ``rows`` (M,) is given, those
+    of the points at these flat indices of shape S (a permutation of the valid ones)."""
     shape = valid.shape
 
     def placed(a, fill=np.nan):
         out = np.full(shape + a.shape[1:], fill, a.dtype)
-        out[valid] = a
+        if rows is None:
+            out[valid] = a
+        else:  # an index scatter: a boolean mask after a reorder was twice the work
+            out.reshape((-1,) + a.shape[1:])[rows] = a
         return out
 
     tau = np.zeros((0, len(score), 3)) if tau is None else tau
     full_tau = np.full(tau.shape[:1] + shape + (3,), np.nan)
-    full_tau[:, valid] = tau
+    if rows is None:
+        full_tau[:, valid] = tau
+    else:
+        full_tau.reshape((tau.shape[0], valid.size, 3))[:, rows] = tau
     terrain = params.method == "terrain"
     radii = params.radii_for(whole.size)
     if terrain and whole.support_top is not None:  # the ladder's top for this cloud

@@ -46,7 +46,7 @@ import numpy as np
 from numba import njit
 
 from tt3d.engine import cells, threads
-from tt3d.engine.normals import normals_from_cov
+from tt3d.engine.normals import normals_from_cov, slopes_from_cov
 from tt3d.engine.support import EDGE, SPREAD, Support, grown_support
 
 CELL = 0.2  # metres: cells of the lower envelope
@@ -54,6 +54,8 @@ REACH = 1.0  # metres: how far the envelope looks for lower ground
 GROUND_SLOPE = 10.0  # degrees: ground this steep gives no step
 #: the step envelope uses a dense grid of cells while it has at most this many per point
 DENSE_CELLS_PER_POINT = 16
+
+
 def support_normals(points: np.ndarray, support: Support, up: np.ndarray) -> np.ndarray:
     """Unit PCA normals (M, 3) of the grown supports of (M, 3) ``points``, on the side of
     ``up``; NaN where no support qualified."""
@@ -61,6 +63,14 @@ def support_normals(points: np.ndarray, support: Support, up: np.ndarray) -> np.
     cov = np.where(np.isfinite(support.cov), support.cov, 0.0)
     far = np.asarray(up, np.float64) * 1e12  # orientation toward "up": a point far above
     return normals_from_cov(cov, count, np.ascontiguousarray(points.T), far, 3.0)
+
+
+def support_slopes(support: Support, up: np.ndarray) -> np.ndarray:
+    """Degrees (M,) between ``up`` (3,) and the PCA normals of the grown supports, folded
+    to 0..90 (``slope_degrees`` of ``support_normals``, in one pass); NaN where no support
+    qualified."""
+    count = np.where(np.isfinite(support.radius), support.count, 0.0)
+    return slopes_from_cov(support.cov, count, up, 3.0)
 
 
 def slope_degrees(normals: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -374,19 +384,37 @@ def terrain_parts(points: np.ndarray, up: np.ndarray, *, r0: float, r_max: float
     ``bare`` the whole cloud's bare earth
     (``tt3d.engine.bare.BareEarth``, or None): a point's step is the larger of its height
     above the local envelope and above the bare earth."""
+    parts, order = terrain_parts_in_cube_order(
+        points, up, r0=r0, r_max=r_max, min_count=min_count, slope_limit=slope_limit,
+        step_limit=step_limit, spread=spread, cell=cell, reach=reach,
+        ground_slope=ground_slope, anchor=anchor, corner=corner, bare=bare)
+    return TerrainParts(*(_unordered(a, order) for a in parts))
+
+
+def terrain_parts_in_cube_order(points: np.ndarray, up: np.ndarray, *, r0: float,
+                                r_max: float, min_count: int, slope_limit: float,
+                                step_limit: float, spread: float = SPREAD,
+                                cell: float = CELL, reach: float = REACH,
+                                ground_slope: float = GROUND_SLOPE,
+                                anchor: np.ndarray | None = None,
+                                corner: np.ndarray | None = None, bare=None
+                                ) -> tuple[TerrainParts, np.ndarray]:
+    """``terrain_parts`` as computed: the parts of ``points[order]``, and ``order`` (M,),
+    the points sorted by their finest support cube. A caller that places the parts
+    somewhere else anyway (``score_cloud``) scatters them once instead of twice."""
     points = np.ascontiguousarray(points, np.float64)
     if corner is None:  # the cubes at the points' own corner: they move with a translation
         corner = np.array([points[:, k].min() for k in range(3)]) if len(points) else None
     # computed in the order of the finest support cubes, so that neighbours in space are
-    # near in memory (10^6 shuffled points 1.4x as fast), and returned in the points' order.
-    # The support builds those cubes again from the sorted points: building them once from
-    # the unsorted ones and reordering was measured slower (10^6 shuffled: 313 against
-    # 260 ms; the moments then gather the points out of order)
+    # near in memory (10^6 shuffled points 1.4x as fast). The support builds those cubes
+    # again from the sorted points: building them once from the unsorted ones and
+    # reordering was measured slower (10^6 shuffled: 313 against 260 ms; the moments then
+    # gather the points out of order)
     order = cells.cube_order(points, EDGE * r0, corner) if len(points) else np.arange(0)
     parts = _ordered_parts(points[order], up, r0, r_max, min_count, slope_limit,
                            step_limit, spread, cell, reach, ground_slope, anchor, corner,
                            bare)
-    return TerrainParts(*(_unordered(a, order) for a in parts))
+    return parts, order
 
 
 def _unordered(a: np.ndarray, order: np.ndarray) -> np.ndarray:
@@ -400,8 +428,7 @@ def _ordered_parts(points, up, r0, r_max, min_count, slope_limit, step_limit, sp
     """``terrain_parts`` of points in cube order."""
     support, wider = grown_support(points, r0, r_max, min_count, spread, corner)
     normals = support_normals(points, support, up)
-    slope = np.fmin(slope_degrees(normals, up),
-                    slope_degrees(support_normals(points, wider, up), up))
+    slope = np.fmin(slope_degrees(normals, up), support_slopes(wider, up))
     rise = math.tan(math.radians(ground_slope))
     step, hollow = ground_envelope(points, up, cell, reach, rise, anchor)
     if bare is not None:
