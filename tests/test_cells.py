@@ -118,11 +118,16 @@ def test_compiled_cell_kernels_equal_their_python_code_bit_for_bit():
                                                       len(fine.flat))):
         np.testing.assert_array_equal(got, want)
     which = np.arange(len(fine.flat))
-    a = np.full((len(which), 27), -1, np.int64)
+    a = np.full((len(which), 27), -2, np.int64)
     b = a.copy()
-    cells._neighbours(0, 9, fine.flat, which, fine.span, a)
-    cells._neighbours.py_func(0, 9, fine.flat, which, fine.span, b)
+    cells._neighbours(0, len(which), fine.flat, which, fine.span, a)
+    cells._neighbours.py_func(0, len(which), fine.flat, which, fine.span, b)
     np.testing.assert_array_equal(a, b)
+    assert (a >= -1).all()  # every entry written
+    half = a.copy()  # rows shared out at any boundary give the same rows
+    cells._neighbours(0, len(which) // 3, fine.flat, which, fine.span, half)
+    cells._neighbours(len(which) // 3, len(which), fine.flat, which, fine.span, half)
+    np.testing.assert_array_equal(half, a)
 
 
 def test_cube_keys_of_the_twin_are_the_engines():
@@ -138,6 +143,7 @@ def test_cube_keys_of_the_twin_are_the_engines():
 
 def test_the_order_of_cube_keys_is_a_stable_sort_sorted_or_not():
     rng = np.random.default_rng(6)
-    for flat in (np.sort(rng.integers(0, 50, 400)), rng.integers(0, 50, 400),
+    runs = np.concatenate([np.sort(rng.integers(0, 50, 100)) for _ in range(4)])
+    for flat in (np.sort(rng.integers(0, 50, 400)), rng.integers(0, 50, 400), runs,
                  np.zeros(5, np.int64), np.arange(1), np.arange(7)[::-1].copy()):
         np.testing.assert_array_equal(cells._sorted_by(flat), np.argsort(flat, kind="stable"))

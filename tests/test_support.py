@@ -100,3 +100,44 @@ def test_compiled_support_kernels_equal_their_python_code_bit_for_bit():
         states.append((level, *chosen, *wider, keep))
     for a, b in zip(*states):
         np.testing.assert_array_equal(a, b)
+
+
+def test_the_spread_test_by_bounds_answers_as_the_eigenvalues_do():
+    """``_qualifying`` decides most supports from the trace and the 2 x 2 minors; on
+    covariances of every shape, and with the middle eigenvalue within 1e-7 of the spread
+    limit, its answer is the eigenvalues' (``eigenvalues3``), compiled and in Python."""
+    from numba import njit
+
+    from tt3d.engine.normals import eigenvalues3
+
+    @njit
+    def decide(packed, min_count, spread):
+        out = np.empty(packed.shape[0], np.bool_)
+        for i in range(packed.shape[0]):
+            out[i] = support._qualifying(packed, i, min_count, spread)
+        return out
+
+    rng = np.random.default_rng(7)
+    n = 6000
+    big = rng.uniform(0.01, 4.0, n)
+    ratio = np.where(np.arange(n) % 2 == 0, rng.uniform(0, 1, n),  # any shape
+                     support.SPREAD * (1 + rng.uniform(-1e-7, 1e-7, n)))  # at the limit
+    mid = ratio * big
+    small = rng.uniform(0, 1, n) * mid
+    packed = np.zeros((n, 10))
+    packed[:, 0] = np.where(np.arange(n) % 7 == 0, 5.0, 20.0)  # some too light
+    for i in range(n):
+        rot, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        c = rot @ np.diag([small[i], mid[i], big[i]]) @ rot.T
+        packed[i, 4:] = c[[0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]]
+    packed[:3, 4:] = 0.0  # a support of coincident points
+    want = np.empty(n, bool)
+    for i in range(n):
+        _, m, b = eigenvalues3(*packed[i, 4:])
+        want[i] = packed[i, 0] >= 10 and b > 0 and m >= support.SPREAD * b
+    got = decide(packed, 10.0, support.SPREAD)
+    np.testing.assert_array_equal(got, want)
+    assert 0.2 < want.mean() < 0.8
+    py = np.array([support._qualifying.py_func(packed, i, 10.0, support.SPREAD)
+                   for i in range(n)])
+    np.testing.assert_array_equal(py, want)

@@ -88,14 +88,19 @@ def _flat_keys(key, low, span):
 
 
 def _sorted_by(flat: np.ndarray) -> np.ndarray:
-    """An order of ``flat`` (K,) keys, ties in index order (one quicksort of key x K +
-    index while that fits an int64, else a stable sort: the same order)."""
+    """An order of ``flat`` (K,) keys, ties in index order. Keys already in order need no
+    sort; keys in long sorted runs (fewer than a quarter of the steps descend: the second
+    chain's cubes of points in the first's order, the cubes a level up, a camera frame in
+    its row order) a stable sort, which merges the runs (timsort: 1.6-2.5x as fast there);
+    others one quicksort of key x K + index while that fits an int64 (2.3x as fast as the
+    stable sort on a shuffled cloud), else the stable sort. The same order every way."""
     n = len(flat)
-    if n < 2 or bool((flat[1:] >= flat[:-1]).all()):  # sorted already (the points in cube
-        return np.arange(n)                           # order): ties are in index order
-    if (float(flat.max()) + 1.0) * n < _KEY_LIMIT:
-        return np.argsort(flat * n + np.arange(n))
-    return np.argsort(flat, kind="stable")
+    descents = int(np.count_nonzero(flat[1:] < flat[:-1])) if n > 1 else 0
+    if descents == 0:
+        return np.arange(n)
+    if 4 * descents < n or (float(flat.max()) + 1.0) * n >= _KEY_LIMIT:
+        return np.argsort(flat, kind="stable")
+    return np.argsort(flat * n + np.arange(n))
 
 
 def finest_cubes(points: np.ndarray, edge: float, corner: np.ndarray) -> Cubes:
@@ -197,36 +202,40 @@ def _merge_cubes(packed, order, flat):
 
 
 def neighbour_cubes(cubes: Cubes, which: np.ndarray) -> np.ndarray:
-    """(len(which), 27) int64: for the cubes ``which``, the rows of the 27 cubes around each
-    (offsets -1, 0, 1 per axis, x slowest, z fastest; itself in the middle), -1 where a
-    cube holds no point."""
-    out = np.full((len(which), 27), -1, np.int64)
-    threads.split(_neighbours, 9, cubes.flat, np.ascontiguousarray(which, np.int64),
+    """(len(which), 27) int64: for the cubes ``which`` (increasing), the rows of the 27
+    cubes around each (offsets -1, 0, 1 per axis, x slowest, z fastest; itself in the
+    middle), -1 where a cube holds no point."""
+    out = np.empty((len(which), 27), np.int64)
+    threads.split(_neighbours, len(which), cubes.flat, np.ascontiguousarray(which, np.int64),
                   cubes.span, out)
     return out
 
 
 @njit(cache=True, nogil=True)
-def _neighbours(lo9, hi9, flat, which, span, out):
-    """For the (x, y) offsets lo9..hi9 of 9, one forward sweep of the sorted keys each:
-    ``which`` is increasing, so are its cubes' keys and every offset of them."""
+def _neighbours(lo, hi, flat, which, span, out):
+    """``neighbour_cubes`` for the rows lo..hi of ``which``: per (x, y) offset, one forward
+    sweep of the sorted keys from a binary search for the first row's column (``which``
+    is increasing, so are its cubes' keys and every offset of them). A thread fills its
+    own rows whole (sweeps split by offset wrote 3 of every row's 27 entries: the whole
+    table through the cache 9 times)."""
     c = flat.shape[0]
-    for ab in range(lo9, hi9):
+    if hi <= lo:
+        return
+    for ab in range(9):
         a = ab // 3 - 1
         b = ab % 3 - 1
         o = 3 * ab
         shift = (a * span[1] + b) * span[2]
-        lo = 0
-        for t in range(which.shape[0]):
+        start = np.searchsorted(flat, flat[which[lo]] + shift - 1)
+        for t in range(lo, hi):
             first = flat[which[t]] + shift - 1  # the column's lowest cube
-            while lo < c and flat[lo] < first:
-                lo += 1
-            j = lo
+            while start < c and flat[start] < first:
+                start += 1
+            j = start
             for dz in range(3):  # the column's three cubes are consecutive keys
                 while j < c and flat[j] < first + dz:
                     j += 1
-                if j < c and flat[j] == first + dz:
-                    out[t, o + dz] = j
+                out[t, o + dz] = j if j < c and flat[j] == first + dz else -1
 
 
 @njit(cache=True, nogil=True)

@@ -215,8 +215,21 @@ def _put(packed, t, r, cov, count, radius, i):
 
 @njit(cache=True, nogil=True, inline="always")
 def _qualifying(packed, i, min_count, spread):
+    """Weight >= ``min_count`` and middle eigenvalue >= ``spread`` x largest. Most supports
+    are decided by the covariance's trace T and the sum M of its principal 2 x 2 minors,
+    without the eigenvalues (l0 <= l1 <= l2; M = l2 (l0 + l1) + l0 l1, l2 <= T <= 3 l2):
+    l1 < s l2 would give M < (2 s + s^2) T^2, and l1 >= s l2 gives M >= s T^2 / 9. The
+    bounds have slack wherever they decide (a factor 1 + 1e-9 keeps rounding out), so
+    the answer is the eigenvalues' (86 % of the OS1 scan's tests, all of a frame's)."""
     if not packed[i, 0] >= min_count:
         return False
-    _, mid, big = eigenvalues3(packed[i, 4], packed[i, 5], packed[i, 6], packed[i, 7],
-                               packed[i, 8], packed[i, 9])
+    c00, c01, c02 = packed[i, 4], packed[i, 5], packed[i, 6]
+    c11, c12, c22 = packed[i, 7], packed[i, 8], packed[i, 9]
+    t = c00 + c11 + c22
+    m = (c00 * c11 - c01 * c01) + (c00 * c22 - c02 * c02) + (c11 * c22 - c12 * c12)
+    if t > 0.0 and m >= (2.0 * spread + spread * spread) * t * t * (1.0 + 1e-9):
+        return True
+    if m < spread * t * t / 9.0 * (1.0 - 1e-9):
+        return False
+    _, mid, big = eigenvalues3(c00, c01, c02, c11, c12, c22)
     return big > 0.0 and mid >= spread * big
