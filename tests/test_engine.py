@@ -223,41 +223,50 @@ def test_pca_normals_match_lapack(shape):
 
 
 @pytest.mark.parametrize("shape", ["plane", "round", "line", "blob"])
-def test_slopes_from_covariances_are_the_angle_of_lapacks_normal_to_up(shape):
-    """``slopes_from_cov``: the angle between ``up`` and eigh's smallest eigenvector,
-    folded to 0..90 degrees; NaN for a line, a count below the minimum or a NaN entry; and
-    its compiled code equals its Python code bit for bit."""
-    from tt3d.engine.normals import _slopes_from_cov, slopes_from_cov
+def test_normals_and_slopes_are_lapacks_normal_and_the_smaller_angle_to_up(shape):
+    """``normals_and_slopes``: the normals of ``normals_from_cov`` bit for bit, and the
+    smaller angle to ``up`` of eigh's smallest eigenvectors of the two covariances,
+    folded to 0..90 degrees; NaN only where neither has a normal; compiled = Python."""
+    from tt3d.engine.normals import _normals_and_slopes, normals_and_slopes, normals_from_cov
 
     rng = np.random.default_rng(12)
     scale = {"plane": [1.0, 0.5, 0.01], "round": [1.0, 1.0, 0.99995], "line": [1.0, 0.0, 0.0],
              "blob": [1.0, 0.3, 0.2]}[shape]
     up = np.array([0.3, -0.2, 0.9]) / np.linalg.norm([0.3, -0.2, 0.9])
-    covs, want = [], []
-    for _ in range(300):
-        rot, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-        c = rot @ np.diag(np.square(scale)) @ rot.T
-        covs.append(c[[0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]])
-        w, v = np.linalg.eigh(c)
-        want.append(np.degrees(np.arccos(min(abs(v[:, 0] @ up), 1.0)))
-                    if w[1] > 1e-12 * w[2] else np.nan)
-    covs, want = np.array(covs), np.array(want)
-    count = np.full(300, 10.0)
-    count[::7] = 2.0  # too few points
-    covs[5::11, 2] = np.nan  # an unsupported point's covariance
-    want[::7] = np.nan
-    want[5::11] = np.nan
-    got = slopes_from_cov(covs, count, up, 3.0)
+
+    def covariances(n):
+        covs, angle = [], []
+        for _ in range(n):
+            rot, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+            c = rot @ np.diag(np.square(scale)) @ rot.T
+            covs.append(c[[0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]])
+            w, v = np.linalg.eigh(c)
+            angle.append(np.degrees(np.arccos(min(abs(v[:, 0] @ up), 1.0)))
+                         if w[1] > 1e-12 * w[2] else np.nan)
+        return np.array(covs), np.array(angle)
+
+    (cov, own), (wide_cov, wide) = covariances(300), covariances(300)
+    count, wide_count = np.full(300, 10.0), np.full(300, 10.0)
+    count[::7] = 2.0  # too few points: no normal of its own
+    wide_count[::5] = 0.0
+    own[::7] = np.nan
+    wide[::5] = np.nan
+    xyz = rng.normal(size=(3, 300))
+    origin = np.array([5.0, 7, 9])
+    normals, slope = normals_and_slopes(cov, count, xyz, origin, wide_cov, wide_count, up, 3.0)
+    np.testing.assert_array_equal(normals, normals_from_cov(cov, count, xyz, origin, 3.0))
+    want = np.fmin(own, wide)
+    np.testing.assert_array_equal(np.isnan(slope), np.isnan(want))
     if shape == "line":
-        assert np.isnan(got).all()
+        assert np.isnan(slope).all()
         return
-    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
     tol = 1e-6 if shape == "round" else 1e-9  # degrees; Jacobi branch ill-conditioned
-    np.testing.assert_allclose(got, want, rtol=0, atol=tol)
-    assert ((got[np.isfinite(got)] >= 0) & (got[np.isfinite(got)] <= 90)).all()
-    twin = np.empty(300)
-    _slopes_from_cov.py_func(0, 2, covs, count, up, 3.0, twin)
-    np.testing.assert_array_equal(twin, got)
+    np.testing.assert_allclose(slope, want, rtol=0, atol=tol)
+    twin_n, twin_s = np.empty((300, 3)), np.empty(300)
+    _normals_and_slopes.py_func(0, 2, cov, count, xyz, origin, wide_cov, wide_count, up, 3.0,
+                                twin_n, twin_s)
+    np.testing.assert_array_equal(twin_n, normals)
+    np.testing.assert_array_equal(twin_s, slope)
 
 
 def test_assemble_places_values_given_in_another_order_where_rows_say():

@@ -20,10 +20,10 @@ from tt3d.engine.terrain import (
     ground_axes,
     ground_envelope,
     grown_support,
+    normals_and_slope,
     slope_degrees,
     step_height,
     support_normals,
-    support_slopes,
     terrain_parts,
     terrain_parts_in_cube_order,
 )
@@ -247,16 +247,23 @@ def test_support_normals_point_up():
     assert ok.mean() > 0.9 and (n[ok] @ UP > 0).all()
 
 
-def test_support_slopes_are_the_slopes_of_the_support_normals():
+def test_the_normals_and_slope_are_the_support_normals_and_the_smaller_slope():
+    """``normals_and_slope``: the chosen supports' oriented normals exactly, and the
+    smaller of the chosen and wider normals' slopes (np.fmin: NaN only where both are)."""
     pts, _ = box_on_ground(300, 120, seed=9)
     pts = np.r_[pts, [[40.0, 40.0, 0.0]]]  # a lone return: no support
     chosen, wider = grown_support(pts, 0.15, 1.2, 10, 0.05)
-    for support in (chosen, wider):
-        want = slope_degrees(support_normals(pts, support, UP), UP)
-        got = support_slopes(support, UP)
-        np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
-        assert np.isnan(got).any() and np.isfinite(got).mean() > 0.8
-        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    normals, slope = normals_and_slope(pts, chosen, wider, UP)
+    want = support_normals(pts, chosen, UP)
+    np.testing.assert_array_equal(normals, want)
+    both = np.fmin(slope_degrees(want, UP), slope_degrees(support_normals(pts, wider, UP), UP))
+    np.testing.assert_array_equal(np.isnan(slope), np.isnan(both))
+    assert np.isnan(slope).any() and np.isfinite(slope).mean() > 0.8
+    np.testing.assert_allclose(slope, both, rtol=0, atol=1e-9)
+    lone = chosen._replace(count=np.where(np.arange(len(pts)) % 2 == 0, 0.0, chosen.count))
+    _, half = normals_and_slope(pts, lone, wider, UP)  # no chosen normal: the wider's slope
+    wide = slope_degrees(support_normals(pts, wider, UP), UP)
+    np.testing.assert_allclose(half[::2], wide[::2], rtol=0, atol=1e-9)
 
 
 def test_the_parts_in_cube_order_are_the_parts_of_the_points_in_that_order():

@@ -212,42 +212,57 @@ def normals_from_cov(cov: np.ndarray, count: np.ndarray, xyz: np.ndarray,
     return out
 
 
-def slopes_from_cov(cov: np.ndarray, count: np.ndarray, up: np.ndarray,
-                    min_points: float) -> np.ndarray:
-    """Degrees (M,) between ``up`` (3,) and the PCA normal of each covariance ``cov`` (M,
-    6, as ``normals_from_cov``) of ``count`` (M,) points, folded to 0..90; NaN where the
-    normal is (count below ``min_points``, a degenerate or non-finite covariance). The
-    same normal as ``normals_from_cov``'s, without its orientation or an (M, 3) array."""
+def normals_and_slopes(cov: np.ndarray, count: np.ndarray, xyz: np.ndarray,
+                       origin: np.ndarray, wide_cov: np.ndarray, wide_count: np.ndarray,
+                       up: np.ndarray, min_points: float) -> tuple[np.ndarray, np.ndarray]:
+    """The oriented normals (M, 3) of ``normals_from_cov(cov, count, xyz, origin,
+    min_points)``, and per point (M,) the smaller of two slopes in degrees (folded to
+    0..90) against ``up`` (3,): that normal's and the normal's of the covariance
+    ``wide_cov`` (M, 6) of ``wide_count`` (M,) points (NaN where both are NaN). One pass:
+    the terrain score's two slopes without a second array of normals."""
     m = cov.shape[0]
-    out = np.empty(m)
-    threads.split(_slopes_from_cov, _chunks(m), cov, count,
-                  np.asarray(up, np.float64), float(min_points), out)
-    return out
+    normals = np.empty((m, 3))
+    slope = np.empty(m)
+    threads.split(_normals_and_slopes, _chunks(m), cov, count, xyz,
+                  np.asarray(origin, np.float64), wide_cov, wide_count,
+                  np.asarray(up, np.float64), float(min_points), normals, slope)
+    return normals, slope
 
 
 @njit(cache=True, nogil=True)
-def _slopes_from_cov(lo, hi, cov, count, up, min_points, out):
-    """``slopes_from_cov`` for the chunks ``lo`` to ``hi`` of ``_CHUNK`` rows."""
+def _normals_and_slopes(lo, hi, cov, count, xyz, origin, wide_cov, wide_count, up,
+                        min_points, out, slope):
+    """``normals_and_slopes`` for the chunks ``lo`` to ``hi`` of ``_CHUNK`` rows: the wider
+    normal first, through ``out``'s own row, then the chosen one. One call of
+    ``_normal_of`` in the loop: each call is compiled in whole (two took 4 s of a first
+    run, one 2)."""
     m = cov.shape[0]
-    far = up * 1e12
     for c in range(lo, hi):
         a = np.empty((3, 3))
         v = np.empty((3, 3))
-        n = np.empty((1, 3))
         for i in range(c * _CHUNK, min(m, (c + 1) * _CHUNK)):
-            finite = True
-            for k in range(6):
-                finite = finite and np.isfinite(cov[i, k])
-            if not (finite and count[i] >= min_points):
-                out[i] = np.nan
-                continue
-            _normal_of(cov[i, 0], cov[i, 1], cov[i, 2], cov[i, 3], cov[i, 4], cov[i, 5],
-                       0.0, 0.0, 0.0, far, a, v, n, 0)
-            if np.isnan(n[0, 0]):
-                out[i] = np.nan
-                continue
-            cos = abs(n[0, 0] * up[0] + n[0, 1] * up[1] + n[0, 2] * up[2])
-            out[i] = np.degrees(np.arccos(min(cos, 1.0)))
+            wide = np.nan
+            for which in range(2):
+                src = wide_cov if which == 0 else cov
+                n = wide_count[i] if which == 0 else count[i]
+                if not n >= min_points:
+                    out[i, 0] = out[i, 1] = out[i, 2] = np.nan
+                else:
+                    _normal_of(src[i, 0], src[i, 1], src[i, 2], src[i, 3], src[i, 4],
+                               src[i, 5], xyz[0, i], xyz[1, i], xyz[2, i], origin, a, v,
+                               out, i)
+                if which == 0:
+                    wide = _degrees_to(out, i, up)
+            own = _degrees_to(out, i, up)
+            slope[i] = wide if np.isnan(own) else (own if np.isnan(wide) else min(own, wide))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _degrees_to(n, i, up):
+    """The angle in degrees between the normal ``n[i]`` and ``up``, folded to 0..90 (NaN
+    for a NaN normal)."""
+    cos = abs(n[i, 0] * up[0] + n[i, 1] * up[1] + n[i, 2] * up[2])
+    return np.degrees(np.arccos(min(cos, 1.0))) if cos == cos else np.nan
 
 
 def _chunks(m: int) -> int:

@@ -46,7 +46,7 @@ import numpy as np
 from numba import njit
 
 from tt3d.engine import cells, threads
-from tt3d.engine.normals import normals_from_cov, slopes_from_cov
+from tt3d.engine.normals import normals_and_slopes, normals_from_cov
 from tt3d.engine.support import EDGE, SPREAD, Support, grown_support
 
 CELL = 0.2  # metres: cells of the lower envelope
@@ -65,12 +65,17 @@ def support_normals(points: np.ndarray, support: Support, up: np.ndarray) -> np.
     return normals_from_cov(cov, count, np.ascontiguousarray(points.T), far, 3.0)
 
 
-def support_slopes(support: Support, up: np.ndarray) -> np.ndarray:
-    """Degrees (M,) between ``up`` (3,) and the PCA normals of the grown supports, folded
-    to 0..90 (``slope_degrees`` of ``support_normals``, in one pass); NaN where no support
-    qualified."""
-    count = np.where(np.isfinite(support.radius), support.count, 0.0)
-    return slopes_from_cov(support.cov, count, up, 3.0)
+def normals_and_slope(points: np.ndarray, support: Support, wider: Support,
+                      up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``support_normals(points, support, up)`` (M, 3), and the slope (M,) in degrees: the
+    smaller of those normals' and the ``wider`` supports' normals' ``slope_degrees``
+    (NaN where neither support qualified), in one pass."""
+    def count(s):
+        return np.where(np.isfinite(s.radius), s.count, 0.0)
+
+    up = np.asarray(up, np.float64)
+    return normals_and_slopes(support.cov, count(support), np.ascontiguousarray(points.T),
+                              up * 1e12, wider.cov, count(wider), up, 3.0)
 
 
 def slope_degrees(normals: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -427,8 +432,7 @@ def _ordered_parts(points, up, r0, r_max, min_count, slope_limit, step_limit, sp
                    reach, ground_slope, anchor, corner, bare) -> TerrainParts:
     """``terrain_parts`` of points in cube order."""
     support, wider = grown_support(points, r0, r_max, min_count, spread, corner)
-    normals = support_normals(points, support, up)
-    slope = np.fmin(slope_degrees(normals, up), support_slopes(wider, up))
+    normals, slope = normals_and_slope(points, support, wider, up)
     rise = math.tan(math.radians(ground_slope))
     step, hollow = ground_envelope(points, up, cell, reach, rise, anchor)
     if bare is not None:
