@@ -124,3 +124,21 @@ def test_the_local_planes_neighbours_are_the_nearest_points_ties_to_the_lower_in
         np.testing.assert_array_equal(got, slow)
     with pytest.raises(ValueError, match="sorted by x"):
         nearest_in_x_order(np.array([[1.0, 0, 0], [0.0, 0, 0]]), np.array([0]), 1)
+
+
+def test_the_local_planes_moments_are_numpys_mean_and_scatter():
+    """``_local_moments``: each seed's neighbours' mean and scatter matrix about it, as
+    numpy's mean and einsum give them (to 1e-12), symmetric; compiled = Python code."""
+    from tt3d.engine.ground import _local_moments
+
+    rng = np.random.default_rng(8)
+    pts = rng.normal(size=(500, 3)) * [2.0, 1.0, 0.1]
+    idx = rng.integers(0, 500, (40, 24))
+    centres, scatter = _local_moments(pts, idx)
+    local = pts[idx]
+    np.testing.assert_allclose(centres, local.mean(axis=1), rtol=0, atol=1e-12)
+    d = local - local.mean(axis=1)[:, None]
+    np.testing.assert_allclose(scatter, np.einsum("hki,hkj->hij", d, d), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(scatter, np.swapaxes(scatter, 1, 2))
+    for a, b in zip((centres, scatter), _local_moments.py_func(pts, idx)):
+        np.testing.assert_array_equal(a, b)

@@ -349,3 +349,15 @@ def test_a_return_far_out_in_all_three_axes_is_unknown_and_changes_nothing_else(
     np.testing.assert_array_equal(stray.label[:-1], alone.label)
     np.testing.assert_array_equal(stray.score[:-1], alone.score)
     assert stray.label[-1] == -1
+
+
+def test_coordinates_along_an_axis_are_numpys_three_products_bit_for_bit():
+    """``terrain.along``: (x a0 + y a1) + z a2 row by row, the same bits as numpy's
+    column expression, on a C-ordered array and on a strided view of one."""
+    rng = np.random.default_rng(13)
+    pts = rng.normal(size=(1000, 3)) * 1e3
+    axis = np.array([0.3, -0.5, 0.81]) / np.linalg.norm([0.3, -0.5, 0.81])
+    for p in (pts, pts[::3], np.asfortranarray(pts)):
+        want = p[:, 0] * axis[0] + p[:, 1] * axis[1] + p[:, 2] * axis[2]
+        np.testing.assert_array_equal(terrain.along(p, axis), want)
+    assert terrain.along(np.zeros((0, 3)), axis).shape == (0,)

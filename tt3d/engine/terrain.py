@@ -313,9 +313,20 @@ def _envelope_dense_rows(lo, hi, low, du, dv, raise_by, out):
 
 def along(points: np.ndarray, axis: np.ndarray) -> np.ndarray:
     """(M,) coordinates of (M, 3) points along ``axis`` (3,), each from the same three
-    products in the same order (a BLAS product may round a row differently by its place in
-    memory: a tile and the whole cloud must agree bit for bit)."""
-    return points[:, 0] * axis[0] + points[:, 1] * axis[1] + points[:, 2] * axis[2]
+    products in the same order, (x a0 + y a1) + z a2 (a BLAS product may round a row
+    differently by its place in memory: a tile and the whole cloud must agree bit for
+    bit). One compiled pass: numpy's five strided column temporaries took 1.2 ms of a
+    frame."""
+    return _along(np.asarray(points, np.float64), np.asarray(axis, np.float64))
+
+
+@njit(cache=True, nogil=True)
+def _along(points, axis):
+    out = np.empty(points.shape[0])
+    a0, a1, a2 = axis[0], axis[1], axis[2]
+    for i in range(points.shape[0]):
+        out[i] = (points[i, 0] * a0 + points[i, 1] * a1) + points[i, 2] * a2
+    return out
 
 
 def ground_axes(up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
