@@ -141,3 +141,15 @@ def test_the_spread_test_by_bounds_answers_as_the_eigenvalues_do():
     py = np.array([support._qualifying.py_func(packed, i, 10.0, support.SPREAD)
                    for i in range(n)])
     np.testing.assert_array_equal(py, want)
+
+
+def test_the_cubes_a_rung_uses_are_numpys_mask_and_ranks():
+    rng = np.random.default_rng(9)
+    for c, r in ((50, 200), (50, 3), (1, 4), (30, 0)):
+        own = rng.integers(0, c, r)
+        used = np.zeros(c, bool)
+        used[own] = True
+        for kernel in (support._used_cubes, support._used_cubes.py_func):
+            need, slot = kernel(own, c)
+            np.testing.assert_array_equal(need, np.flatnonzero(used))
+            np.testing.assert_array_equal(slot, (np.cumsum(used) - 1)[own])

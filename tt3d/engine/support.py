@@ -83,17 +83,36 @@ def blended_moments(points: np.ndarray, rows: np.ndarray, cubes: Cubes,
     """Packed moments (R, 10: weight, mean, population covariance) of the supports of the
     points ``points[rows]`` over ``cubes`` (see the module doc)."""
     own = cubes.cube_of[rows]
-    used = np.zeros(len(cubes.flat), np.bool_)
-    used[own] = True
-    need = np.flatnonzero(used)  # increasing
-    rank = np.cumsum(used) - 1
-    slot = rank[own]
+    need, slot = _used_cubes(own, len(cubes.flat))
     around = neighbour_cubes(cubes, need)
     out = np.empty((len(rows), 10))
     threads.split(_blend_rows, len(rows), np.ascontiguousarray(rows, np.int64), points,
                   np.asarray(corner, np.float64), cubes.edge, cubes.key, own,
                   slot, around, cubes.packed, out)
     return out
+
+
+@njit(cache=True, nogil=True)
+def _used_cubes(own, c):
+    """The cubes (increasing) among ``c`` that hold a row's point, ``own`` (R,) each row's
+    cube, and each row's place (R,) among them (numpy's mask, nonzero, cumsum and gather
+    took 0.3 ms a rung)."""
+    rank = np.full(c, -1, np.int64)
+    for t in range(own.shape[0]):
+        rank[own[t]] = 0
+    n = 0
+    for j in range(c):
+        if rank[j] == 0:
+            rank[j] = n
+            n += 1
+    need = np.empty(n, np.int64)
+    for j in range(c):
+        if rank[j] >= 0:
+            need[rank[j]] = j
+    slot = np.empty(own.shape[0], np.int64)
+    for t in range(own.shape[0]):
+        slot[t] = rank[own[t]]
+    return need, slot
 
 
 @njit(cache=True, nogil=True)
