@@ -142,3 +142,17 @@ def test_the_local_planes_moments_are_numpys_mean_and_scatter():
     np.testing.assert_array_equal(scatter, np.swapaxes(scatter, 1, 2))
     for a, b in zip((centres, scatter), _local_moments.py_func(pts, idx)):
         np.testing.assert_array_equal(a, b)
+
+
+def test_whether_the_median_is_above_a_level_is_numpys_answer():
+    """``median_above`` against ``np.median(v) > level``: odd and even lengths, ties at
+    the level, the two middle values straddling it."""
+    from tt3d.engine.ground import median_above
+
+    rng = np.random.default_rng(10)
+    for _ in range(3000):
+        n = int(rng.integers(1, 12))
+        v = np.round(rng.uniform(0, 1, n) * 4) / 4  # quarter steps: ties at 0.5
+        for level in (0.5, 0.25, 0.6):
+            assert median_above(v, level) == (np.median(v) > level), (v, level)
+    assert median_above(np.array([0.5, 0.75]), 0.6) == (np.median([0.5, 0.75]) > 0.6)

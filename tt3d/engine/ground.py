@@ -44,10 +44,23 @@ def prior_up(points: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, str]:
     x, y, z = (points[:, k] - origin[k] for k in range(3))  # columns: 3x as fast
     rng = np.sqrt((x * x + y * y) + z * z)  # np.linalg.norm's sum, term for term
     ok = rng > 0
-    ahead = np.median(z[ok] / rng[ok]) if ok.any() else 0.0
-    if ahead > 0.5:
+    if ok.any() and median_above(z[ok] / rng[ok], 0.5):
         return np.array([0.0, -1.0, 0.0]), "-y (camera frame)"
     return np.array([0.0, 0.0, 1.0]), "+z"
+
+
+def median_above(values: np.ndarray, level: float) -> bool:
+    """``np.median(values) > level`` for (K >= 1,) finite values, by counting where the
+    count decides it (more than half above: both middle values are; half or fewer, less
+    one: neither is), the median itself only where the two middle values straddle it
+    (a median of a scan's 78,000 points took 1 ms)."""
+    n = len(values)
+    above = int(np.count_nonzero(values > level))
+    if above > n // 2:
+        return True
+    if above < n - n // 2:  # fewer than the upper middle's rank: that value is not above
+        return False
+    return bool(np.median(values) > level)
 
 
 def _coordinate_order(points: np.ndarray) -> np.ndarray:
@@ -87,9 +100,9 @@ def estimate_up(points: np.ndarray, origin: np.ndarray, tol: float | None = None
     rng = np.random.default_rng(seed)
     # sampled in coordinate order, not input order: the same points are drawn whatever the
     # order of the cloud, and after any translation (which keeps the order)
-    points = points[_coordinate_order(points)]
-    sample = points if len(points) <= _SAMPLE else points[np.sort(
-        rng.choice(len(points), _SAMPLE, replace=False))]
+    order = _coordinate_order(points)
+    sample = points[order if len(points) <= _SAMPLE else order[np.sort(
+        rng.choice(len(points), _SAMPLE, replace=False))]]  # only the sample gathered
     if tol is None:
         diag = float(np.linalg.norm([np.ptp(sample[:, k]) for k in range(3)]))
         tol = min(max(0.005 * diag, 0.02), 0.1)
