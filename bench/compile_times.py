@@ -35,6 +35,7 @@ class Listener(event.Listener):
 
 
 event.register("numba:compile", Listener())
+ENGINE = ("kdtree", "normals", "terrain", "ground", "support", "cells", "bare", "whole")
 t0 = time.perf_counter()
 from tt3d.api import score
 from tt3d.sim import simulate
@@ -42,7 +43,7 @@ from tt3d.sim import simulate
 score(simulate(seed=0).xyz)
 print(f"first run, score of the demo frame: {time.perf_counter() - t0:.1f} s")
 for name, s in sorted(spent.items(), key=lambda kv: -kv[1]):
-    if name.split(".")[0] in ("kdtree", "normals", "terrain", "ground") and s >= 0.05:
+    if name.split(".")[0] in ENGINE and s >= 0.05:
         print(f"{s:6.2f} s  {name}")
 """
 

@@ -148,11 +148,14 @@ def _window_min_rows(a, lo, hi, out):
     s = hi - lo + 1
     before = max(0, -lo)
     length = ((n + before + max(0, hi) + s - 1) // s) * s
-    padded = np.full(length, np.inf)
+    padded = np.empty(length)
     prefix = np.empty(length)
     suffix = np.empty(length)
+    for k in range(length):
+        padded[k] = np.inf
     for row in range(r):
-        padded[before:before + n] = a[row]
+        for k in range(n):  # element by element: a slice assignment took seconds to compile
+            padded[before + k] = a[row, k]
         for b0 in range(0, length, s):
             run = np.inf
             for k in range(b0, b0 + s):

@@ -226,7 +226,7 @@ def _neighbours(lo, hi, flat, which, span, out):
         b = ab % 3 - 1
         o = 3 * ab
         shift = (a * span[1] + b) * span[2]
-        start = np.searchsorted(flat, flat[which[lo]] + shift - 1)
+        start = _first_at_least(flat, flat[which[lo]] + shift - 1)
         for t in range(lo, hi):
             first = flat[which[t]] + shift - 1  # the column's lowest cube
             while start < c and flat[start] < first:
@@ -236,6 +236,21 @@ def _neighbours(lo, hi, flat, which, span, out):
                 while j < c and flat[j] < first + dz:
                     j += 1
                 out[t, o + dz] = j if j < c and flat[j] == first + dz else -1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _first_at_least(flat, key):
+    """The first index of the sorted ``flat`` whose key is >= ``key`` (np.searchsorted's
+    left side, by hand: numba's searchsorted took 0.3 s more to compile)."""
+    lo = 0
+    hi = flat.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if flat[mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
 
 
 @njit(cache=True, nogil=True)

@@ -303,7 +303,9 @@ def _inlier_moments(pts, up, offset, tol):
             n += 1
             for d in range(3):
                 s[d] += pts[i, d]
-    centre = s / max(n, 1)
+    centre = np.empty(3)
+    for d in range(3):  # element by element: an array expression compiles slowly
+        centre[d] = s[d] / max(n, 1)
     cov = np.zeros((3, 3))
     for i in range(m):
         if inside[i]:

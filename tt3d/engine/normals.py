@@ -143,7 +143,7 @@ def _analytic(c00, c01, c02, c11, c12, c22):
     return z0 * f, z1 * f, z2 * f, True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _normal_of(c00, c01, c02, c11, c12, c22, px, py, pz, origin, a, v, out, i):
     """PCA normal of covariance c, oriented toward origin from p, into out[i] (or NaN)."""
     n0, n1, n2, ok = _analytic(c00, c01, c02, c11, c12, c22)
