@@ -38,5 +38,5 @@ def tell_if_compiling() -> None:
     _TOLD = True
     if nothing_cached(kernels()):
         logging.getLogger("tt3d").warning(
-            "compiling the engine's kernels for this machine, once (about 20 seconds; "
+            "compiling the engine's kernels for this machine, once (about 15 seconds; "
             "later runs load them from numba's cache)")
