@@ -50,10 +50,11 @@ def prior_up(points: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, str]:
 
 
 def median_above(values: np.ndarray, level: float) -> bool:
-    """``np.median(values) > level`` for (K >= 1,) finite values, by counting where the
-    count decides it (more than half above: both middle values are; half or fewer, less
-    one: neither is), the median itself only where the two middle values straddle it
-    (a median of a scan's 78,000 points took 1 ms)."""
+    """``np.median(values) > level`` for (K >= 1,) finite values, by counting the values
+    above ``level`` where the count decides it (more than K // 2 of them: the middle value,
+    or both middle values, are above; fewer than K - K // 2: the middle value, or the
+    upper of the two, is not), the median itself only where the two middle values
+    straddle it (a median of a scan's 78,000 points took 1 ms)."""
     n = len(values)
     above = int(np.count_nonzero(values > level))
     if above > n // 2:

@@ -7,9 +7,10 @@ to the system, so the next score touches new pages again: 10,700 page faults a R
 OS1 scan and 16,800 at 10^6 points, measured with ``getrusage``. ``retain_freed_memory``
 sets, once per process, ``M_MMAP_THRESHOLD`` to 256 MB (smaller arrays come from the
 heap) and ``M_TRIM_THRESHOLD`` to 1 GB (freed memory stays in the heap for reuse): no
-faults after the first score, the scan 158 -> 120 ms and 10^6 points 1.32 -> 1.05 s in one
-run (``bench/run.py``, docs/performance.md). The cost is that the process keeps the heap
-of its largest score until it exits, which a robot's scoring loop reuses every frame.
+faults after the first score, the scan 158 -> 120 ms and 10^6 points 1.32 -> 1.05 s (the
+same settings by environment against none, one session; docs/performance.md). The cost:
+the process keeps up to 1 GB of freed heap, what its largest score freed, until it exits;
+a robot's scoring loop reuses it every frame.
 
 Nothing is changed where the allocator is not glibc's (macOS, Windows, musl) or where the
 user has chosen its behaviour (any of ``MALLOC_MMAP_THRESHOLD_``,

@@ -234,8 +234,8 @@ def _normals_and_slopes(lo, hi, cov, count, xyz, origin, wide_cov, wide_count, u
                         min_points, out, slope):
     """``normals_and_slopes`` for the chunks ``lo`` to ``hi`` of ``_CHUNK`` rows: the wider
     normal first, through ``out``'s own row, then the chosen one. One call of
-    ``_normal_of`` in the loop: each call is compiled in whole (two took 4 s of a first
-    run, one 2)."""
+    ``_normal_of`` in the loop: each call site of an inlined function is compiled again
+    (this kernel takes about 3 s of a first run)."""
     m = cov.shape[0]
     for c in range(lo, hi):
         a = np.empty((3, 3))
