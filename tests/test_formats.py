@@ -267,3 +267,18 @@ def test_camera_yaml_round_trips(tmp_path):
         for key in ("width", "height", "fx", "fy", "cx", "cy", "distortion", "depth",
                     "depth_scale", "max_range"):
             assert getattr(back, key) == getattr(cam, key)
+
+
+def test_a_camera_text_is_parsed_once_per_source_and_errors_every_time():
+    """``parse_camera`` of a sequence's camera text: the same model for the same text and
+    source (it is frozen), its own for another source; a bad text refused each time."""
+    from tt3d.camera import PRESETS, camera_yaml, parse_camera
+
+    text = camera_yaml(PRESETS["camcube3"])
+    a = parse_camera(text, "seq.h5 /frames attribute 'camera'")
+    assert parse_camera(text, "seq.h5 /frames attribute 'camera'") is a
+    b = parse_camera(text, "other.h5")
+    assert b.source == "other.h5" and b.fx == a.fx
+    for _ in range(2):
+        with pytest.raises(InputError, match="bad.yaml"):
+            parse_camera("width: [", "bad.yaml")

@@ -180,7 +180,14 @@ def load_camera(spec: str) -> CameraModel:
 
 def parse_camera(text: str, source, json_text: bool = False) -> CameraModel:
     """A camera file's text (YAML, or JSON if ``json_text``) -> CameraModel; errors name
-    ``source`` (a file, or where the text came from)."""
+    ``source`` (a file, or where the text came from). The same text from the same source
+    is parsed once (a sequence's frames carry one camera: its YAML took 0.6 ms a frame)."""
+    return _parsed_camera(text, str(source), bool(json_text))
+
+
+@lru_cache(maxsize=32)
+def _parsed_camera(text: str, source: str, json_text: bool) -> CameraModel:
+    """``parse_camera`` (a CameraModel is frozen: one may serve every frame)."""
     path = source
     try:
         data = json.loads(text) if json_text else _yaml(text)
