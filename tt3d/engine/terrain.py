@@ -248,6 +248,8 @@ def _hollow_rows(lo, hi, cells, low, span, dense, lines, steps, reach, cell, ris
                     if j >= 0 and level[j] and low[j] - rise * length * s > side:
                         side = low[j] - rise * length * s
                 lower_side = min(lower_side, side)
+                if not lower_side > low[own]:  # not higher on this side: not along this
+                    break                      # line, whatever the other side holds
             if lower_side > low[own]:
                 out[own] = True
                 break
