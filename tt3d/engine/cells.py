@@ -226,7 +226,7 @@ def _neighbours(lo, hi, flat, which, span, out):
         b = ab % 3 - 1
         o = 3 * ab
         shift = (a * span[1] + b) * span[2]
-        start = _first_at_least(flat, flat[which[lo]] + shift - 1)
+        start = first_at_least(flat, flat[which[lo]] + shift - 1)
         for t in range(lo, hi):
             first = flat[which[t]] + shift - 1  # the column's lowest cube
             while start < c and flat[start] < first:
@@ -239,9 +239,10 @@ def _neighbours(lo, hi, flat, which, span, out):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _first_at_least(flat, key):
+def first_at_least(flat, key):
     """The first index of the sorted ``flat`` whose key is >= ``key`` (np.searchsorted's
-    left side, by hand: numba's searchsorted took 0.3 s more to compile)."""
+    left side, by hand, for compiled callers: numba's searchsorted took 0.3 s more to
+    compile)."""
     lo = 0
     hi = flat.shape[0]
     while lo < hi:

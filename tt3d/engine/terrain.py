@@ -46,6 +46,7 @@ import numpy as np
 from numba import njit
 
 from tt3d.engine import cells, threads
+from tt3d.engine.cells import first_at_least as cells_first_at_least
 from tt3d.engine.normals import normals_and_slopes, normals_from_cov
 from tt3d.engine.support import EDGE, SPREAD, Support, grown_support
 
@@ -59,10 +60,15 @@ DENSE_CELLS_PER_POINT = 16
 def support_normals(points: np.ndarray, support: Support, up: np.ndarray) -> np.ndarray:
     """Unit PCA normals (M, 3) of the grown supports of (M, 3) ``points``, on the side of
     ``up``; NaN where no support qualified."""
-    count = np.where(np.isfinite(support.radius), support.count, 0.0)
-    cov = np.where(np.isfinite(support.cov), support.cov, 0.0)
     far = np.asarray(up, np.float64) * 1e12  # orientation toward "up": a point far above
-    return normals_from_cov(cov, count, np.ascontiguousarray(points.T), far, 3.0)
+    return normals_from_cov(support.cov, _weights(support), np.ascontiguousarray(points.T),
+                            far, 3.0)
+
+
+def _weights(support: Support) -> np.ndarray:
+    """(M,) the supports' weights, 0 where none qualified (its covariance, NaN there, is
+    then never read: a normal needs 3 points)."""
+    return np.where(np.isfinite(support.radius), support.count, 0.0)
 
 
 def normals_and_slope(points: np.ndarray, support: Support, wider: Support,
@@ -70,12 +76,9 @@ def normals_and_slope(points: np.ndarray, support: Support, wider: Support,
     """``support_normals(points, support, up)`` (M, 3), and the slope (M,) in degrees: the
     smaller of those normals' and the ``wider`` supports' normals' ``slope_degrees``
     (NaN where neither support qualified), in one pass."""
-    def count(s):
-        return np.where(np.isfinite(s.radius), s.count, 0.0)
-
     up = np.asarray(up, np.float64)
-    return normals_and_slopes(support.cov, count(support), np.ascontiguousarray(points.T),
-                              up * 1e12, wider.cov, count(wider), up, 3.0)
+    return normals_and_slopes(support.cov, _weights(support), np.ascontiguousarray(points.T),
+                              up * 1e12, wider.cov, _weights(wider), up, 3.0)
 
 
 def slope_degrees(normals: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -201,14 +204,7 @@ def _slot(cells, low, span, dense, u, v):
     key = u * span + v
     if dense:
         return key if key < low.shape[0] and low[key] < np.inf else -1
-    lo = 0
-    hi = cells.shape[0]
-    while lo < hi:  # binary search of the sorted cell keys
-        mid = (lo + hi) // 2
-        if cells[mid] < key:
-            lo = mid + 1
-        else:
-            hi = mid
+    lo = cells_first_at_least(cells, key)  # a binary search of the sorted cell keys
     return lo if lo < cells.shape[0] and cells[lo] == key else -1
 
 
