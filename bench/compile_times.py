@@ -1,7 +1,9 @@
 """Seconds numba spends compiling each engine kernel on a first run (issue 26's goal: the
 whole first run <= 10 s). Runs the default score of the demo frame in a child process with
-an empty numba cache, and lists the kernels by compile time (a kernel's figure includes the
-kernels it calls that were not compiled yet).
+an empty numba cache, twice: as a user's first run does (the compile helper of
+tt3d.engine.warmup on the second core), and with the helper off (TT3D_COMPILE_HELPER=0),
+whose list of kernels by compile time is printed (a kernel's figure includes the kernels
+it calls that were not compiled yet).
 
     .venv/bin/python bench/compile_times.py
 """
@@ -49,9 +51,15 @@ for name, s in sorted(spent.items(), key=lambda kv: -kv[1]):
 
 
 def main() -> None:
-    with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONWARNINGS="ignore")
-        subprocess.run([sys.executable, "-c", CHILD], cwd=ROOT, env=env, check=True)
+    for helper in ("1", "0"):
+        print(f"# compile helper {'on (as a first run)' if helper == '1' else 'off'}:")
+        with tempfile.TemporaryDirectory() as cache:
+            env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONWARNINGS="ignore",
+                       TT3D_COMPILE_HELPER=helper)
+            run = subprocess.run([sys.executable, "-c", CHILD], cwd=ROOT, env=env,
+                                 check=True, capture_output=True, text=True)
+        lines = run.stdout.splitlines()
+        print("\n".join(lines if helper == "0" else lines[:1]), flush=True)
 
 
 if __name__ == "__main__":
