@@ -54,6 +54,7 @@ bench: $(STAMP) syslibs
 	$(PY) bench/accuracy.py --out bench/accuracy.json
 	$(PY) bench/run.py --out bench/results.json
 	$(PY) bench/sequence.py --out bench/sequence.json
+	$(PY) bench/compile_times.py --out bench/compile_times.json
 	$(PY) bench/freespace.py --out bench/freespace.json
 	$(PY) bench/scored_bag.py --out bench/scored_bag.json
 	$(PY) bench/survey.py --out bench/survey.json --max-points $(SURVEY_POINTS)

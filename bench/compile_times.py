@@ -3,13 +3,16 @@ whole first run <= 10 s). Runs the default score of the demo frame in a child pr
 an empty numba cache, twice: as a user's first run does (the compile helper of
 tt3d.engine.warmup on the second core), and with the helper off (TT3D_COMPILE_HELPER=0),
 whose list of kernels by compile time is printed (a kernel's figure includes the kernels
-it calls that were not compiled yet).
+it calls that were not compiled yet). Also records whether the run told the user, in its
+one line, that it compiles (the ``tt3d`` logger's warning). In ``make bench``:
 
-    .venv/bin/python bench/compile_times.py
+    .venv/bin/python bench/compile_times.py --out bench/compile_times.json
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import os
 import subprocess
 import sys
@@ -19,6 +22,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 CHILD = r"""
+import json
+import logging
 import time
 from numba.core import event
 
@@ -37,29 +42,50 @@ class Listener(event.Listener):
 
 
 event.register("numba:compile", Listener())
+told = []
+logging.getLogger("tt3d").addHandler(logging.Handler())
+logging.getLogger("tt3d").handlers[-1].emit = lambda record: told.append(record.getMessage())
 ENGINE = ("kdtree", "normals", "terrain", "ground", "support", "cells", "bare", "whole")
 t0 = time.perf_counter()
 from tt3d.api import score
 from tt3d.sim import simulate
 
 score(simulate(seed=0).xyz)
-print(f"first run, score of the demo frame: {time.perf_counter() - t0:.1f} s")
-for name, s in sorted(spent.items(), key=lambda kv: -kv[1]):
-    if name.split(".")[0] in ENGINE and s >= 0.05:
-        print(f"{s:6.2f} s  {name}")
+seconds = time.perf_counter() - t0
+kernels = {name: round(s, 3) for name, s in sorted(spent.items(), key=lambda kv: -kv[1])
+           if name.split(".")[0] in ENGINE and s >= 0.05}
+print(json.dumps({"first_run_s": seconds, "told": told, "kernels_s": kernels}))
 """
 
 
+def first_run(helper: bool) -> dict:
+    """One first run in a child process with an empty numba cache: seconds, the lines the
+    ``tt3d`` logger said, and seconds per engine kernel compiled in that process."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONWARNINGS="ignore",
+                   TT3D_COMPILE_HELPER="1" if helper else "0")
+        run = subprocess.run([sys.executable, "-c", CHILD], cwd=ROOT, env=env, check=True,
+                             capture_output=True, text=True)
+    return json.loads(run.stdout.strip().splitlines()[-1])
+
+
 def main() -> None:
-    for helper in ("1", "0"):
-        print(f"# compile helper {'on (as a first run)' if helper == '1' else 'off'}:")
-        with tempfile.TemporaryDirectory() as cache:
-            env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONWARNINGS="ignore",
-                       TT3D_COMPILE_HELPER=helper)
-            run = subprocess.run([sys.executable, "-c", CHILD], cwd=ROOT, env=env,
-                                 check=True, capture_output=True, text=True)
-        lines = run.stdout.splitlines()
-        print("\n".join(lines if helper == "0" else lines[:1]), flush=True)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, help="write the figures as JSON here")
+    args = parser.parse_args()
+    runs = {"helper_on": first_run(True), "helper_off": first_run(False)}
+    for name, run in runs.items():
+        told = "told" if run["told"] else "NOT told"
+        print(f"first run, score of the demo frame, compile {name.replace('_', ' ')}: "
+              f"{run['first_run_s']:.1f} s ({told})")
+    print("kernels compiled with the helper off:")
+    for name, seconds in runs["helper_off"]["kernels_s"].items():
+        print(f"{seconds:6.2f} s  {name}")
+    if args.out:
+        from run import machine  # bench/run.py: this machine, as every bench JSON says it
+
+        args.out.write_text(json.dumps({"machine": machine(), "goal_s": 10.0, **runs},
+                                       indent=1) + "\n")
 
 
 if __name__ == "__main__":
