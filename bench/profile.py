@@ -1,5 +1,7 @@
 """Where the time of a score goes: the 204 x 204 simulated CamCube frame, each engine step
-timed alone (medians of 15 runs, all cores), for the default slope score and the paper's.
+timed alone (medians of 15 runs, all cores), for the radius methods (the former default
+``--method slope`` and the paper's) and the whole default score (``terrain``, whose stages
+``bench/run.py --profile`` lists).
 
     .venv/bin/python bench/profile.py
 """
@@ -33,7 +35,7 @@ def median_ms(fn, repeats=15):
 
 def main():
     cloud = Cloud.from_xyz(simulate(seed=0).xyz)
-    r5 = ScoreParams().radii_for(cloud.size)[0]
+    r5 = ScoreParams(method="slope").radii_for(cloud.size)[0]
     r6, r12 = ScoreParams(method="paper").radii_for(cloud.size)
     pts = cloud.xyz[cloud.valid]
     pts = pts - pts.mean(axis=0)
@@ -47,7 +49,8 @@ def main():
         "slope: c=5 PCA normals incl. ball sums": lambda: radius_normals(tree, origin, r5, 3),
         "slope: c=12 PCA normals incl. ball sums": lambda: radius_normals(tree, origin, r12,
                                                                           3),
-        "whole default score (slope)": lambda: score_cloud(cloud, ScoreParams()),
+        "whole slope score": lambda: score_cloud(cloud, ScoreParams(method="slope")),
+        "whole default score (terrain)": lambda: score_cloud(cloud, ScoreParams()),
         "paper: c=6 ball sums of positions (10 sums)": lambda: kdtree.ball_moments(
             tree, tree.points, ones, r6),
         "paper: c=6 PCA normals incl. ball sums": lambda: radius_normals(tree, origin, r6, 3),
