@@ -43,8 +43,14 @@ class Listener(event.Listener):
 
 event.register("numba:compile", Listener())
 told = []
-logging.getLogger("tt3d").addHandler(logging.Handler())
-logging.getLogger("tt3d").handlers[-1].emit = lambda record: told.append(record.getMessage())
+
+
+class Told(logging.Handler):
+    def emit(self, record):
+        told.append(record.getMessage())
+
+
+logging.getLogger("tt3d").addHandler(Told())
 ENGINE = ("kdtree", "normals", "terrain", "ground", "support", "cells", "bare", "whole")
 t0 = time.perf_counter()
 from tt3d.api import score

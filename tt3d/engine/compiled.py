@@ -63,13 +63,16 @@ def start_warmup() -> subprocess.Popen | None:
         return None
     import tt3d
 
+    # run from the folder that holds this tt3d, so that -m finds this one (not another in
+    # the caller's folder), even where a script found it through its own sys.path
     package_parent = os.path.dirname(os.path.dirname(os.path.abspath(tt3d.__file__)))
-    path = os.pathsep.join(p for p in (package_parent, os.environ.get("PYTHONPATH")) if p)
-    try:  # the same tt3d, even where a script found it through its own sys.path
+    env = dict(os.environ, **{HELPER_ENV: "0"})
+    if env.get("NUMBA_CACHE_DIR"):  # the same cache from another folder
+        env["NUMBA_CACHE_DIR"] = os.path.abspath(env["NUMBA_CACHE_DIR"])
+    try:
         helper = subprocess.Popen([sys.executable, "-m", "tt3d.engine.warmup"],
-                                  stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                  stderr=subprocess.DEVNULL,
-                                  env=dict(os.environ, PYTHONPATH=path, **{HELPER_ENV: "0"}))
+                                  cwd=package_parent, env=env, stdin=subprocess.DEVNULL,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     except OSError:  # no helper: this process compiles everything, as it would anyway
         return None
     atexit.register(_stop, helper)

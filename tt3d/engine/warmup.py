@@ -9,7 +9,7 @@ compiles the later ones on the second core, by running those stages on a tiny cl
 same types; the scoring process then loads them from numba's cache when it gets there
 (``tt3d.engine.compiled.start_warmup``). It never waits for the helper: a kernel the helper
 has not cached yet when the score reaches it is compiled by the score itself, as before,
-so the results cannot depend on the helper. tests/test_engine.py checks that the helper
+so the results cannot depend on the helper. tests/test_warmup.py checks that the helper
 compiles the very signatures the default score uses.
 """
 
