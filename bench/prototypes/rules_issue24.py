@@ -176,10 +176,12 @@ def rules() -> dict:
         lab[overhead(c) & (lab >= 0)] = 1
         return lab
 
-    def freed(**kw):
+    def freed(sparse=False, **kw):
         def rule(c):
             s = default_score(c)
             free = porous_low_layer(c, **kw) & np.isfinite(s)
+            if sparse:  # only where the support had to grow past the finest rung
+                free &= c["radius"] > 0.15 * (1 + 1e-9)
             return labels_of(np.where(free, np.minimum(s, 1.0), s))
         return rule
 
@@ -201,6 +203,7 @@ def rules() -> dict:
         "ground under a return 0.5-2 m up within 0.2 m: obstacle": plus_overhead,
         "porous low layer (soil within 0.3 m, top <= 0.5 m) freed": freed(),
         "the same, only where rough (> 5 cm rms)": freed(rough=0.05),
+        "the same, only where sparse (support past the finest rung)": freed(sparse=True),
         "no slope where the point is 0.3 r above its support's centroid":
             not_above_centroid,
         "a step over the limit counts without a surface": step_without_surface,
