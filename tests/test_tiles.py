@@ -140,6 +140,7 @@ def test_stats_of_chunks_are_the_stats_of_the_cloud(chunk, seed):
     assert stats.size == 701 and stats.valid == ok.sum()
 
 
+@settings(deadline=None)  # its first example may wait for a kernel to compile or load
 @given(st.integers(1, 300), st.integers(1, 700), st.integers(0, 2**32 - 1))
 def test_stats_gathered_apart_and_added_are_the_stats_of_the_chunks(chunk, cut, seed):
     """A worker's stats of one input, added by the client (``add_stats``), give the same
