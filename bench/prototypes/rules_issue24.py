@@ -36,6 +36,7 @@ from tt3d.params import ScoreParams  # noqa: E402
 
 GATE = T.CELL * math.tan(math.radians(T.GROUND_SLOPE))  # the slope gate, 3.5 cm
 STEP_LIMIT, SLOPE_LIMIT = 0.2, 30.0
+FINEST_RUNG = ScoreParams().support_radius  # metres, 0.15
 
 
 def _parts_of(cloud) -> dict:
@@ -181,7 +182,7 @@ def rules() -> dict:
             s = default_score(c)
             free = porous_low_layer(c, **kw) & np.isfinite(s)
             if sparse:  # only where the support had to grow past the finest rung
-                free &= c["radius"] > 0.15 * (1 + 1e-9)
+                free &= c["radius"] > FINEST_RUNG * (1 + 1e-9)
             return labels_of(np.where(free, np.minimum(s, 1.0), s))
         return rule
 
