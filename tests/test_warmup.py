@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from tt3d.engine import compiled
+from tt3d.engine import compiled, threads
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -49,14 +49,17 @@ def test_the_helper_starts_for_the_default_method_on_two_threads_only(monkeypatc
     started = []
     monkeypatch.setattr(compiled, "nothing_cached", lambda dispatchers: True)
     monkeypatch.setattr(compiled, "start_warmup", lambda: started.append(1))
-    for method, threads, want in (("paper", 2, 0), ("terrain", 1, 0), ("terrain", 2, 1)):
+    monkeypatch.setattr(threads, "max_threads", lambda: 2)
+    for method, n, want in (("paper", 2, 0), ("terrain", 1, 0), ("terrain", 2, 1)):
         monkeypatch.setattr(compiled, "_TOLD", False)
         started.clear()
-        compiled.tell_if_compiling(method, threads)
-        assert len(started) == want, (method, threads)
+        with threads.engine_threads(n):
+            compiled.tell_if_compiling(method)
+        assert len(started) == want, (method, n)
     monkeypatch.setattr(compiled, "nothing_cached", lambda dispatchers: False)
     monkeypatch.setattr(compiled, "_TOLD", False)
-    compiled.tell_if_compiling("terrain", 2)
+    with threads.engine_threads(2):
+        compiled.tell_if_compiling("terrain")
     assert not started[1:], "started although the kernels were cached"
 
 

@@ -37,11 +37,13 @@ def nothing_cached(dispatchers) -> bool:
         return False
 
 
-def tell_if_compiling(method: str = "terrain", threads: int = 1) -> None:
+def tell_if_compiling(method: str = "terrain") -> None:
     """Log (logger ``tt3d``; the CLI prints it as a note) that the kernels compile now,
-    when nothing is cached; once a process. For the default ``method`` scored on
-    ``threads`` >= 2, also start the helper that compiles the later stages
-    (``start_warmup``)."""
+    when nothing is cached; once a process. For the default ``method`` on two engine
+    threads or more (``threads.thread_count``: the caller's), also start the helper that
+    compiles the later stages (``start_warmup``)."""
+    from tt3d.engine import threads
+
     global _TOLD
     if _TOLD:
         return
@@ -50,7 +52,7 @@ def tell_if_compiling(method: str = "terrain", threads: int = 1) -> None:
         logging.getLogger("tt3d").warning(
             "compiling the engine's kernels for this machine, once (about 10 seconds; "
             "later runs load them from numba's cache)")
-        if method == "terrain" and threads >= 2:
+        if method == "terrain" and threads.thread_count() >= 2:
             start_warmup()
 
 

@@ -26,7 +26,7 @@ from tt3d.cloud import Cloud
 from tt3d.engine import kdtree
 from tt3d.engine.classify import classify, labels_at
 from tt3d.engine.normals import knn_normals, radius_normals
-from tt3d.engine.threads import engine_threads, max_threads
+from tt3d.engine.threads import engine_threads
 from tt3d.engine.whole import WholeCloud
 from tt3d.params import ScoreParams
 
@@ -116,10 +116,10 @@ def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams(),
 
     params = params.validate()
     cloud = Cloud.of(cloud)
-    tell_if_compiling(params.method, min(params.thread_count(), max_threads()))
     retain_freed_memory()  # the arrays of one score reused by the next (tt3d.engine.heap)
     watch = _Stopwatch()
     with engine_threads(params.thread_count()):
+        tell_if_compiling(params.method)
         valid = cloud.valid
         pts = cloud.xyz[valid]
         if whole is None:

@@ -15,8 +15,6 @@ compiles the very signatures the default score uses.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 
@@ -36,8 +34,7 @@ def compile_later_stages() -> None:
     flat = Support(np.tile([1.0, 0.0, 0.0, 1.0, 0.0, 0.01], (m, 1)), np.full(m, 20.0),
                    np.full(m, 0.15))
     terrain.normals_and_slope(pts, flat, flat, up)
-    terrain.ground_envelope(pts, up, terrain.CELL, terrain.REACH,
-                            math.tan(math.radians(terrain.GROUND_SLOPE)),
+    terrain.ground_envelope(pts, up, terrain.CELL, terrain.REACH, ground_rise(),
                             np.array([-1.0, -1.0]))
 
 
