@@ -8,8 +8,11 @@ Writes JSON (cloud, stage, median, min, max seconds, repeats, peak memory, worke
 and prints a table, the ratios to the peers, and issue 26's goals as a markdown table (each
 case's median, its goal, met or not, the peer in this run). ``--profile`` prints each case's
 stage shares. The lidar scan (RELLIS-3D OS1 000104) needs ../shared/data; without it the row
-is skipped. The sequence row (frames/s of ``tt3d batch``) is bench/sequence.py's. Speed is
-measured here, never asserted in tests.
+is skipped. The 60-frame sequence row is ``tt3d batch --workers 2`` over bench/sequence.py's
+sequence (its frames/s as batch reports it: the scoring loop, the workers' start-up inside);
+bench/sequence.py measures long sequences, memory and resume. The first-run row is one run of
+bench/compile_times.py's child (empty numba cache). Speed is measured here, never asserted in
+tests.
 """
 
 from __future__ import annotations
@@ -42,6 +45,9 @@ FULL = "full score (default: --method terrain)"
 PAPER = "full score, --method paper"
 PATCHWORK = "Patchwork++ estimateGround (default parameters)"
 PROCESS = "process: tt3d score frame.npy -o out.npz --no-map"
+BATCH_FRAMES = 60
+BATCH = f"batch: {BATCH_FRAMES} frames, tt3d batch --workers 2 (seconds of its loop)"
+FIRST_RUN = "first run: score of the demo frame, empty numba cache (compile helper on)"
 #: issue 26's goals: (case, cloud, stage, goal seconds, the peer's stage in this run)
 GOALS = (
     ("204 x 204 CamCube frame", "camcube_204x204", FULL, 0.040, "Open3D estimate_normals "
@@ -50,6 +56,9 @@ GOALS = (
     ("10^6 unorganized points", "terrain_1M", FULL, 1.5, None),
     ("`--method paper`, 10^6 points", "terrain_1M", PAPER, 4.0, None),
     ("`tt3d score f.npy -o o.npz` whole process", "camcube_204x204", PROCESS, 0.6, None),
+    (f"a {BATCH_FRAMES}-frame 204 x 204 sequence, `tt3d batch --workers 2` (25 frames/s)",
+     "camcube_sequence", BATCH, BATCH_FRAMES / 25, None),
+    ("first run after `pip install`", "camcube_204x204", FIRST_RUN, 10.0, None),
 )
 
 
@@ -200,6 +209,38 @@ def run_startup(repeats: int) -> list[dict]:
                          "max_s": max(times), "repeats": repeats, "workers": 0,
                          "peak_mb": None})
     return rows
+
+
+def run_batch(repeats: int) -> list[dict]:
+    """``tt3d batch --workers 2`` over a BATCH_FRAMES-frame sequence (bench/sequence.py's):
+    the seconds of its scoring loop as it reports them, and its frames/s."""
+    import tempfile
+
+    from sequence import TT3D, make_sequence
+
+    with tempfile.TemporaryDirectory() as tmp:
+        seq = make_sequence(Path(tmp) / "seq.h5", BATCH_FRAMES)
+        cmd = TT3D + ["batch", str(seq), "-o", str(Path(tmp) / "o.h5"), "--workers", "2",
+                      "--json", "-q", "--force"]
+        seconds = []
+        for _ in range(repeats):
+            run = subprocess.run(cmd, capture_output=True, text=True, check=True)
+            seconds.append(json.loads(run.stdout)["seconds"])
+    med = statistics.median(seconds)
+    return [{"cloud": "camcube_sequence", "stage": BATCH, "median_s": med,
+             "min_s": min(seconds), "max_s": max(seconds), "repeats": repeats, "workers": 2,
+             "frames_per_second": BATCH_FRAMES / med, "peak_mb": None}]
+
+
+def run_first() -> list[dict]:
+    """One first run with an empty numba cache (bench/compile_times.py's child)."""
+    from compile_times import first_run
+
+    run = first_run(True)
+    s = run["first_run_s"]
+    return [{"cloud": "camcube_204x204", "stage": FIRST_RUN, "median_s": s, "min_s": s,
+             "max_s": s, "repeats": 1, "workers": 0, "told": bool(run["told"]),
+             "peak_mb": None}]
 
 
 def run_sweeps(workers: int) -> dict:
@@ -376,6 +417,10 @@ def main():
             print(json.dumps(run_sweeps(args.workers)))
         elif args.child == "startup":
             print(json.dumps(run_startup(args.repeats)))
+        elif args.child == "batch":
+            print(json.dumps(run_batch(args.repeats)))
+        elif args.child == "first":
+            print(json.dumps(run_first()))
         else:
             print(json.dumps(run_cloud(args.child, args.repeats, args.workers)))
         return
@@ -396,6 +441,8 @@ def main():
             continue
         rows += child(name, args.repeats if name != "terrain_1M" else max(3, args.repeats // 5))
     rows += child("startup", max(3, args.repeats // 3))
+    rows += child("batch", 3)
+    rows += child("first", 1)
     result = {"machine": machine(), "clouds": CLOUDS, "rows": rows}
     if not args.no_sweeps:
         result["sweeps"] = child("sweeps", 3)

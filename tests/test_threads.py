@@ -53,6 +53,46 @@ def test_the_count_belongs_to_the_calling_thread_and_is_restored(monkeypatch):
     assert seen == [3] and threads.thread_count() == 3
 
 
+def test_beside_runs_on_its_own_thread_with_one_engine_thread_while_the_block_runs():
+    started, release = threading.Event(), threading.Event()
+
+    def fn(x):
+        started.set()
+        release.wait(5)
+        return x + 1, threading.get_ident(), threads.thread_count()
+
+    with threads.engine_threads(2), threads.beside(fn, 41) as value:
+        assert started.wait(5)  # already running while the block is
+        release.set()
+        answer, ident, count = value()
+    assert answer == 42 and ident != threading.get_ident() and count == 1
+
+
+def test_beside_reraises_its_error_and_waits_for_it_when_the_block_raises():
+    done = []
+
+    def slow():
+        threading.Event().wait(0.2)
+        done.append(True)
+        raise KeyError("in the fit")
+
+    with threads.engine_threads(2), pytest.raises(KeyError, match="in the fit"):
+        with threads.beside(slow) as value:
+            value()
+    with threads.engine_threads(2), pytest.raises(ValueError, match="in the block"):
+        with threads.beside(slow):
+            raise ValueError("in the block")
+    assert done == [True, True]  # the second block ended only after its fn did
+
+
+def test_beside_on_one_thread_runs_first_in_the_callers_thread():
+    seen = []
+    with threads.engine_threads(1), threads.beside(
+            lambda: seen.append(threading.get_ident()) or 7) as value:
+        assert seen == [threading.get_ident()]
+        assert value() == 7
+
+
 @pytest.mark.parametrize("method", ["terrain", "paper"])
 def test_any_thread_count_gives_bit_identical_results(method, monkeypatch):
     monkeypatch.setenv("NUMBA_NUM_THREADS", "3")  # three threads on a two-core machine too

@@ -43,7 +43,7 @@ def _parts_of(cloud) -> dict:
     """The default score of ``cloud`` with its per-point parts, the hollow flags and the
     engine's labels, flat over the cloud's points."""
     seen = {}
-    envelope, in_order = T.ground_envelope, T.terrain_parts_in_cube_order
+    envelope, in_order = T.ground_envelope, T.support_in_cube_order
 
     def keep_envelope(*a, **k):
         e = envelope(*a, **k)
@@ -51,15 +51,15 @@ def _parts_of(cloud) -> dict:
         return e
 
     def keep_order(*a, **k):
-        parts, order = in_order(*a, **k)
-        seen["order"] = order
-        return parts, order
+        first = in_order(*a, **k)
+        seen["order"] = first.order
+        return first
 
-    T.ground_envelope, T.terrain_parts_in_cube_order = keep_envelope, keep_order
+    T.ground_envelope, T.support_in_cube_order = keep_envelope, keep_order
     try:
         r = score_cloud(cloud, ScoreParams(threads=2))
     finally:
-        T.ground_envelope, T.terrain_parts_in_cube_order = envelope, in_order
+        T.ground_envelope, T.support_in_cube_order = envelope, in_order
     valid = r.valid.ravel()
     hollow = np.zeros(valid.size, bool)
     hollow[np.flatnonzero(valid)[seen["order"]]] = seen["hollow"]

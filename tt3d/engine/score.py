@@ -17,7 +17,7 @@ the ground's up are the whole cloud's (``WholeCloud``), also when a tile is scor
 from __future__ import annotations
 
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,7 +26,7 @@ from tt3d.cloud import Cloud
 from tt3d.engine import kdtree
 from tt3d.engine.classify import classify, labels_at
 from tt3d.engine.normals import knn_normals, radius_normals
-from tt3d.engine.threads import engine_threads
+from tt3d.engine.threads import beside, engine_threads
 from tt3d.engine.whole import WholeCloud
 from tt3d.params import ScoreParams
 
@@ -122,11 +122,11 @@ def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams(),
         tell_if_compiling(params.method)
         valid = cloud.valid
         pts = cloud.xyz[valid]
+        if params.method == "terrain":
+            return _score_terrain(cloud, valid, pts, params, whole, watch)
         if whole is None:
             with watch.stage("ground"):
                 whole = WholeCloud.of(pts, cloud.origin, cloud.size, params)
-        if params.method == "terrain":
-            return _score_terrain(cloud, valid, pts, params, whole, watch)
         return _score_radii(cloud, valid, pts, params, whole, watch)
 
 
@@ -168,22 +168,41 @@ def _score_radii(cloud: Cloud, valid: np.ndarray, pts: np.ndarray, params: Score
 
 
 def _score_terrain(cloud: Cloud, valid: np.ndarray, pts: np.ndarray, params: ScoreParams,
-                   whole: WholeCloud, watch: _Stopwatch) -> ScoreResult:
+                   whole: WholeCloud | None, watch: _Stopwatch) -> ScoreResult:
     """Method "terrain" (tt3d.engine.terrain): score, label, normals and parts, on the
-    cloud's ``valid`` mask and its (M, 3) valid points ``pts``."""
-    from tt3d.engine.terrain import TerrainParts, terrain_parts_in_cube_order
+    cloud's ``valid`` mask and its (M, 3) valid points ``pts``. Without a ``whole``, the
+    cloud's own is computed, its ground fit (up, bare earth) beside the support, which
+    does not need it (``threads.beside``; the "ground" stage's time overlaps the
+    "support"'s)."""
+    from tt3d.engine.terrain import TerrainParts, parts_of_support, support_in_cube_order
 
+    if whole is None:
+        with watch.stage("ground"):
+            known = WholeCloud.without_ground(pts, cloud.size, params)
+
+        def fit() -> WholeCloud:
+            with watch.stage("ground"):
+                return known.with_ground(pts, cloud.origin, params)
+        fitting = beside(fit)
+    else:
+        known = whole
+        fitting = nullcontext(lambda: whole)
     m = pts.shape[0]
+    with fitting as fitted:
+        if m:
+            with watch.stage("support"):
+                first = support_in_cube_order(
+                    pts - known.centre, r0=params.support_radius,
+                    r_max=known.support_top or params.max_support_radius,
+                    min_count=params.support_points, corner=known.corner)
+        whole = fitted()
     rows = None
     if m:
         with watch.stage("support"):
-            parts, order = terrain_parts_in_cube_order(
-                pts - whole.centre, whole.up, r0=params.support_radius,
-                r_max=whole.support_top or params.max_support_radius,
-                min_count=params.support_points, slope_limit=params.slope_limit,
-                step_limit=params.step_limit, anchor=whole.anchor, corner=whole.corner,
-                bare=whole.bare)
-            rows = np.flatnonzero(valid)[order]  # where each computed value goes
+            parts = parts_of_support(first, whole.up, slope_limit=params.slope_limit,
+                                     step_limit=params.step_limit, anchor=whole.anchor,
+                                     bare=whole.bare)
+            rows = np.flatnonzero(valid)[first.order]  # where each computed value goes
         flat = parts._asdict()
     else:
         flat = {name: np.full((0, 3) if name == "normals" else 0, np.nan)

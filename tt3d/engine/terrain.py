@@ -416,6 +416,31 @@ def terrain_parts_in_cube_order(points: np.ndarray, up: np.ndarray, *, r0: float
     """``terrain_parts`` as computed: the parts of ``points[order]``, and ``order`` (M,),
     the points sorted by their finest support cube. A caller that places the parts
     somewhere else anyway (``score_cloud``) scatters them once instead of twice."""
+    first = support_in_cube_order(points, r0=r0, r_max=r_max, min_count=min_count,
+                                  spread=spread, corner=corner)
+    parts = parts_of_support(first, up, slope_limit=slope_limit, step_limit=step_limit,
+                             cell=cell, reach=reach, ground_slope=ground_slope,
+                             anchor=anchor, bare=bare)
+    return parts, first.order
+
+
+class CubeOrderSupport(NamedTuple):
+    """The part of the terrain score that needs no up direction: ``order`` (M,) the points
+    sorted by their finest support cube, ``points`` (M, 3) float64 in that order, and the
+    ``support`` and ``wider`` rung of each (``support.grown_support``), in that order."""
+
+    order: np.ndarray
+    points: np.ndarray
+    support: Support
+    wider: Support
+
+
+def support_in_cube_order(points: np.ndarray, *, r0: float, r_max: float, min_count: int,
+                          spread: float = SPREAD, corner: np.ndarray | None = None
+                          ) -> CubeOrderSupport:
+    """The supports of (M, 3) centred ``points`` (``terrain_parts``'s arguments), computed
+    in the order of their finest support cubes (``CubeOrderSupport``). Nothing here depends
+    on the ground's up, so a caller may fit the ground meanwhile (``score_cloud``)."""
     points = np.ascontiguousarray(points, np.float64)
     if corner is None:  # the cubes at the points' own corner: they move with a translation
         corner = np.array([points[:, k].min() for k in range(3)]) if len(points) else None
@@ -425,22 +450,18 @@ def terrain_parts_in_cube_order(points: np.ndarray, up: np.ndarray, *, r0: float
     # reordering was measured slower (10^6 shuffled: 313 against 260 ms; the moments then
     # gather the points out of order)
     order = cells.cube_order(points, EDGE * r0, corner) if len(points) else np.arange(0)
-    parts = _ordered_parts(points[order], up, r0, r_max, min_count, slope_limit,
-                           step_limit, spread, cell, reach, ground_slope, anchor, corner,
-                           bare)
-    return parts, order
+    ordered = points[order]
+    support, wider = grown_support(ordered, r0, r_max, min_count, spread, corner)
+    return CubeOrderSupport(order, ordered, support, wider)
 
 
-def _unordered(a: np.ndarray, order: np.ndarray) -> np.ndarray:
-    out = np.empty_like(a)
-    out[order] = a
-    return out
-
-
-def _ordered_parts(points, up, r0, r_max, min_count, slope_limit, step_limit, spread, cell,
-                   reach, ground_slope, anchor, corner, bare) -> TerrainParts:
-    """``terrain_parts`` of points in cube order."""
-    support, wider = grown_support(points, r0, r_max, min_count, spread, corner)
+def parts_of_support(first: CubeOrderSupport, up: np.ndarray, *, slope_limit: float,
+                     step_limit: float, cell: float = CELL, reach: float = REACH,
+                     ground_slope: float = GROUND_SLOPE, anchor: np.ndarray | None = None,
+                     bare=None) -> TerrainParts:
+    """The terrain parts of ``first.points`` (in that order) from their supports, against
+    ``up`` (3,): ``terrain_parts``'s other arguments."""
+    points, support, wider = first.points, first.support, first.wider
     normals, slope = normals_and_slope(points, support, wider, up)
     rise = math.tan(math.radians(ground_slope))
     step, hollow = ground_envelope(points, up, cell, reach, rise, anchor)
@@ -451,3 +472,9 @@ def _ordered_parts(points, up, r0, r_max, min_count, slope_limit, step_limit, sp
     score[~np.isfinite(slope)] = np.nan  # no surface: unknown, never an obstacle
     return TerrainParts(score, slope, step, normals, support.radius)
 
+
+
+def _unordered(a: np.ndarray, order: np.ndarray) -> np.ndarray:
+    out = np.empty_like(a)
+    out[order] = a
+    return out

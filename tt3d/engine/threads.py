@@ -20,13 +20,14 @@ import itertools
 import os
 import sys
 import threading
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from contextlib import contextmanager
 
 PIECES = 8  # runs of iterations a thread, taken in turn
 
 _local = threading.local()
 _pools: dict[int, ThreadPoolExecutor] = {}  # process id -> pool (a forked child makes its own)
+_besides: dict[int, ThreadPoolExecutor] = {}  # process id -> the thread of ``beside``
 _pools_lock = threading.Lock()
 
 
@@ -92,6 +93,40 @@ def _pool() -> ThreadPoolExecutor:
             pool = _pools[pid] = ThreadPoolExecutor(max_workers=max(1, max_threads() - 1),
                                                     thread_name_prefix="tt3d-engine")
         return pool
+
+
+def _beside_pool() -> ThreadPoolExecutor:
+    pid = os.getpid()
+    with _pools_lock:
+        pool = _besides.get(pid)
+        if pool is None:
+            pool = _besides[pid] = ThreadPoolExecutor(max_workers=1,
+                                                      thread_name_prefix="tt3d-beside")
+        return pool
+
+
+@contextmanager
+def beside(fn, *args):
+    """Start ``fn(*args)`` on a thread of its own, its kernels on one engine thread, while
+    the block runs on the caller's: yields a function that waits for ``fn``'s value (or
+    re-raises its error). The block does not end before ``fn`` has (also when it raises).
+    For serial work that can overlap the caller's: its thread fills the time a core would
+    idle in the caller's own serial parts. With a thread count of 1 ``fn`` runs first, in
+    the caller's thread: a worker given one core gets no second thread."""
+    if thread_count() < 2:
+        value = fn(*args)
+        yield lambda: value
+        return
+
+    def on_one_thread():
+        with engine_threads(1):
+            return fn(*args)
+
+    future = _beside_pool().submit(on_one_thread)
+    try:
+        yield future.result
+    finally:
+        wait([future])
 
 
 def split(kernel, n: int, *args) -> None:

@@ -96,23 +96,41 @@ class WholeCloud:
     def of(cls, points: np.ndarray, origin: np.ndarray, size: int,
            params: ScoreParams) -> WholeCloud:
         """From the (M, 3) valid points of a cloud of ``size`` points seen from ``origin``."""
-        from tt3d.engine.ground import estimate_up
+        return cls.without_ground(points, size, params).with_ground(points, origin, params)
 
+    @classmethod
+    def without_ground(cls, points: np.ndarray, size: int,
+                       params: ScoreParams) -> WholeCloud:
+        """``of`` but for the ground (``up``, ``up_from``, ``anchor``, ``bare``: None):
+        the centre, the size and, for method terrain, the support's ``corner`` and
+        ``support_top``, all a score's support needs; ``with_ground`` adds the rest."""
         box = column_bounds(points) if len(points) else None
         centre = exact_centre_of_bounds(*box) if box else exact_centre(points)
-        if params.method != "terrain":
+        if params.method != "terrain" or not len(points):
             return cls(centre, size)
+        return cls(centre, size, corner=box[0] - centre,  # the centred box: exact
+                   support_top=support_top(params, typical_spacing(cube_counts(points))))
+
+    def with_ground(self, points: np.ndarray, origin: np.ndarray,
+                    params: ScoreParams) -> WholeCloud:
+        """This (``without_ground`` of the same points) with the ground of method
+        terrain: ``up`` (given or fitted: tt3d.engine.ground), its ``anchor`` and the bare
+        earth over the points' box. Unchanged for the other methods."""
+        from tt3d.engine.ground import estimate_up
+
+        if params.method != "terrain":
+            return self
         up, up_from = given_up(params)
         if not len(points):
-            return cls(centre, size, up, up_from)
-        pts = points - centre
+            return replace(self, up=up, up_from=up_from)
+        pts = points - self.centre
         if up is None:
-            up, up_from = estimate_up(pts, np.asarray(origin, np.float64) - centre)
-        lo, hi = (b - centre for b in box)  # the centred box: the subtraction is exact
+            up, up_from = estimate_up(pts, np.asarray(origin, np.float64) - self.centre)
+        lo = self.corner
+        hi = np.array([pts[:, k].max() for k in range(3)])  # the centred box's top: exact
         grid = BareGrid.of(lo, hi, up, len(pts))
-        return cls(centre, size, up, up_from, ground_anchor(pts, up), lo,
-                   support_top(params, typical_spacing(cube_counts(points))),
-                   BareEarth.of(grid, lowest(grid, pts), ground_rise()))
+        return replace(self, up=up, up_from=up_from, anchor=ground_anchor(pts, up),
+                       bare=BareEarth.of(grid, lowest(grid, pts), ground_rise()))
 
     @classmethod
     def from_record(cls, rec: dict) -> WholeCloud:
