@@ -262,17 +262,18 @@ def _normals_and_slopes(lo, hi, cov, count, xyz, origin, wide_cov, wide_count, u
                                src[i, 5], xyz[0, i], xyz[1, i], xyz[2, i], origin, a, v,
                                out, i)
                 if which == 0:
-                    wide = _degrees_to(out, i, up)
-            own = _degrees_to(out, i, up)
-            slope[i] = wide if np.isnan(own) else (own if np.isnan(wide) else min(own, wide))
+                    wide = _cos_to(out, i, up)
+            own = _cos_to(out, i, up)
+            # the smaller angle is the larger cosine's (arccos and degrees are monotone:
+            # one arccos a point, the same value as the smaller of two)
+            cos = wide if np.isnan(own) else (own if np.isnan(wide) else max(own, wide))
+            slope[i] = np.degrees(np.arccos(min(cos, 1.0))) if cos == cos else np.nan
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _degrees_to(n, i, up):
-    """The angle in degrees between the normal ``n[i]`` and ``up``, folded to 0..90 (NaN
-    for a NaN normal)."""
-    cos = abs(n[i, 0] * up[0] + n[i, 1] * up[1] + n[i, 2] * up[2])
-    return np.degrees(np.arccos(min(cos, 1.0))) if cos == cos else np.nan
+def _cos_to(n, i, up):
+    """|cos| of the angle between the normal ``n[i]`` and ``up`` (NaN for a NaN normal)."""
+    return abs(n[i, 0] * up[0] + n[i, 1] * up[1] + n[i, 2] * up[2])
 
 
 def _chunks(m: int) -> int:
