@@ -139,6 +139,27 @@ def test_every_writer_round_trips(tmp_path, fmt, shape):
         assert {"normal_x", "tt3d_tau_r0_x", "tt3d_tau_r1_z", "rgb"} <= set(back.fields)
 
 
+def test_npz_is_stored_and_deflated_with_compress_and_both_read_back_the_same(tmp_path):
+    import zipfile
+
+    cloud, result = _scored((20, 30))
+    plain, packed = tmp_path / "plain.npz", tmp_path / "packed.npz"
+    io.save(plain, cloud, result)
+    io.save(packed, cloud, result, compress=True)
+    methods = {p: {m.compress_type for m in zipfile.ZipFile(p).infolist()}
+               for p in (plain, packed)}
+    assert methods == {plain: {zipfile.ZIP_STORED}, packed: {zipfile.ZIP_DEFLATED}}
+    assert packed.stat().st_size < plain.stat().st_size
+    a, b = np.load(plain), np.load(packed)
+    assert sorted(a.files) == sorted(b.files)
+    for name in a.files:
+        assert _same(a[name], b[name]) if a[name].dtype.kind == "f" else \
+            np.array_equal(a[name], b[name])
+    again = tmp_path / "again.npz"  # the same bytes every time
+    io.save(again, cloud, result)
+    assert again.read_bytes() == plain.read_bytes()
+
+
 def test_existing_output_is_kept_without_force(tmp_path):
     cloud, result = _scored()
     path = tmp_path / "out.ply"

@@ -239,4 +239,5 @@ AS_JSON = typer.Option(False, "--json", help="Print JSON records to stdout.")
 QUIET = typer.Option(False, "-q", "--quiet", help="Print nothing but errors (and --json's "
                      "record).")
 COMPRESS = typer.Option(False, "--compress", help="PCD output as binary_compressed (LZF, as "
-                        "PCL writes it; PCL, Open3D and pypcd4 read it). LAS: write .laz.")
+                        "PCL writes it; PCL, Open3D and pypcd4 read it); NPZ deflated (as "
+                        "numpy's savez_compressed; stored otherwise). LAS: write .laz.")

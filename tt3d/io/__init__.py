@@ -173,22 +173,22 @@ def organize(path, cloud: Cloud, shape: tuple[int, int]) -> Cloud:
     return cloud.with_points(cloud.xyz.reshape(h, w, 3), fields)
 
 
-#: the formats ``compress`` applies to (LAS: write .laz; NPZ is always compressed)
-COMPRESSIBLE = ("pcd",)
+#: the formats ``compress`` applies to (PCD binary_compressed, NPZ deflated; LAS: write .laz)
+COMPRESSIBLE = ("pcd", "npz")
 
 
 def check_compress(path, fmt: str, compress: bool) -> None:
     """OutputError where ``compress`` is asked of a format it does nothing for."""
     if compress and fmt not in COMPRESSIBLE:
         raise OutputError(path, f"compress does nothing for {fmt} output (it writes PCD "
-                                "binary_compressed; for LAS write .laz; NPZ is always "
-                                "compressed)", params=("compress",))
+                                "binary_compressed and deflated NPZ; for LAS write .laz)",
+                          params=("compress",))
 
 
 def save(path, cloud: Cloud, result, fmt: str | None = None, force: bool = False,
          compress: bool = False) -> None:
     """Write a scored cloud atomically (temporary file, then rename); ``compress``: PCD
-    binary_compressed."""
+    binary_compressed, NPZ deflated."""
     fmt = format_of(path, WRITERS, fmt)
     check_compress(path, fmt, compress)
     with atomic_path(Path(path), force) as tmp:

@@ -145,11 +145,13 @@ def write_npz(path: Path, topdown, force: bool = False) -> list[Path]:
     layers = {k: v if v.dtype.kind in "iu" else v.astype(np.float32)
               for k, v in topdown.bands().items()}
     with atomic_path(Path(path), force) as tmp:
-        savez(tmp, **layers, cell_m=np.float64(topdown.cell), corner=topdown.corner,
-              col_axis=topdown.frame.right, row_axis=-topdown.frame.forward,
-              up=topdown.frame.up, west_north=np.array(topdown.west_north),
-              crs=np.array(topdown.crs or ""), threshold=np.float64(topdown.threshold),
-              sidecar=np.array(json.dumps(topdown.sidecar())))
+        savez(tmp, dict(**layers, cell_m=np.float64(topdown.cell), corner=topdown.corner,
+                        col_axis=topdown.frame.right, row_axis=-topdown.frame.forward,
+                        up=topdown.frame.up, west_north=np.array(topdown.west_north),
+                        crs=np.array(topdown.crs or ""),
+                        threshold=np.float64(topdown.threshold),
+                        sidecar=np.array(json.dumps(topdown.sidecar()))),
+              compress=True)  # grids of mostly unknown cells deflate well and fast
     return [Path(path)]
 
 

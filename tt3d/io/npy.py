@@ -169,36 +169,42 @@ def _cloud_from_array(path, arr, extra: dict, origin) -> Cloud:
     return Cloud.from_xyz(arr[..., :3].astype(np.float64), fields, origin, str(path))
 
 
-def write_npz(path, cloud: Cloud, result) -> None:
+def write_npz(path, cloud: Cloud, result, compress: bool = False) -> None:
     """The scored cloud as NPZ: xyz (NaN where invalid), origin, the input's fields under
     their own names (but ``xyz``, ``origin`` and ``tt3d_*``), then tt3d's: tt3d_score,
     tt3d_label, tt3d_normals, tt3d_tau (scales first; method paper only), tt3d_scales,
     tt3d_radii (the radii used), tt3d_params (a JSON string of every parameter) and the
-    method's parts (tt3d_slope_deg ...)."""
+    method's parts (tt3d_slope_deg ...). ``compress``: deflated (``savez``)."""
     params = result.params_record()
     xyz = np.where(result.valid[..., None], cloud.xyz, np.nan)
     carried = {k: v for k, v in cloud.fields.items()
                if k not in ("xyz", "origin") and not k.startswith("tt3d_")}
     tau = {"tt3d_tau": result.tau} if result.tau.shape[0] else {}
-    savez(path, xyz=xyz, origin=cloud.origin, **carried, tt3d_score=result.score,
-          tt3d_label=result.label, tt3d_normals=result.normals, **tau,
-          tt3d_scales=np.array(result.scales), tt3d_radii=np.array(result.radii),
-          tt3d_params=np.array(json.dumps(params)),
-          **{f"tt3d_{name}": arr.astype(np.float32) for name, arr in result.parts.items()})
+    savez(path, dict(xyz=xyz, origin=cloud.origin, **carried, tt3d_score=result.score,
+                     tt3d_label=result.label, tt3d_normals=result.normals, **tau,
+                     tt3d_scales=np.array(result.scales), tt3d_radii=np.array(result.radii),
+                     tt3d_params=np.array(json.dumps(params)),
+                     **{f"tt3d_{name}": arr.astype(np.float32)
+                        for name, arr in result.parts.items()}), compress)
 
 
-def write_cloud_npz(path, cloud: Cloud) -> None:
+def write_cloud_npz(path, cloud: Cloud, compress: bool = False) -> None:
     """A plain cloud (``tt3d convert``): xyz, origin and every field."""
-    savez(path, xyz=cloud.xyz, origin=cloud.origin, **dict(cloud.fields))
+    savez(path, dict(xyz=cloud.xyz, origin=cloud.origin, **dict(cloud.fields)), compress)
 
 
-def savez(path, **arrays) -> None:
-    """``np.savez_compressed``, but byte-identical for identical arrays: numpy stamps each
-    member with the current time; here every member is dated 1980-01-01."""
-    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
+def savez(path, arrays: dict, compress: bool = False) -> None:
+    """``np.savez`` (``compress``: ``np.savez_compressed``) of ``arrays`` {name: array},
+    but byte-identical for identical arrays: numpy stamps each member with the current
+    time; here every member is dated 1980-01-01. Stored by default, as numpy's
+    ``savez``: deflating a scored frame's float coordinates took 122 ms for 26 % less
+    (zlib's fastest level: 91 ms for 26 %), where the rest of a ``tt3d score`` of it
+    takes about a second."""
+    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    with zipfile.ZipFile(path, "w", method) as z:
         for name, arr in arrays.items():
             info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
+            info.compress_type = method
             with z.open(info, "w", force_zip64=True) as f:
                 np.lib.format.write_array(f, np.asanyarray(arr), allow_pickle=False)
 

@@ -49,7 +49,7 @@ def simulate_to(spec_path: Path, outdir: Path, seed: int | None = None,
         if f.amplitude is not None:
             arrays |= {"amplitude": f.amplitude, "true_distance": f.true_distance,
                        "mixed": f.mixed}
-        npy.savez(tmp, **arrays)
+        npy.savez(tmp, arrays, compress=True)
     with atomic_path(paths["camera"], force) as tmp:
         tmp.write_text(camera_yaml(cam))
     n = f.label.size
