@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tt3d.cloud import Cloud
+from tt3d.cloud import Cloud, where_valid
 from tt3d.errors import GeometryError, ParameterError
 from tt3d.params import MapOptions, ScoreParams
 
@@ -133,7 +133,7 @@ def sensor_rays(cloud: Cloud, result):
 
     if in_world_frame(cloud):
         return None
-    pts = cloud.xyz[result.valid]
+    pts = where_valid(cloud.xyz, result.valid)
     if not len(pts) or np.linalg.norm(pts.mean(axis=0) - cloud.origin) > GEO_OFFSET:
         return None
     return Rays(np.asarray(cloud.origin, np.float64), float(result.params.step_limit), REACH,

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from tt3d.cloud import where_valid
 from tt3d.errors import GeometryError, ParameterError
 
 MAX_CELLS = 25_000_000
@@ -288,7 +289,7 @@ def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
     ``cell`` None picks one that fits the data (``auto_cell``)."""
     if cell is not None and not (np.isfinite(cell) and cell > 0):
         raise ParameterError("cell", f"must be positive metres, got {cell}")
-    pts = xyz[valid]
+    pts = where_valid(xyz, valid)
     if len(pts) < 3:
         raise GeometryError("too few valid points for a map")
     centre = pts.mean(axis=0)
@@ -332,7 +333,8 @@ def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: 
     """
     g = grid_of(xyz, valid, origin, cell, up, up_from, world)
     size = g.rows * g.cols
-    s = score[valid]
+    s = where_valid(score, valid)
+    pts = where_valid(xyz, valid)
     scored = np.isfinite(s)
     cells = g.flat[scored]
     grid = np.full(size, -np.inf)
@@ -344,7 +346,7 @@ def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: 
         mean = np.bincount(cells, weights=s[scored], minlength=size) / n_scored
         obstacles = np.bincount(cells, weights=(s[scored] > threshold).astype(float),
                                 minlength=size) / n_scored
-    height = xyz[valid] @ g.frame.up
+    height = pts @ g.frame.up
     low, high = np.full(size, np.inf), np.full(size, -np.inf)
     np.minimum.at(low, g.flat, height)
     np.maximum.at(high, g.flat, height)
@@ -357,7 +359,8 @@ def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: 
     label[known] = (grid[known] > threshold).astype(np.int8)
     known_by = known.astype(np.int8)
     if rays is not None:
-        free, holes = _free_by_ray(xyz[valid][scored], s[scored] <= threshold, g, rays)
+        free, holes = _free_by_ray(where_valid(pts, scored), s[scored] <= threshold, g,
+                                   rays)
         free &= ~known
         label[free] = 0
         known_by[free] = 2

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tt3d.cloud import Cloud
+from tt3d.cloud import Cloud, where_valid
 from tt3d.engine import kdtree
 from tt3d.engine.classify import classify, labels_at
 from tt3d.engine.normals import knn_normals, radius_normals
@@ -121,7 +121,7 @@ def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams(),
     with engine_threads(params.thread_count()):
         tell_if_compiling(params.method)
         valid = cloud.valid
-        pts = cloud.xyz[valid]
+        pts = where_valid(cloud.xyz, valid)
         if params.method == "terrain":
             return _score_terrain(cloud, valid, pts, params, whole, watch)
         if whole is None:

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tt3d.cloud import Cloud
+from tt3d.cloud import Cloud, where_valid
 from tt3d.engine.classify import classify
 from tt3d.engine.score import ScoreResult, assemble, score_cloud
 from tt3d.engine.whole import WholeCloud
@@ -85,7 +85,7 @@ def score_tiled(cloud: Cloud, params: ScoreParams = ScoreParams(), *, tile_m: fl
     params = params.validate()
     cloud = cloud_of(cloud, name="cloud", method=params.method)
     valid = cloud.valid
-    pts = cloud.xyz[valid]
+    pts = where_valid(cloud.xyz, valid)
     whole = WholeCloud.of(pts, cloud.origin, cloud.size, params)
     grid = lattice(whole, params, pts - whole.centre, tile_m, halo_m)
     m = len(pts)
