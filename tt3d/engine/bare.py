@@ -40,6 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from tt3d.cloud import where_valid
+
 CELL = 1.0  # metres: the cells' side (larger where the box would need too many: max_cells)
 HALF_WIDTHS = (1, 2, 4, 8, 16)  # cells: windows doubling up to 33 m (buildings to 32 m)
 TOLERANCE = 0.5  # metres: a cell this much above the opening (plus the slope's rise) is off
@@ -242,7 +244,7 @@ class BareEarth:
         iu, iv = self.grid.cells(points)
         up = self.raised[iu, iv]
         out = np.full(len(points), np.nan)
-        out[up] = self.grid.heights(points[up]) - self.earth[iu[up], iv[up]]
+        out[up] = self.grid.heights(where_valid(points, up)) - self.earth[iu[up], iv[up]]
         return out
 
     def crop(self, points: np.ndarray) -> BareEarth:

@@ -201,7 +201,9 @@ def grown_support(points: np.ndarray, r0: float, r_max: float, min_count: int,
         threads.split(_climb, len(rows), rows, packed, level, k, float(r), float(min_count),
                       float(spread), *chosen, *wider, keep)
         rows = rows[keep]
-    last = (level >= 0) & ~np.isfinite(wider.radius)  # chosen at the ladder's top rung
+    # chosen at the ladder's top rung (rows by index: a boolean mask of the (M, 6)
+    # covariances took 1.6 times as long)
+    last = np.flatnonzero((level >= 0) & ~np.isfinite(wider.radius))
     for mine, theirs in zip(wider, chosen):
         mine[last] = theirs[last]
     return chosen, wider
