@@ -32,6 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from tt3d.cloud import where_valid
+
 #: how far ground may rise or fall a metre (tan 10 degrees, the terrain score's allowance;
 #: ``Rays.rise``'s default: ``tt3d.frame.sensor_rays`` passes the score's own)
 RISE = float(np.tan(np.radians(10.0)))
@@ -217,7 +219,7 @@ def free_cells(points: np.ndarray, traversable: np.ndarray, rays: Rays, up: np.n
     size = rows * cols
     free = np.zeros(size, bool)
     claim = np.full(size, -np.inf)
-    ground = points[traversable]
+    ground = where_valid(points, traversable)
     if not len(ground):
         return free, free.copy()
     height = points @ up
@@ -234,7 +236,7 @@ def free_cells(points: np.ndarray, traversable: np.ndarray, rays: Rays, up: np.n
     below = np.where(own >= 0, claim[np.maximum(own, 0)], -np.inf) - height
     hole = below > rays.rise * cell
     if hole.any():
-        x = points[hole]
+        x = where_valid(points, hole)
         origin = rays.origin
         rising = (x - origin) @ up > 0  # the whole beam ran lower than its end
         t1 = np.where(rising, 0.0, free_stretches(x, origin, up, below[hole]))

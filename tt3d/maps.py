@@ -239,7 +239,8 @@ def ground_frame(points: np.ndarray, origin: np.ndarray, up: np.ndarray | None,
     view = points - origin
     norm = np.linalg.norm(view, axis=1)
     ahead = norm > 0  # a point at the sensor has no direction
-    view = (view[ahead] / norm[ahead, None]).mean(axis=0) if ahead.any() else np.zeros(3)
+    view = ((where_valid(view, ahead) / norm[ahead, None]).mean(axis=0) if ahead.any()
+            else np.zeros(3))
     fwd = view - (view @ up) * up
     if np.linalg.norm(fwd) < 0.2:  # views all around: the sensor's forward axis, +x
         fwd = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -293,10 +294,11 @@ def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
     if len(pts) < 3:
         raise GeometryError("too few valid points for a map")
     centre = pts.mean(axis=0)
-    frame = ground_frame(pts - centre, origin - centre, up, up_from, world)
-    a = (pts - centre) @ frame.right
-    b = (pts - centre) @ frame.forward
-    h = (pts - centre) @ frame.up
+    rel = pts - centre
+    frame = ground_frame(rel, origin - centre, up, up_from, world)
+    a = rel @ frame.right
+    b = rel @ frame.forward
+    h = rel @ frame.up
     if cell is None:
         cell = auto_cell(a, b)
     a0, b1 = a.min(), b.max()
