@@ -37,6 +37,50 @@ def test_cells_crossed_equals_the_twin(seed):
                                       bf.cells_crossed(u0, v0, u1, v1, rows, cols))
 
 
+def _liang_barsky_walk(u0, v0, u1, v1, rows, cols):
+    """The segments ``freespace._walk`` hands to ``_mark``, in numpy: each from its lower
+    end, clipped to [0, cols] x [0, rows] (Liang-Barsky), its columns clamped, its index."""
+    swap = (u1 < u0) | ((u1 == u0) & (v1 < v0))
+    u0, u1 = np.where(swap, u1, u0), np.where(swap, u0, u1)
+    v0, v1 = np.where(swap, v1, v0), np.where(swap, v0, v1)
+    du, dv = u1 - u0, v1 - v0
+    lo, hi = np.zeros(len(u0)), np.ones(len(u0))
+    keep = np.ones(len(u0), bool)
+    for p, q in ((-du, u0), (du, cols - u0), (-dv, v0), (dv, rows - v0)):
+        parallel = p == 0
+        keep &= ~(parallel & (q < 0))
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            t = q / p
+        lo = np.where(~parallel & (p < 0), np.maximum(lo, t), lo)
+        hi = np.where(~parallel & (p > 0), np.minimum(hi, t), hi)
+    keep &= lo <= hi
+    lo, hi, u0, v0, du, dv = (a[keep] for a in (lo, hi, u0, v0, du, dv))
+    a0, a1 = u0 + lo * du, u0 + hi * du
+    return (a0, v0 + lo * dv, a1, v0 + hi * dv,
+            np.clip(np.floor(a0), 0, cols - 1).astype(np.int64),
+            np.clip(np.floor(a1), 0, cols - 1).astype(np.int64), np.flatnonzero(keep))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_walks_clip_is_numpys_liang_barsky_bit_for_bit(seed):
+    rng = np.random.default_rng(seed)
+    for _ in range(50):
+        rows, cols = (int(v) for v in rng.integers(1, 9, 2))
+        k = int(rng.integers(1, 9))
+        if rng.random() < 0.5:
+            u0, v0, u1, v1 = _segments(rng, k)
+        else:  # quarter cells: along grid lines, on edges and corners, points
+            u0, u1 = (rng.integers(-4, 4 * cols + 5, k) / 4 for _ in range(2))
+            v0, v1 = (rng.integers(-4, 4 * rows + 5, k) / 4 for _ in range(2))
+        got = freespace._walk(u0, v0, u1, v1, rows, cols)
+        want = _liang_barsky_walk(u0, v0, u1, v1, rows, cols)
+        if got is None:
+            assert len(want[0]) == 0
+            continue
+        for a, b in zip(got, want):
+            assert a.dtype == b.dtype and np.array_equal(a, b)
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_cells_crossed_on_lattice_ends_equals_the_twin(seed):
     """Ends on quarter cells: segments along grid lines, through cell corners, ending on

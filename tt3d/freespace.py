@@ -89,27 +89,6 @@ def stretch_starts(ground: np.ndarray, rays: Rays, up: np.ndarray) -> np.ndarray
     return rays.origin + t0[:, None] * d
 
 
-def clip_to_grid(u0, v0, u1, v1, rows: int, cols: int):
-    """Liang-Barsky: the parts of the segments (u0, v0)-(u1, v1) ((K,) arrays, cell units)
-    inside [0, cols] x [0, rows], and the mask of segments that have one."""
-    du, dv = u1 - u0, v1 - v0
-    lo, hi = np.zeros(len(u0)), np.ones(len(u0))
-    keep = np.ones(len(u0), bool)
-    for p, q in ((-du, u0), (du, cols - u0), (-dv, v0), (dv, rows - v0)):
-        parallel = p == 0
-        keep &= ~(parallel & (q < 0))
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            t = q / p
-        entering = ~parallel & (p < 0)
-        leaving = ~parallel & (p > 0)
-        lo = np.where(entering, np.maximum(lo, t), lo)
-        hi = np.where(leaving, np.minimum(hi, t), hi)
-    keep &= lo <= hi
-    lo, hi = lo[keep], hi[keep]
-    u0, v0, du, dv = u0[keep], v0[keep], du[keep], dv[keep]
-    return (u0 + lo * du, v0 + lo * dv, u0 + hi * du, v0 + hi * dv), keep
-
-
 def cells_crossed(u0, v0, u1, v1, rows: int, cols: int) -> np.ndarray:
     """(rows * cols,) bool: the cells of a rows x cols grid that hold a point of any segment
     (u0, v0)-(u1, v1) ((K,) float arrays, cell units; see the module doc). Points on the
@@ -131,21 +110,67 @@ _NONE = np.zeros(0)  # no claims: ``_mark`` only marks
 
 def _walk(u0, v0, u1, v1, rows: int, cols: int):
     """The segments ready for ``_mark``: each from its lower end (so that both directions
-    round alike), clipped to the grid, with its first and last column and its index in
-    the input; None if none is left."""
+    round alike), clipped to the grid (Liang-Barsky), with its first and last column and
+    its index in the input; None if none is left."""
     if rows == 0 or cols == 0 or len(u0) == 0:
         return None
-    u0, v0, u1, v1 = (np.asarray(a, np.float64) for a in (u0, v0, u1, v1))
-    swap = (u1 < u0) | ((u1 == u0) & (v1 < v0))
-    u0, u1 = np.where(swap, u1, u0), np.where(swap, u0, u1)
-    v0, v1 = np.where(swap, v1, v0), np.where(swap, v0, v1)
-    (u0, v0, u1, v1), inside = clip_to_grid(u0, v0, u1, v1, rows, cols)
-    if not len(u0):
+    u0, v0, u1, v1 = (np.ascontiguousarray(a, np.float64) for a in (u0, v0, u1, v1))
+    out = np.empty((4, len(u0)))
+    c_lo = np.empty(len(u0), np.int64)
+    c_hi = np.empty(len(u0), np.int64)
+    index = np.empty(len(u0), np.int64)
+    n = _clipped(u0, v0, u1, v1, float(rows), float(cols), out, c_lo, c_hi, index)
+    if not n:
         return None
-    # clipped ends may lie a rounding outside the grid: clamp the columns
-    c_lo = np.clip(np.floor(u0), 0, cols - 1).astype(np.int64)
-    c_hi = np.clip(np.floor(u1), 0, cols - 1).astype(np.int64)
-    return u0, v0, u1, v1, c_lo, c_hi, np.flatnonzero(inside)
+    return out[0, :n], out[1, :n], out[2, :n], out[3, :n], c_lo[:n], c_hi[:n], index[:n]
+
+
+@njit(cache=True, nogil=True)
+def _clipped(u0, v0, u1, v1, rows, cols, out, c_lo, c_hi, index):
+    """``_walk``'s segments into ``out`` (4, K) (u0, v0, u1, v1), their columns and input
+    index; returns how many are left. Numpy's arithmetic, operation for operation (the
+    ``maximum`` and ``minimum`` of the clip keep the first of equals, as numpy's do)."""
+    n = 0
+    for k in range(u0.shape[0]):
+        a0, b0, a1, b1 = u0[k], v0[k], u1[k], v1[k]
+        if a1 < a0 or (a1 == a0 and b1 < b0):  # from the lower end
+            a0, a1 = a1, a0
+            b0, b1 = b1, b0
+        du = a1 - a0
+        dv = b1 - b0
+        lo = 0.0
+        hi = 1.0
+        keep = True
+        for side in range(4):
+            if side == 0:
+                p, q = -du, a0
+            elif side == 1:
+                p, q = du, cols - a0
+            elif side == 2:
+                p, q = -dv, b0
+            else:
+                p, q = dv, rows - b0
+            if p == 0.0:
+                if q < 0.0:
+                    keep = False
+                continue
+            t = q / p
+            if p < 0.0:
+                lo = lo if lo >= t else t
+            else:
+                hi = hi if hi <= t else t
+        if not keep or not lo <= hi:
+            continue
+        out[0, n] = a0 + lo * du
+        out[1, n] = b0 + lo * dv
+        out[2, n] = a0 + hi * du
+        out[3, n] = b0 + hi * dv
+        # clipped ends may lie a rounding outside the grid: clamp the columns
+        c_lo[n] = np.int64(min(max(np.floor(out[0, n]), 0.0), cols - 1.0))
+        c_hi[n] = np.int64(min(max(np.floor(out[2, n]), 0.0), cols - 1.0))
+        index[n] = k
+        n += 1
+    return n
 
 
 @njit(cache=True, nogil=True)
