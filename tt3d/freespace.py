@@ -215,6 +215,8 @@ def _mark(u0, v0, u1, v1, c_lo, c_hi, index, rows, cols, out, claim, a1, b1, h1,
                 out[at] = True
                 if with_claim:
                     i = index[k]
+                    if rise >= 0.0 and not claim[at] < h1[i]:
+                        continue  # this claim, h1 less a fall, cannot raise the cell's
                     far = np.hypot(c + 0.5 - a1[i], r + 0.5 - b1[i]) * cell
                     h = h1[i] - rise * far
                     if h > claim[at]:
