@@ -4,7 +4,9 @@ an empty numba cache, twice: as a user's first run does (the compile helper of
 tt3d.engine.warmup on the second core), and with the helper off (TT3D_COMPILE_HELPER=0),
 whose list of kernels by compile time is printed (a kernel's figure includes the kernels
 it calls that were not compiled yet). Also records whether the run told the user, in its
-one line, that it compiles (the ``tt3d`` logger's warning). In ``make bench``:
+one line, that it compiles (the ``tt3d`` logger's warning), and the whole first run of
+``make demo``'s command (``tt3d score`` of data/camcube_container.pcd with its top-down
+map, whose beam kernels compile too). In ``make bench``:
 
     .venv/bin/python bench/compile_times.py --out bench/compile_times.json
 """
@@ -17,6 +19,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -75,6 +78,21 @@ def first_run(helper: bool) -> dict:
     return json.loads(run.stdout.strip().splitlines()[-1])
 
 
+def first_demo_command() -> dict:
+    """``make demo``'s command in a child process with an empty numba cache (compile
+    helper on): its seconds, whole process, and whether it printed the compile note."""
+    with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONWARNINGS="ignore",
+                   TT3D_COMPILE_HELPER="1")
+        t0 = time.perf_counter()
+        run = subprocess.run([sys.executable, "-m", "tt3d", "score",
+                              "data/camcube_container.pcd", "-o", f"{out}/demo.ply",
+                              "--map", f"{out}/demo.png"], cwd=ROOT, env=env, check=True,
+                             capture_output=True, text=True)
+        seconds = time.perf_counter() - t0
+    return {"first_run_s": seconds, "told": "compiling" in run.stderr}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, help="write the figures as JSON here")
@@ -84,6 +102,10 @@ def main() -> None:
         told = "told" if run["told"] else "NOT told"
         print(f"first run, score of the demo frame, compile {name.replace('_', ' ')}: "
               f"{run['first_run_s']:.1f} s ({told})")
+    demo = first_demo_command()
+    print(f"first run of make demo's command (score and map, whole process): "
+          f"{demo['first_run_s']:.1f} s ({'told' if demo['told'] else 'NOT told'})")
+    runs["demo_command"] = demo
     print("kernels compiled with the helper off:")
     for name, seconds in runs["helper_off"]["kernels_s"].items():
         print(f"{seconds:6.2f} s  {name}")

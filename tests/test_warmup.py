@@ -1,6 +1,6 @@
 """The first run's compile helper (tt3d.engine.warmup, started by tt3d.engine.compiled):
-it compiles the very signatures the default score's later stages use, and starts only
-where a second process helps."""
+it compiles the very signatures the default score's later stages and its top-down map use,
+and starts only where a second process helps."""
 
 import json
 import os
@@ -15,16 +15,19 @@ ROOT = Path(__file__).resolve().parents[1]
 SIGNATURES = r"""
 import json, sys
 from numba.core.registry import CPUDispatcher
+from tt3d import freespace
 from tt3d.engine import bare, normals, terrain
 if sys.argv[1] == "warmup":
-    from tt3d.engine.warmup import compile_later_stages
+    from tt3d.engine.warmup import compile_later_stages, compile_map_kernels
     compile_later_stages()
+    compile_map_kernels()
 else:
-    from tt3d.api import score
+    from tt3d.api import score, top_down_map
     from tt3d.sim import simulate
-    score(simulate(seed=0).xyz)
+    frame = simulate(seed=0).xyz
+    top_down_map(frame, score(frame))  # free space by ray, the default
 print(json.dumps({m.__name__ + "." + k: sorted(str(s) for s in v.signatures)
-                  for m in (bare, normals, terrain) for k, v in vars(m).items()
+                  for m in (bare, normals, terrain, freespace) for k, v in vars(m).items()
                   if isinstance(v, CPUDispatcher) and v.signatures}))
 """
 
@@ -36,10 +39,11 @@ def _signatures(mode: str, **env) -> dict:
     return json.loads(run.stdout.strip().splitlines()[-1])
 
 
-def test_the_helper_compiles_every_signature_the_later_stages_of_a_score_use(tmp_path):
+def test_the_helper_compiles_every_signature_a_score_and_its_map_use_later(tmp_path):
     helper = _signatures("warmup", NUMBA_CACHE_DIR=str(tmp_path))  # nothing cached
     used = _signatures("score")
     assert used, "the default score used no kernel of bare, normals or terrain"
+    assert any(name.startswith("tt3d.freespace.") for name in used), "the map drew no beam"
     missing = {name: sorted(set(sigs) - set(helper.get(name, [])))
                for name, sigs in used.items() if set(sigs) - set(helper.get(name, []))}
     assert not missing, f"compiled by the score itself on a first run: {missing}"

@@ -6,11 +6,13 @@ kernels of the default score; the score needs them in the order of its stages: t
 plane, the bare earth, the support, then the normals and slopes and the step envelope.
 While the scoring process compiles the first stages, ``python -m tt3d.engine.warmup``
 compiles the later ones on the second core, by running those stages on a tiny cloud of the
-same types; the scoring process then loads them from numba's cache when it gets there
+same types, and then the top-down map's beam kernels (``tt3d.freespace``), which a command
+that draws a map needs next; the scoring process then loads them from numba's cache when
+it gets there
 (``tt3d.engine.compiled.start_warmup``). It never waits for the helper: a kernel the helper
 has not cached yet when the score reaches it is compiled by the score itself, as before,
 so the results cannot depend on the helper. tests/test_warmup.py checks that the helper
-compiles the very signatures the default score uses.
+compiles the very signatures the default score and its map use.
 """
 
 from __future__ import annotations
@@ -38,5 +40,23 @@ def compile_later_stages() -> None:
                             np.array([-1.0, -1.0]))
 
 
+def compile_map_kernels() -> None:
+    """Draw free space by ray on a 4 x 4 grid (``tt3d.freespace.free_cells`` and
+    ``cells_crossed``, as the top-down map calls them), compiling and caching the beam
+    kernels for the types the map passes."""
+    from tt3d.freespace import Rays, cells_crossed, free_cells
+
+    returns = np.array([[1.0, 1.0, -0.5], [2.0, 2.5, -0.5], [3.0, 1.5, 0.4]])
+    rays = Rays(origin=np.array([0.5, 0.5, 1.0]), clearance=0.3)
+
+    def uv(p):
+        return p[:, 0].copy(), p[:, 1].copy()
+
+    free_cells(returns, np.array([True, True, False]), rays, np.array([0.0, 0.0, 1.0]), uv,
+               4, 4, 1.0)
+    cells_crossed(np.array([0.5]), np.array([0.5]), np.array([2.5]), np.array([1.5]), 4, 4)
+
+
 if __name__ == "__main__":
     compile_later_stages()
+    compile_map_kernels()
