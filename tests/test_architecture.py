@@ -28,7 +28,9 @@ FORBIDDEN = [("tt3d.engine", "tt3d.io"), ("tt3d.engine", "tt3d.maps"),
              ("tt3d.freespace", "tt3d.engine"), ("tt3d.freespace", "tt3d.io"),
              ("tt3d.freespace", "tt3d.maps"),
              ("tt3d.batch", "tt3d.tools"), ("tt3d.batch", "tt3d.api"),
-             ("tt3d.tools", "tt3d.api")]
+             ("tt3d.tools", "tt3d.api"), ("tt3d.engine", "tt3d.freespace")]
+#: the exceptions to FORBIDDEN, each with its reason: (importer module, imported prefix)
+EXCEPTED = [("tt3d.engine.warmup", "tt3d.freespace")]  # a first run's compile helper
 
 
 def layer(module: str) -> int:
@@ -73,7 +75,8 @@ def test_no_module_imports_a_layer_above_its_own():
             if layer(target) > layer(name):
                 bad.append(f"{name} -> {target}")
             for a, b in FORBIDDEN:
-                if name.startswith(a) and target.startswith(b):
+                excepted = any(name == m and target.startswith(p) for m, p in EXCEPTED)
+                if name.startswith(a) and target.startswith(b) and not excepted:
                     bad.append(f"{name} -> {target} (same layer, not allowed)")
     assert not bad, "\n".join(bad)
 

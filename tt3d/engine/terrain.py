@@ -473,7 +473,6 @@ def parts_of_support(first: CubeOrderSupport, up: np.ndarray, *, slope_limit: fl
     return TerrainParts(score, slope, step, normals, support.radius)
 
 
-
 def _unordered(a: np.ndarray, order: np.ndarray) -> np.ndarray:
     out = np.empty_like(a)
     out[order] = a
