@@ -1,5 +1,6 @@
 """The engine's threads (tt3d/engine/threads.py): every iteration run once, errors raised in
-the caller, the count per calling thread, and results that do not depend on it."""
+the caller, the count per calling thread, and results that do not depend on it; the times
+a frame reports are wall time where its stages overlap."""
 
 import sys
 import threading
@@ -156,3 +157,63 @@ def test_concurrent_engine_blocks_share_one_blas_limit(monkeypatch):
     leave.set()
     t.join()
     assert calls == [("limit", 1, "blas"), "restore"]
+
+
+def _slow_ground_and_support(monkeypatch, seconds: float) -> None:
+    """The ground fit and the support each take ``seconds`` more (a sleep, which frees
+    the GIL as the kernels do), so the ground fit beside the support overlaps it for
+    about that long."""
+    import time
+
+    from tt3d.engine import terrain
+    from tt3d.engine.whole import WholeCloud
+
+    fit, support = WholeCloud.with_ground, terrain.support_in_cube_order
+
+    def slow_fit(*args, **kwargs):
+        time.sleep(seconds)
+        return fit(*args, **kwargs)
+
+    def slow_support(*args, **kwargs):
+        time.sleep(seconds)
+        return support(*args, **kwargs)
+
+    monkeypatch.setattr(WholeCloud, "with_ground", slow_fit)
+    monkeypatch.setattr(terrain, "support_in_cube_order", slow_support)
+    monkeypatch.setenv("NUMBA_NUM_THREADS", "2")  # the fit beside on a one-core machine too
+
+
+def test_the_compute_time_a_frame_reports_is_wall_time_not_its_overlapping_stages(
+        monkeypatch):
+    import time
+
+    from tt3d.frame import process_frame
+
+    _slow_ground_and_support(monkeypatch, 0.3)
+    pts, _ = box_on_ground(3000, 800, seed=4)
+    cloud = Cloud.from_xyz(pts, origin=[0.0, 0.0, 1.5])
+    t0 = time.perf_counter()
+    products = process_frame(cloud, ScoreParams(threads=2))
+    wall = time.perf_counter() - t0
+    assert sum(products.seconds.values()) > products.compute_s + 0.2  # the overlap shows
+    assert products.compute_s <= wall
+
+
+def test_a_batch_frames_total_seconds_are_wall_time_not_its_overlapping_stages(
+        monkeypatch, tmp_path):
+    import time
+
+    from tests import sequences
+    from tt3d.batch.frames import expand
+    from tt3d.batch.work import Job, score_frame
+    from tt3d.io.options import ReadOptions
+
+    seq = sequences.write(tmp_path / "seq.h5", 1)
+    job = Job(expand([str(seq)])[0], ScoreParams(threads=2).validate(), ReadOptions())
+    _slow_ground_and_support(monkeypatch, 0.3)
+    t0 = time.perf_counter()
+    result = score_frame(job)
+    wall = time.perf_counter() - t0
+    assert result.status == "ok", result.error
+    assert sum(result.seconds.values()) > result.seconds_total + 0.2
+    assert result.seconds_total <= wall

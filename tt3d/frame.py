@@ -33,7 +33,10 @@ class FrameProducts:
     result : ``tt3d.engine.score.ScoreResult``, arrays of the cloud's shape.
     topdown : ``tt3d.maps.TopDownMap``, or None (no map asked for, or none could be drawn).
     map_skipped : why a map that was asked for was not drawn; None otherwise.
-    seconds : wall seconds per stage (score stages, ``map``).
+    seconds : wall seconds per stage (score stages, ``map``). Stages may overlap (on two
+        engine threads or more the ground fit runs beside the support), so they need not
+        add up to ``compute_s``.
+    compute_s : wall seconds of the score and the map together.
     """
 
     cloud: Cloud
@@ -41,6 +44,7 @@ class FrameProducts:
     topdown: object | None = None
     map_skipped: str | None = None
     seconds: dict = field(default_factory=dict)
+    compute_s: float = 0.0
 
     def record(self) -> dict:
         """The frame's summary, JSON-ready: counts, threshold, radii, map and parameters."""
@@ -86,6 +90,7 @@ def process_frame(cloud: Cloud, score: ScoreParams = ScoreParams(),
         map.validate()
     cloud = cloud_of(cloud, name=name or getattr(cloud, "source", "cloud"),
                      method=score.method, max_memory=max_memory)
+    started = time.perf_counter()
     result = score_cloud(cloud, score)
     seconds = dict(result.timings)
     topdown = skipped = None
@@ -97,7 +102,7 @@ def process_frame(cloud: Cloud, score: ScoreParams = ScoreParams(),
             skipped = str(e)
         seconds["map"] = time.perf_counter() - t0
     return FrameProducts(cloud=cloud, result=result, topdown=topdown, map_skipped=skipped,
-                         seconds=seconds)
+                         seconds=seconds, compute_s=time.perf_counter() - started)
 
 
 def draw_map(cloud: Cloud, result, options: MapOptions):

@@ -202,7 +202,7 @@ def write_frame(f, r, total: int) -> None:
         a[key] = np.nan if v is None else float(v)
     a["record"] = json.dumps(rec)
     a["seconds"] = json.dumps(r.seconds)
-    a["seconds_total"] = float(sum(r.seconds.values()))
+    a["seconds_total"] = float(r.seconds_total)
     a["outputs"] = json.dumps(r.outputs)
     for key, arr in r.arrays.items():
         _dataset(g, key, arr)

@@ -76,6 +76,9 @@ class FrameResult:
         None.
     fuse_cells, fuse_score : (K, 2) int32 world cells (floor(x / cell), floor(y / cell)) and
         (K,) float32 max score per cell, or None.
+    seconds : wall seconds per stage; stages may overlap (``FrameProducts.seconds``).
+    seconds_total : wall seconds of the whole frame in its worker (0 for a frame that failed
+        before it was read).
     """
 
     index: int
@@ -87,6 +90,7 @@ class FrameResult:
     sha256: str = ""
     record: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
+    seconds_total: float = 0.0
     arrays: dict = field(default_factory=dict)
     map_score: np.ndarray | None = None
     map_sidecar: dict | None = None
@@ -182,7 +186,7 @@ def _score(job: Job) -> FrameResult:
     from tt3d.frame import process_frame, sensor_rays, write_products
 
     ref = job.ref
-    t0 = time.perf_counter()
+    t0 = started = time.perf_counter()
     stat = input_stat(ref.path)
     cloud, digest = load_frame(job)
     seconds = {"load": time.perf_counter() - t0}
@@ -226,6 +230,7 @@ def _score(job: Job) -> FrameResult:
         res.fuse_cells, res.fuse_score = pack(res.fuse_cells), pack(res.fuse_score)
     seconds["pack"] = time.perf_counter() - t0
     res.seconds = seconds
+    res.seconds_total = time.perf_counter() - started
     return res
 
 

@@ -42,7 +42,10 @@ class ScoreResult:
         other methods compute no tau: (0,) + S + (3,).
     radii : (fine, coarse) metres.
     threshold : the score above which a point is an obstacle.
-    timings : seconds per stage (tree, normals, scale_<c>, score, classify).
+    timings : wall seconds per stage (tree, normals, scale_<c>, score, classify; for
+        "terrain" ground, support, classify). Stages may overlap: on two engine threads or
+        more the ground fit runs beside the support, so they need not add up to the
+        score's wall time.
     parts : method "terrain": per-point arrays of shape S: ``slope_deg`` (degrees against
         up, NaN where no support qualified), ``step_m`` (metres above the local ground),
         ``support_m`` (the ball's radius, NaN where none qualified). Empty otherwise.

@@ -53,6 +53,6 @@ def score_file(src: Path, paths: FramePaths, params: ScoreParams = ScoreParams()
     return {
         "input": str(src), "format": io.input_format(src, fmt), **products.record(),
         "seconds": seconds,
-        "compute_s": sum(v for k, v in seconds.items() if k not in ("load", "write")),
+        "compute_s": products.compute_s,  # wall: the score's stages may overlap
         "outputs": outputs, **dict(cloud.meta),
     }
