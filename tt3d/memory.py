@@ -7,7 +7,10 @@ compiles the kernels (400,000 points: 403 MB instead of 323). The estimate, 300 
 bytes a point, covers both. The default ``terrain`` since its support's grid cubes
 (``tt3d.engine.cells``: the binning's keys and order, a few int64 columns a point): 400,000
 points 399 MB (479 MB on a first run, compiling), 1,000,000 points 728 MB: about 180 MB
-plus 548 bytes a point; its estimate is 300 MB plus 600 bytes a point.
+plus 548 bytes a point; its estimate is 300 MB plus 600 bytes a point. Since the ground fit
+runs beside the support (both working sets at once; 2026-12-24, the process's VmHWM,
+writing PLY): 1,000,000 points 696 MB, 3,000,000 points 1,720 MB, about 524 bytes a point
+(460 before, 644 and 1,543 MB, measured the same hour): still under the estimate.
 """
 
 from __future__ import annotations
