@@ -67,29 +67,33 @@ print(json.dumps({"first_run_s": seconds, "told": told, "kernels_s": kernels}))
 """
 
 
-def first_run(helper: bool) -> dict:
-    """One first run in a child process with an empty numba cache: seconds, the lines the
-    ``tt3d`` logger said, and seconds per engine kernel compiled in that process."""
+def _with_empty_cache(args: list[str], helper: bool) -> tuple[subprocess.CompletedProcess,
+                                                              float]:
+    """Run ``python *args`` from the checkout with an empty numba cache (the compile helper
+    on or off): the finished process and its wall seconds."""
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONWARNINGS="ignore",
                    TT3D_COMPILE_HELPER="1" if helper else "0")
-        run = subprocess.run([sys.executable, "-c", CHILD], cwd=ROOT, env=env, check=True,
+        t0 = time.perf_counter()
+        run = subprocess.run([sys.executable, *args], cwd=ROOT, env=env, check=True,
                              capture_output=True, text=True)
+        return run, time.perf_counter() - t0
+
+
+def first_run(helper: bool) -> dict:
+    """One first run in a child process with an empty numba cache: seconds, the lines the
+    ``tt3d`` logger said, and seconds per engine kernel compiled in that process."""
+    run, _ = _with_empty_cache(["-c", CHILD], helper)
     return json.loads(run.stdout.strip().splitlines()[-1])
 
 
 def first_demo_command() -> dict:
     """``make demo``'s command in a child process with an empty numba cache (compile
     helper on): its seconds, whole process, and whether it printed the compile note."""
-    with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONWARNINGS="ignore",
-                   TT3D_COMPILE_HELPER="1")
-        t0 = time.perf_counter()
-        run = subprocess.run([sys.executable, "-m", "tt3d", "score",
-                              "data/camcube_container.pcd", "-o", f"{out}/demo.ply",
-                              "--map", f"{out}/demo.png"], cwd=ROOT, env=env, check=True,
-                             capture_output=True, text=True)
-        seconds = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as out:
+        run, seconds = _with_empty_cache(
+            ["-m", "tt3d", "score", "data/camcube_container.pcd", "-o", f"{out}/demo.ply",
+             "--map", f"{out}/demo.png"], helper=True)
     return {"first_run_s": seconds, "told": "compiling" in run.stderr}
 
 

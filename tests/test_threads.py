@@ -4,6 +4,7 @@ a frame reports are wall time where its stages overlap."""
 
 import sys
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -163,8 +164,6 @@ def _slow_ground_and_support(monkeypatch, seconds: float) -> None:
     """The ground fit and the support each take ``seconds`` more (a sleep, which frees
     the GIL as the kernels do), so the ground fit beside the support overlaps it for
     about that long."""
-    import time
-
     from tt3d.engine import terrain
     from tt3d.engine.whole import WholeCloud
 
@@ -185,8 +184,6 @@ def _slow_ground_and_support(monkeypatch, seconds: float) -> None:
 
 def test_the_compute_time_a_frame_reports_is_wall_time_not_its_overlapping_stages(
         monkeypatch):
-    import time
-
     from tt3d.frame import process_frame
 
     _slow_ground_and_support(monkeypatch, 0.3)
@@ -201,8 +198,6 @@ def test_the_compute_time_a_frame_reports_is_wall_time_not_its_overlapping_stage
 
 def test_a_batch_frames_total_seconds_are_wall_time_not_its_overlapping_stages(
         monkeypatch, tmp_path):
-    import time
-
     from tests import sequences
     from tt3d.batch.frames import expand
     from tt3d.batch.work import Job, score_frame

@@ -253,7 +253,8 @@ def ground_frame(points: np.ndarray, origin: np.ndarray, up: np.ndarray | None,
 @dataclass(frozen=True)
 class Grid:
     """Where the valid points fall in a top-down grid: ``flat`` (M,) cell index of each
-    valid point (row * cols + col), the grid's shape, its corner and the frame."""
+    valid point (row * cols + col), the grid's shape, its corner and the frame; ``points``
+    (M, 3) the valid points themselves, in order."""
 
     flat: np.ndarray
     rows: int
@@ -261,6 +262,7 @@ class Grid:
     corner: np.ndarray
     cell: float
     frame: GroundFrame
+    points: np.ndarray
 
 
 def auto_cell(a: np.ndarray, b: np.ndarray) -> float:
@@ -319,7 +321,7 @@ def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
     c = np.minimum(((a - a0) / cell).astype(np.int64), cols - 1)
     r = np.minimum(((b1 - b) / cell).astype(np.int64), rows - 1)
     corner = centre + a0 * frame.right + b1 * frame.forward + h.min() * frame.up
-    return Grid(r * cols + c, rows, cols, corner, float(cell), frame)
+    return Grid(r * cols + c, rows, cols, corner, float(cell), frame, pts)
 
 
 def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: np.ndarray,
@@ -336,7 +338,7 @@ def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: 
     g = grid_of(xyz, valid, origin, cell, up, up_from, world)
     size = g.rows * g.cols
     s = where_valid(score, valid)
-    pts = where_valid(xyz, valid)
+    pts = g.points
     scored = np.isfinite(s)
     cells = g.flat[scored]
     grid = np.full(size, -np.inf)

@@ -8,11 +8,10 @@ While the scoring process compiles the first stages, ``python -m tt3d.engine.war
 compiles the later ones on the second core, by running those stages on a tiny cloud of the
 same types, and then the top-down map's beam kernels (``tt3d.freespace``), which a command
 that draws a map needs next; the scoring process then loads them from numba's cache when
-it gets there
-(``tt3d.engine.compiled.start_warmup``). It never waits for the helper: a kernel the helper
-has not cached yet when the score reaches it is compiled by the score itself, as before,
-so the results cannot depend on the helper. tests/test_warmup.py checks that the helper
-compiles the very signatures the default score and its map use.
+it gets there (``tt3d.engine.compiled.start_warmup``). It never waits for the helper: a
+kernel the helper has not cached yet when the score reaches it is compiled by the score
+itself, as before, so the results cannot depend on the helper. tests/test_warmup.py checks
+that the helper compiles the very signatures the default score and its map use.
 """
 
 from __future__ import annotations
