@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 
 from tests import bruteforce as bf
 from tests.scenes import box_on_ground, rough_ground
+from tests.ulps import FEW_ULPS, assert_within_ulps
 from tt3d.cloud import Cloud
 from tt3d.engine import kdtree
 from tt3d.engine.score import score_cloud
@@ -265,8 +266,19 @@ def test_normals_and_slopes_are_lapacks_normal_and_the_smaller_angle_to_up(shape
     twin_n, twin_s = np.empty((300, 3)), np.empty(300)
     _normals_and_slopes.py_func(0, 2, cov, count, xyz, origin, wide_cov, wide_count, up, 3.0,
                                 twin_n, twin_s)
-    np.testing.assert_array_equal(twin_n, normals)
-    np.testing.assert_array_equal(twin_s, slope)
+    # compiled = Python within a few ulp, not bit for bit: the eigenvalues' acos and cos are
+    # the C library's in the kernel and numpy's (SIMD on AVX-512) in its twin. An eigenvalue
+    # moved by k ulp of the largest moves the normal by k ulp x largest / gap (the analytic
+    # branch; Jacobi's is arithmetic alone), and the slope by that / sin(slope) radians.
+    w = np.sort(np.square(scale))[::-1]
+    cond = w[0] / (w[1] - w[2])  # the largest eigenvalue over the smallest two's gap
+    normal_ulps = FEW_ULPS * cond
+    assert_within_ulps(twin_n, normals, normal_ulps, scale=1.0)
+    sin = np.sin(np.radians(np.nan_to_num(slope)))
+    tol = (np.degrees(normal_ulps * np.spacing(1.0) / np.maximum(sin, 1e-3))
+           + FEW_ULPS * np.spacing(np.abs(np.nan_to_num(slope))))
+    np.testing.assert_array_equal(np.isnan(twin_s), np.isnan(slope))
+    assert (np.abs(np.nan_to_num(twin_s - slope)) <= tol).all()
 
 
 def test_assemble_places_values_given_in_another_order_where_rows_say():
