@@ -172,11 +172,69 @@ def lowest_heights(pts, up, e1, e2, cell, reach):
     return iu, iv, h, low
 
 
-def step_height(pts, up, e1, e2, cell, reach, rise):
-    """Height of each point above the slope-limited lower envelope (tt3d.engine.terrain's
-    definition, lone lows more than ``reach`` below every other cell within reach set aside),
-    by a loop over cells."""
+def seen_through(pts, up, e1, e2, cell, reach, rise, sensor, inner=0.4, outer=1.0,
+                 below=0.1, last=1.0):
+    """Per point: is it a return seen through the ground (tt3d.engine.visible's definition),
+    by loops over every occupied cell: in a closed depression of the ring of cells
+    ``inner``..``outer`` metres around its own (each cell's low less ``rise`` x distance),
+    with a ring cell on its far side from the sensor, and its ray's last ``last`` metres
+    more than ``below`` under the lowest return of a cell it crosses (not its own), all
+    along that crossing. Lowest heights after the lone lows (``lowest_heights``)."""
     iu, iv, h, low = lowest_heights(pts, up, e1, e2, cell, reach)
+    u0, v0 = (pts @ e1).min(), (pts @ e2).min()
+    gu, gv = (pts @ e1 - u0) / cell, (pts @ e2 - v0) / cell
+    su, sv, sh = (sensor @ e1 - u0) / cell, (sensor @ e2 - v0) / cell, sensor @ up
+    ground = {k: z for k, z in low.items() if z < 1e300}
+    out = np.zeros(len(pts), bool)
+    for p in range(len(pts)):
+        own = (iu[p], iv[p])
+        ring = {k: cell * np.hypot(k[0] - own[0], k[1] - own[1]) for k in ground}
+        ring = {k: d for k, d in ring.items()
+                if inner * (1 - 1e-12) <= d <= outer * (1 + 1e-12)}
+        if not ring or not h[p] < min(ground[k] - rise * d for k, d in ring.items()):
+            continue
+        away = (own[0] + 0.5 - su, own[1] + 0.5 - sv)
+        if not any((k[0] - own[0]) * away[0] + (k[1] - own[1]) * away[1] > 0 for k in ring):
+            continue
+        ray = np.array([su - gu[p], sv - gv[p], sh - h[p]])
+        length = np.sqrt((ray[0] * cell) ** 2 + (ray[1] * cell) ** 2 + ray[2] ** 2)
+        t_end = min(1.0, last / length)
+        for k, z in ground.items():
+            if k == own:
+                continue
+            lo, hi = 0.0, t_end
+            for start, step, edge in ((gu[p], ray[0], k[0]), (gv[p], ray[1], k[1])):
+                if step == 0:
+                    if not edge <= start <= edge + 1:
+                        lo, hi = 1.0, 0.0
+                    continue
+                a, b = sorted(((edge - start) / step, (edge + 1 - start) / step))
+                lo, hi = max(lo, a), min(hi, b)
+            if lo < hi and max(h[p] + lo * ray[2], h[p] + hi * ray[2]) < z - below:
+                out[p] = True
+                break
+    return out
+
+
+def visible_lowest_heights(pts, up, e1, e2, cell, reach, rise, sensor=None):
+    """``lowest_heights``, then (with a ``sensor``) every cell's low without the returns
+    ``seen_through`` the ground: the lowest of its other returns no lower than its low so
+    far, or 1e300 (no ground)."""
+    iu, iv, h, low = lowest_heights(pts, up, e1, e2, cell, reach)
+    if sensor is None:
+        return iu, iv, h, low
+    seen = seen_through(pts, up, e1, e2, cell, reach, rise, sensor)
+    for k in {(a, b) for a, b, s in zip(iu, iv, seen) if s}:
+        low[k] = min((z for a, b, z, s in zip(iu, iv, h, seen)
+                      if (a, b) == k and not s and z >= low[k]), default=1e300)
+    return iu, iv, h, low
+
+
+def step_height(pts, up, e1, e2, cell, reach, rise, sensor=None):
+    """Height of each point above the slope-limited lower envelope (tt3d.engine.terrain's
+    definition, lone lows more than ``reach`` below every other cell within reach set aside,
+    and with a ``sensor`` the returns seen through the ground), by a loop over cells."""
+    iu, iv, h, low = visible_lowest_heights(pts, up, e1, e2, cell, reach, rise, sensor)
     env = {}
     for (a, b) in low:
         best = low[(a, b)]
@@ -188,10 +246,10 @@ def step_height(pts, up, e1, e2, cell, reach, rise):
     return np.array([z - env[(a, b)] for a, b, z in zip(iu, iv, h)])
 
 
-def hollow(pts, up, e1, e2, cell, reach, rise):
+def hollow(pts, up, e1, e2, cell, reach, rise, sensor=None):
     """Per point: is its cell a hollow (tt3d.engine.terrain.hollow_cells' definition), by
     a walk along each line from each cell."""
-    iu, iv, h, low = lowest_heights(pts, up, e1, e2, cell, reach)
+    iu, iv, h, low = visible_lowest_heights(pts, up, e1, e2, cell, reach, rise, sensor)
 
     def level(k):
         ring = [low[(k[0] + a, k[1] + b)] for a in (-1, 0, 1) for b in (-1, 0, 1)

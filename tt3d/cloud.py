@@ -169,3 +169,10 @@ OUTPUT_FIELDS = (
     FieldSpec("tt3d_support_m", "float32", "m",
               "method terrain: radius of the point's grown ball; NaN where none qualified"),
 )
+
+
+def in_world_frame(cloud: Cloud) -> bool:
+    """Is the cloud in a world or georeferenced frame (its map then gravity-aligned, in its
+    own x, y; its origin no sensor's)? Yes for a coordinate system named, or a LAS file
+    (survey data)."""
+    return cloud.crs is not None or (cloud.header or {}).get("format") == "las"

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tt3d.cloud import Cloud, where_valid
+from tt3d.cloud import Cloud, in_world_frame, where_valid
 from tt3d.errors import GeometryError, ParameterError
 from tt3d.params import MapOptions, ScoreParams
 
@@ -131,24 +131,17 @@ def sensor_rays(cloud: Cloud, result):
     points were not seen from its origin: a world or georeferenced frame, or points whose
     mean lies farther than ``GEO_OFFSET`` (10 km) from the origin (a projected survey
     stored without a coordinate system; the score's up rule says the same)."""
-    from tt3d.engine.ground import GEO_OFFSET
     from tt3d.engine.terrain import REACH
-    from tt3d.engine.whole import ground_rise
+    from tt3d.engine.whole import ground_rise, sensor_position
     from tt3d.freespace import Rays
 
     if in_world_frame(cloud):
         return None
     pts = where_valid(cloud.xyz, result.valid)
-    if not len(pts) or np.linalg.norm(pts.mean(axis=0) - cloud.origin) > GEO_OFFSET:
+    sensor = sensor_position(cloud.origin, pts.mean(axis=0), False) if len(pts) else None
+    if sensor is None:
         return None
-    return Rays(np.asarray(cloud.origin, np.float64), float(result.params.step_limit), REACH,
-                ground_rise())
-
-
-def in_world_frame(cloud: Cloud) -> bool:
-    """Is the cloud in a world or georeferenced frame (its map then gravity-aligned, in its
-    own x, y)? Yes for a coordinate system named, or a LAS file (survey data)."""
-    return cloud.crs is not None or (cloud.header or {}).get("format") == "las"
+    return Rays(sensor, float(result.params.step_limit), REACH, ground_rise())
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tt3d.cloud import Cloud, where_valid
+from tt3d.cloud import Cloud, in_world_frame, where_valid
 from tt3d.engine import kdtree
 from tt3d.engine.classify import classify, labels_at
 from tt3d.engine.normals import knn_normals, radius_normals
@@ -129,7 +129,8 @@ def score_cloud(cloud: Cloud, params: ScoreParams = ScoreParams(),
             return _score_terrain(cloud, valid, pts, params, whole, watch)
         if whole is None:
             with watch.stage("ground"):
-                whole = WholeCloud.of(pts, cloud.origin, cloud.size, params)
+                whole = WholeCloud.of(pts, cloud.origin, cloud.size, params,
+                                      in_world_frame(cloud))
         return _score_radii(cloud, valid, pts, params, whole, watch)
 
 
@@ -185,7 +186,7 @@ def _score_terrain(cloud: Cloud, valid: np.ndarray, pts: np.ndarray, params: Sco
 
         def fit() -> WholeCloud:
             with watch.stage("ground"):
-                return known.with_ground(pts, cloud.origin, params)
+                return known.with_ground(pts, cloud.origin, params, in_world_frame(cloud))
         fitting = beside(fit)
     else:
         known = whole
@@ -204,7 +205,7 @@ def _score_terrain(cloud: Cloud, valid: np.ndarray, pts: np.ndarray, params: Sco
         with watch.stage("support"):
             parts = parts_of_support(first, whole.up, slope_limit=params.slope_limit,
                                      step_limit=params.step_limit, anchor=whole.anchor,
-                                     bare=whole.bare)
+                                     bare=whole.bare, sensor=whole.sensor)
             rows = np.flatnonzero(valid)[first.order]  # where each computed value goes
         flat = parts._asdict()
     else:

@@ -45,8 +45,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from tt3d.engine import cells, threads
-from tt3d.engine.cells import first_at_least as cells_first_at_least
+from tt3d.engine import cells, threads, visible
+from tt3d.engine.lowest import NO_GROUND
+from tt3d.engine.lowest import slot as _slot
 from tt3d.engine.normals import normals_and_slopes, normals_from_cov
 from tt3d.engine.support import EDGE, SPREAD, Support, grown_support
 
@@ -108,7 +109,8 @@ def step_height(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
 
 
 def ground_envelope(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
-                    rise: float, anchor: np.ndarray | None = None) -> Envelope:
+                    rise: float, anchor: np.ndarray | None = None,
+                    sensor: np.ndarray | None = None) -> Envelope:
     """Each point's step above the slope-limited lower envelope, and whether it lies in a
     hollow.
 
@@ -120,40 +122,56 @@ def ground_envelope(points: np.ndarray, up: np.ndarray, cell: float, reach: floa
     lie within ``reach`` metres of its centre, of that cell's lowest height plus ``rise`` x
     the centre distance; a point's step is its height minus its own cell's envelope (>= 0,
     except below a lone low: ``lone_lows``, with drop = ``reach``). The hollows are
-    ``hollow_cells`` of the same lowest heights.
+    ``hollow_cells`` of the same lowest heights. With ``sensor`` (3,), the sensor's centred
+    position, the returns seen through the ground are left out of their cells' lowest
+    heights first (``tt3d.engine.visible``; after the lone lows).
     """
     up = np.asarray(up, np.float64)
     e1, e2 = ground_axes(up)
     h, u, v = (along(points, axis) for axis in (up, e1, e2))
     if anchor is None:  # anchored at the points: the grid moves with a translation
         anchor = (u.min(), v.min())
-    iu = np.floor((u - anchor[0]) / cell).astype(np.int64)
-    iv = np.floor((v - anchor[1]) / cell).astype(np.int64)
-    iu -= iu.min()  # the cells' numbering, not their place: the same cells
-    iv -= iv.min()
+    gu = (u - anchor[0]) / cell  # the grid's coordinates, in cells
+    gv = (v - anchor[1]) / cell
+    iu = np.floor(gu).astype(np.int64)
+    iv = np.floor(gv).astype(np.int64)
+    first = (iu.min(), iv.min())
+    iu -= first[0]  # the cells' numbering, not their place: the same cells
+    iv -= first[1]
     du, dv, dist = _offsets_within(reach, cell)
     nu, nv = int(iu.max()) + 1, int(iv.max()) + 1
     away = (du != 0) | (dv != 0)  # the other cells: every offset but the cell's own
     du_o, dv_o, zero = du[away], dv[away], np.zeros(int(away.sum()))
-    if nu * nv <= DENSE_CELLS_PER_POINT * len(h) + 2**20:  # a grid of every cell: direct
+    dense = nu * nv <= DENSE_CELLS_PER_POINT * len(h) + 2**20  # a grid of every cell: direct
+    key = iu * nv + iv
+    if dense:
         low = _lowest_dense(iu, iv, h, nu, nv)
-        others = _envelope_dense(low, du_o, dv_o, zero)
-        lone_lows(low.reshape(-1), others.reshape(-1), iu * nv + iv, h, reach)
-        env = _envelope_dense(low, du, dv, rise * dist)
         flat = low.reshape(-1)
-        hollow = hollow_cells(np.flatnonzero(np.isfinite(flat)), flat, nv, True, reach, cell,
-                              rise)
-        return Envelope(h - env[iu, iv], hollow[iu * nv + iv])
-    key = iu * nv + iv  # a survey's sparse cells: sorted keys, binary searches
-    cells, inverse = np.unique(key, return_inverse=True)
-    inverse = inverse.ravel()
-    low = np.full(len(cells), np.inf)
-    np.minimum.at(low, inverse, h)
-    others = _envelope(cells, low, nv, du_o, dv_o, zero)
-    lone_lows(low, others, inverse, h, reach)
+        cells = np.flatnonzero(np.isfinite(flat))
+        others = _envelope_dense(low, du_o, dv_o, zero)
+        lone = lone_lows(flat, others.reshape(-1), key, h, reach)
+    else:  # a survey's sparse cells: sorted keys, binary searches
+        cells, inverse = np.unique(key, return_inverse=True)
+        key = inverse.ravel()
+        flat = low = np.full(len(cells), np.inf)
+        np.minimum.at(low, key, h)
+        others = _envelope(cells, low, nv, du_o, dv_o, zero)
+        lone = lone_lows(low, others, key, h, reach)
+    if sensor is not None:
+        sensor = np.asarray(sensor, np.float64)
+        grid_sensor = np.array([(along(sensor[None], e1)[0] - anchor[0]) / cell - first[0],
+                                (along(sensor[None], e2)[0] - anchor[1]) / cell - first[1],
+                                along(sensor[None], up)[0]])
+        seen = visible.seen_through(gu - first[0], gv - first[1], h, iu, iv, key, cells,
+                                    flat, lone, nv, dense, grid_sensor, cell, rise)
+        visible.drop_seen_through(flat, key, h, seen)
+    if dense:
+        env = _envelope_dense(low, du, dv, rise * dist)
+        hollow = hollow_cells(cells, flat, nv, True, reach, cell, rise)
+        return Envelope(h - env[iu, iv], hollow[key])
     env = _envelope(cells, low, nv, du, dv, rise * dist)
     hollow = hollow_cells(cells, low, nv, False, reach, cell, rise)
-    return Envelope(h - env[inverse], hollow[inverse])
+    return Envelope(h - env[key], hollow[key])
 
 
 def _offsets_within(reach: float, cell: float):
@@ -194,18 +212,6 @@ def hollow_cells(cells: np.ndarray, low: np.ndarray, span: int, dense: bool, rea
     threads.split(_hollow_rows, cells.shape[0], cells, low, span, dense, HOLLOW_LINES,
                   steps, reach, cell, rise, level, out)
     return out
-
-
-@njit(cache=True, nogil=True)
-def _slot(cells, low, span, dense, u, v):
-    """Index into ``low`` of the occupied cell (u, v), -1 if none (see ``hollow_cells``)."""
-    if u < 0 or v < 0 or v >= span:
-        return -1
-    key = u * span + v
-    if dense:
-        return key if key < low.shape[0] and low[key] < np.inf else -1
-    lo = cells_first_at_least(cells, key)  # a binary search of the sorted cell keys
-    return lo if lo < cells.shape[0] and cells[lo] == key else -1
 
 
 @njit(cache=True, nogil=True)
@@ -251,24 +257,21 @@ def _hollow_rows(lo, hi, cells, low, span, dense, lines, steps, reach, cell, ris
                 break
 
 
-#: the lowest height of an occupied cell that holds no ground of its own (``lone_lows``):
-#: finite, so the cell takes its envelope from its neighbours; never lower than any of them
-NO_GROUND = 1e300
-
-
 def lone_lows(low: np.ndarray, others: np.ndarray, cell: np.ndarray, h: np.ndarray,
-              drop: float) -> None:
+              drop: float) -> np.ndarray:
     """Raise, in place, the lowest height ``low`` (C,) of every cell that lies more than
     ``drop`` metres below ``others`` (C,), the lowest of the other occupied cells within
     reach (inf where there is none): the cell's low becomes its lowest point (``cell`` (M,)
     its index, ``h`` (M,) its height) within ``drop`` of ``others``, or NO_GROUND if it has
-    none. Its points below that stay below the ground (a negative step)."""
+    none. Its points below that stay below the ground (a negative step). Returns the lone
+    cells, (C,) bool."""
     lone = np.isfinite(others) & (low < others - drop)
     if not lone.any():
-        return
+        return lone
     keep = lone[cell] & (h >= others[cell] - drop)
     low[lone] = NO_GROUND
     np.minimum.at(low, cell[keep], h[keep])
+    return lone
 
 
 @njit(cache=True, nogil=True)
@@ -391,17 +394,19 @@ def terrain_parts(points: np.ndarray, up: np.ndarray, *, r0: float, r_max: float
                   spread: float = SPREAD, cell: float = CELL, reach: float = REACH,
                   ground_slope: float = GROUND_SLOPE,
                   anchor: np.ndarray | None = None,
-                  corner: np.ndarray | None = None, bare=None) -> TerrainParts:
+                  corner: np.ndarray | None = None, bare=None,
+                  sensor: np.ndarray | None = None) -> TerrainParts:
     """The terrain score's parts for every point of (M, 3) ``points`` (metres, centred; see
     the module doc); ``up`` (3,) is a unit vector, ``anchor`` the step cells' corner
     (``step_height``), ``corner`` (3,) the support cubes' (``support.grown_support``);
     ``bare`` the whole cloud's bare earth
     (``tt3d.engine.bare.BareEarth``, or None): a point's step is the larger of its height
-    above the local envelope and above the bare earth."""
+    above the local envelope and above the bare earth; ``sensor`` (3,) the centred sensor
+    position the points were seen from, or None (``ground_envelope``)."""
     parts, order = terrain_parts_in_cube_order(
         points, up, r0=r0, r_max=r_max, min_count=min_count, slope_limit=slope_limit,
         step_limit=step_limit, spread=spread, cell=cell, reach=reach,
-        ground_slope=ground_slope, anchor=anchor, corner=corner, bare=bare)
+        ground_slope=ground_slope, anchor=anchor, corner=corner, bare=bare, sensor=sensor)
     return TerrainParts(*(_unordered(a, order) for a in parts))
 
 
@@ -411,7 +416,8 @@ def terrain_parts_in_cube_order(points: np.ndarray, up: np.ndarray, *, r0: float
                                 cell: float = CELL, reach: float = REACH,
                                 ground_slope: float = GROUND_SLOPE,
                                 anchor: np.ndarray | None = None,
-                                corner: np.ndarray | None = None, bare=None
+                                corner: np.ndarray | None = None, bare=None,
+                                sensor: np.ndarray | None = None
                                 ) -> tuple[TerrainParts, np.ndarray]:
     """``terrain_parts`` as computed: the parts of ``points[order]``, and ``order`` (M,),
     the points sorted by their finest support cube. A caller that places the parts
@@ -420,7 +426,7 @@ def terrain_parts_in_cube_order(points: np.ndarray, up: np.ndarray, *, r0: float
                                   spread=spread, corner=corner)
     parts = parts_of_support(first, up, slope_limit=slope_limit, step_limit=step_limit,
                              cell=cell, reach=reach, ground_slope=ground_slope,
-                             anchor=anchor, bare=bare)
+                             anchor=anchor, bare=bare, sensor=sensor)
     return parts, first.order
 
 
@@ -458,13 +464,14 @@ def support_in_cube_order(points: np.ndarray, *, r0: float, r_max: float, min_co
 def parts_of_support(first: CubeOrderSupport, up: np.ndarray, *, slope_limit: float,
                      step_limit: float, cell: float = CELL, reach: float = REACH,
                      ground_slope: float = GROUND_SLOPE, anchor: np.ndarray | None = None,
-                     bare=None) -> TerrainParts:
+                     bare=None, sensor: np.ndarray | None = None) -> TerrainParts:
     """The terrain parts of ``first.points`` (in that order) from their supports, against
-    ``up`` (3,): ``terrain_parts``'s other arguments."""
+    ``up`` (3,): ``terrain_parts``'s other arguments; ``sensor`` (3,) the centred sensor
+    position the points were seen from, or None (``ground_envelope``)."""
     points, support, wider = first.points, first.support, first.wider
     normals, slope = normals_and_slope(points, support, wider, up)
     rise = math.tan(math.radians(ground_slope))
-    step, hollow = ground_envelope(points, up, cell, reach, rise, anchor)
+    step, hollow = ground_envelope(points, up, cell, reach, rise, anchor, sensor)
     if bare is not None:
         step = np.fmax(step, bare.height_above(points))  # NaN: not raised
     ground = on_ground(step, cell, rise) & ~hollow

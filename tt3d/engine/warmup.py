@@ -36,7 +36,7 @@ def compile_later_stages() -> None:
                    np.full(m, 0.15))
     terrain.normals_and_slope(pts, flat, flat, up)
     terrain.ground_envelope(pts, up, terrain.CELL, terrain.REACH, ground_rise(),
-                            np.array([-1.0, -1.0]))
+                            np.array([-1.0, -1.0]), np.array([0.0, 0.0, 1.5]))
 
 
 def compile_map_kernels() -> None:

@@ -12,7 +12,9 @@ cloud. They are these, and nothing else:
 - ``support_top``: the support ladder's top radius (method terrain): ``max_support_radius``,
   or farther where the cloud's typical point spacing needs it (``support_top``);
 - ``bare``: the bare earth at survey scale (method terrain: ``tt3d.engine.bare``), from the
-  lowest return of every cell of a grid over the whole cloud's box.
+  lowest return of every cell of a grid over the whole cloud's box;
+- ``sensor``: where the points were seen from, centred (method terrain: the visible-ground
+  rule, ``tt3d.engine.visible``), or None (``sensor_position``).
 
 ``WholeCloud.of`` computes them from the valid points in memory; ``CloudStats`` gathers the
 same from chunks (any chunking gives the same result: minima, maxima and counts only), so
@@ -81,7 +83,8 @@ class WholeCloud:
     (m * n if organized) for eq. 2. up : (3,) unit vector, or None (methods other than
     terrain). up_from : how up was found. anchor : (2,) metres, the smallest centred
     coordinates along ``ground_axes(up)``: the step envelope's first cell corner. corner :
-    (3,) metres, the smallest centred coordinates: the support cells' first corner."""
+    (3,) metres, the smallest centred coordinates: the support cells' first corner.
+    sensor : (3,) metres, centred, the sensor's position, or None (``sensor_position``)."""
 
     centre: np.ndarray
     size: int
@@ -91,12 +94,15 @@ class WholeCloud:
     corner: np.ndarray | None = None
     support_top: float | None = None
     bare: BareEarth | None = field(default=None, repr=False)
+    sensor: np.ndarray | None = None
 
     @classmethod
-    def of(cls, points: np.ndarray, origin: np.ndarray, size: int,
-           params: ScoreParams) -> WholeCloud:
-        """From the (M, 3) valid points of a cloud of ``size`` points seen from ``origin``."""
-        return cls.without_ground(points, size, params).with_ground(points, origin, params)
+    def of(cls, points: np.ndarray, origin: np.ndarray, size: int, params: ScoreParams,
+           world: bool = False) -> WholeCloud:
+        """From the (M, 3) valid points of a cloud of ``size`` points seen from ``origin``
+        (``world``: the cloud is in a world or georeferenced frame, ``sensor_position``)."""
+        return cls.without_ground(points, size, params).with_ground(points, origin, params,
+                                                                    world)
 
     @classmethod
     def without_ground(cls, points: np.ndarray, size: int,
@@ -111,11 +117,13 @@ class WholeCloud:
         return cls(centre, size, corner=box[0] - centre,  # the centred box: exact
                    support_top=support_top(params, typical_spacing(cube_counts(points))))
 
-    def with_ground(self, points: np.ndarray, origin: np.ndarray,
-                    params: ScoreParams) -> WholeCloud:
+    def with_ground(self, points: np.ndarray, origin: np.ndarray, params: ScoreParams,
+                    world: bool = False) -> WholeCloud:
         """This (``without_ground`` of the same points) with the ground of method
-        terrain: ``up`` (given or fitted: tt3d.engine.ground), its ``anchor`` and the bare
-        earth over the points' box. Unchanged for the other methods."""
+        terrain: ``up`` (given or fitted: tt3d.engine.ground), its ``anchor``, the bare
+        earth over the points' box and the ``sensor`` (``sensor_position``, ``world`` as
+        there). Unchanged for the other methods."""
+        from tt3d.engine.frame_notes import frame_notes, tell
         from tt3d.engine.ground import estimate_up
 
         if params.method != "terrain":
@@ -129,8 +137,12 @@ class WholeCloud:
         lo = self.corner
         hi = np.array([pts[:, k].max() for k in range(3)])  # the centred box's top: exact
         grid = BareGrid.of(lo, hi, up, len(pts))
+        sensor = sensor_position(origin, points.mean(axis=0), world)
+        sensor = None if sensor is None else sensor - self.centre
+        tell(frame_notes(pts, sensor, up, up_from == "given"))
         return replace(self, up=up, up_from=up_from, anchor=ground_anchor(pts, up),
-                       bare=BareEarth.of(grid, lowest(grid, pts), ground_rise()))
+                       bare=BareEarth.of(grid, lowest(grid, pts), ground_rise()),
+                       sensor=sensor)
 
     @classmethod
     def from_record(cls, rec: dict) -> WholeCloud:
@@ -139,7 +151,8 @@ class WholeCloud:
             return None if v is None else np.array(v, np.float64)
 
         return cls(arr(rec["centre"]), int(rec["size"]), arr(rec["up"]), rec["up_from"],
-                   arr(rec["anchor"]), arr(rec.get("corner")), rec.get("support_top"))
+                   arr(rec["anchor"]), arr(rec.get("corner")), rec.get("support_top"),
+                   sensor=arr(rec.get("sensor")))
 
     def record(self) -> dict:
         """JSON-ready, for a run's record (and to check a resumed run's)."""
@@ -148,12 +161,26 @@ class WholeCloud:
                 "up_from": self.up_from,
                 "anchor": None if self.anchor is None else [float(v) for v in self.anchor],
                 "corner": None if self.corner is None else [float(v) for v in self.corner],
-                "support_top": None if self.support_top is None else float(self.support_top)}
+                "support_top": None if self.support_top is None else float(self.support_top),
+                "sensor": None if self.sensor is None else [float(v) for v in self.sensor]}
 
     def for_points(self, centred: np.ndarray) -> WholeCloud:
         """This, with the bare earth cropped to the cells of (K, 3) centred ``centred``
         points (a tile's): the same values for them, less to send to a worker."""
         return self if self.bare is None else replace(self, bare=self.bare.crop(centred))
+
+
+def sensor_position(origin, mean, world: bool) -> np.ndarray | None:
+    """(3,) the position the points were seen from: the cloud's ``origin``, or None where
+    that is no sensor's: a cloud in a world or georeferenced frame (``world``), or one whose
+    points' ``mean`` (3,) lies farther than ``GEO_OFFSET`` (10 km) from it (a projected
+    survey stored without a coordinate system)."""
+    from tt3d.engine.ground import GEO_OFFSET
+
+    origin = np.asarray(origin, np.float64)
+    if world or not np.linalg.norm(np.asarray(mean, np.float64) - origin) <= GEO_OFFSET:
+        return None
+    return origin
 
 
 def ground_rise() -> float:

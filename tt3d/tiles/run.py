@@ -178,7 +178,8 @@ def run_tiles(cfg: TilesConfig, progress=None) -> dict:
             stats, sample, first = gather_stats(sources, params, cfg.chunk, fit_cell, pool)
             if not stats.valid:
                 raise InputError(sources[0].path, "the inputs hold no valid point")
-            whole = whole_cloud(stats, sample, sources[0].origin, params)
+            world = any(s.crs is not None or s.kind == "las" for s in sources)
+            whole = whole_cloud(stats, sample, sources[0].origin, params, world)
             grid = plan_tiles(stats, whole, params, cfg)
             map_cell = mosaic_cell(cfg, first, stats.lo, stats.hi)
             seconds["stats"] = time.perf_counter() - t0
@@ -263,13 +264,15 @@ def in_order(pool, jobs):
         yield pool.result(fut, key)
 
 
-def whole_cloud(stats: CloudStats, sample: np.ndarray, origin, params: ScoreParams
-                ) -> WholeCloud:
+def whole_cloud(stats: CloudStats, sample: np.ndarray, origin, params: ScoreParams,
+                world: bool = False) -> WholeCloud:
     """The whole cloud's parameters from its stats (anchor: filled in by the index pass).
     Up: given; +z for a georeferenced cloud (``estimate_up``'s rule on the whole cloud's
     mean); else estimated from the sample (an untiled run fits all points: close, not
-    bit-equal)."""
+    bit-equal). The sensor: ``sensor_position`` (``world``: the inputs are LAS or name a
+    coordinate system)."""
     from tt3d.engine.ground import GEO_OFFSET, estimate_up
+    from tt3d.engine.whole import sensor_position
 
     centre = stats.centre
     if params.method != "terrain" or not stats.valid:
@@ -281,8 +284,10 @@ def whole_cloud(stats: CloudStats, sample: np.ndarray, origin, params: ScorePara
     if up is None:
         up, up_from = estimate_up(sample - centre, origin - centre)
         up_from += f", from {len(sample)} sampled points"
+    sensor = sensor_position(origin, stats.mean, world)
     return WholeCloud(centre, stats.size, up, up_from, None,
-                      support_top=support_top(params, typical_spacing(stats.cube_counts)))
+                      support_top=support_top(params, typical_spacing(stats.cube_counts)),
+                      sensor=None if sensor is None else sensor - centre)
 
 
 def mosaic_cell(cfg: TilesConfig, first: np.ndarray | None, lo, hi,

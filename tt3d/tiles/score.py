@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tt3d.cloud import Cloud, where_valid
+from tt3d.cloud import Cloud, in_world_frame, where_valid
 from tt3d.engine.classify import classify
 from tt3d.engine.score import ScoreResult, assemble, score_cloud
 from tt3d.engine.whole import WholeCloud
@@ -86,7 +86,7 @@ def score_tiled(cloud: Cloud, params: ScoreParams = ScoreParams(), *, tile_m: fl
     cloud = cloud_of(cloud, name="cloud", method=params.method)
     valid = cloud.valid
     pts = where_valid(cloud.xyz, valid)
-    whole = WholeCloud.of(pts, cloud.origin, cloud.size, params)
+    whole = WholeCloud.of(pts, cloud.origin, cloud.size, params, in_world_frame(cloud))
     grid = lattice(whole, params, pts - whole.centre, tile_m, halo_m)
     m = len(pts)
     flat_score, flat_normals = np.full(m, np.nan), np.full((m, 3), np.nan)
