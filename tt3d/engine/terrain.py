@@ -143,7 +143,7 @@ def ground_envelope(points: np.ndarray, up: np.ndarray, cell: float, reach: floa
     away = (du != 0) | (dv != 0)  # the other cells: every offset but the cell's own
     du_o, dv_o, zero = du[away], dv[away], np.zeros(int(away.sum()))
     dense = nu * nv <= DENSE_CELLS_PER_POINT * len(h) + 2**20  # a grid of every cell: direct
-    key = iu * nv + iv
+    key = iu * nv + iv  # each point's index into the lowest heights (sparse: below)
     if dense:
         low = _lowest_dense(iu, iv, h, nu, nv)
         flat = low.reshape(-1)
@@ -158,10 +158,10 @@ def ground_envelope(points: np.ndarray, up: np.ndarray, cell: float, reach: floa
         others = _envelope(cells, low, nv, du_o, dv_o, zero)
         lone = lone_lows(low, others, key, h, reach)
     if sensor is not None:
-        sensor = np.asarray(sensor, np.float64)
-        grid_sensor = np.array([(along(sensor[None], e1)[0] - anchor[0]) / cell - first[0],
-                                (along(sensor[None], e2)[0] - anchor[1]) / cell - first[1],
-                                along(sensor[None], up)[0]])
+        s_h, s_u, s_v = (along(np.asarray(sensor, np.float64)[None], axis)[0]
+                         for axis in (up, e1, e2))
+        grid_sensor = np.array([(s_u - anchor[0]) / cell - first[0],
+                                (s_v - anchor[1]) / cell - first[1], s_h])
         seen = visible.seen_through(gu - first[0], gv - first[1], h, iu, iv, key, cells,
                                     flat, lone, nv, dense, grid_sensor, cell, rise)
         visible.drop_seen_through(flat, key, h, seen)
