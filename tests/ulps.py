@@ -11,9 +11,9 @@ stays bit for bit. Bit identity is for reruns and thread counts on one machine
 
 import numpy as np
 
-#: how many ulp a libm call may move a result by, as compared here: glibc's and numpy's SIMD
-#: ``acos``/``cos`` are within 1 ulp each of the true value, and the few operations after it
-#: (a product with 180/pi, an addition) add at most one each
+#: how many ulp a libm call may move a result by, as compared here: the two libraries'
+#: ``acos``/``cos`` were seen 1 ulp apart (issue 40), and the few operations after the call
+#: (a product with 180/pi, an addition) may each carry that on by one more
 FEW_ULPS = 4
 
 
