@@ -18,7 +18,9 @@
    it), side by side: F1, precision, recall, false obstacles, unscored, seconds (median of
    5, warm), false obstacles per range band (0-10, 10-20, 20-40, > 40 m) and per class.
 3. The Azure Kinect frame (a mug on a table between walls, no floor): the share of the
-   table top called traversable and of the mug and the walls called obstacle, the table
+   table top called traversable, of the walls called obstacle, and of the mug called what
+   the robot's truth says (traversable for the default 0.2 m step limit, being 0.12 m tall;
+   an obstacle with --step-limit 0.1, scored again), the table
    taken as the points within 1.5 cm of the plane a 1 cm RANSAC fits within 20 degrees of
    the camera's -y whose own (Open3D, 30 neighbours) normal is within 20 degrees of it.
 4. Invariance of the default on the demo frame and on RELLIS: dropping NaN points,
@@ -35,6 +37,7 @@ import json
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +73,8 @@ RELLIS_OBSTACLE = {4: "tree", 5: "pole", 8: "vehicle", 9: "object", 12: "buildin
 RELLIS_GROUND = {1: "dirt", 3: "grass", 10: "asphalt", 23: "concrete", 31: "puddle",
                  33: "mud"}  # ignored: 0 void, 6 water, 7 sky
 PLANE_HEIGHT = 0.3  # metres: the one-plane baseline's obstacle height
+MUG_TOP = 0.12  # metres: the Azure Kinect mug's points lie 0.02-0.12 m above the table
+SMALL_ROBOT_STEP = 0.1  # metres: a robot for which the mug is an obstacle
 
 
 def _rate(pred, mask):
@@ -99,7 +104,7 @@ def scene_frame(tmp, spec_path):
     written as a ToF NPZ with its camera beside it in ``tmp`` and read back as a user's
     would be (default cleaning: flying pixels only)."""
     spec = load_spec(spec_path)
-    f = simulate(spec.scene, spec.camera, spec.seed, True, True)
+    f = simulate(spec.scene, spec.camera, spec.seed, True, True, spec.robot)
     path = Path(tmp) / f"{spec.name}.npz"
     np.savez(path, distance=np.nan_to_num(f.distance), amplitude=f.amplitude)
     Path(tmp, f"{spec.name}.camera.yaml").write_text(camera_yaml(spec.camera.model()))
@@ -267,16 +272,23 @@ def azure_kinect():
     pc.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(30))
     flat = np.abs(np.asarray(pc.normals) @ n) > np.cos(np.radians(20))
     near = np.linalg.norm(xyz, axis=1) < 0.8
-    parts = {"table top": (np.abs(height) < 0.015) & flat,
-             "mug": (height > 0.02) & (height < 0.12) & near, "walls": height > 0.25}
+    mug = (height > 0.02) & (height < 0.12) & near
+    parts = {"table top": (np.abs(height) < 0.015) & flat, "mug": mug, "walls": height > 0.25}
     r = score_cloud(cloud, DEFAULT)
     label = r.label[cloud.valid]
-    want = {"table top": 0, "mug": 1, "walls": 1}
+    # the truth follows the robot: the mug stands at most 0.12 m above the table, lower than
+    # the default step limit (0.2 m): rough ground for that robot, an obstacle for a robot
+    # of a 0.1 m step limit (scored again with it)
+    want = {"table top": 0, "mug": int(MUG_TOP > DEFAULT.step_limit), "walls": 1}
+    small = replace(DEFAULT, step_limit=SMALL_ROBOT_STEP)
+    small_label = score_cloud(cloud, small).label[cloud.valid]
+    out = {k: {"points": int(m.sum()), "want": "obstacle" if want[k] else "traversable",
+               "right": _rate(label == want[k], m)} for k, m in parts.items()}
+    out[f"mug, --step-limit {SMALL_ROBOT_STEP}"] = {
+        "points": int(mug.sum()), "want": "obstacle", "right": _rate(small_label == 1, mug)}
     return {"up": [float(v) for v in r.up], "up_from": r.up_from,
             "table_normal": [float(v) for v in n],
-            "obstacle_share": r.obstacle_fraction,
-            "parts": {k: {"points": int(m.sum()), "right": _rate(label == want[k], m)}
-                      for k, m in parts.items()}}
+            "obstacle_share": r.obstacle_fraction, "parts": out}
 
 
 def invariance():
@@ -361,7 +373,7 @@ def print_tables(res):
         print("| part | points | right |")
         print("|---|---|---|")
         for k, v in az["parts"].items():
-            what = "traversable" if k == "table top" else "obstacle"
+            what = v["want"]
             print(f"| {k} | {v['points']} | {_pct(v['right'])} {what} |")
     print("\n## Invariance (share of labels changed)\n")
     print("| cloud | NaN points dropped | shuffled | 1 cm voxel downsample (points kept) |")

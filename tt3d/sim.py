@@ -17,9 +17,14 @@ from pathlib import Path
 import numpy as np
 
 GROUND, CONTAINER, ROCK, DITCH, STEP, POLE = 0, 1, 2, 3, 4, 5
-LABEL_NAMES = {GROUND: "ground", CONTAINER: "box", ROCK: "rock", DITCH: "ditch",
-               STEP: "step", POLE: "pole"}
 INVALID = -1
+#: truth only: the flat ground within ``BORDER`` of an obstacle's foot or rim, where the
+#: boundary between the classes lies (left out by ``tt3d eval``, as benchmarks' void borders)
+IGNORE = -2
+LABEL_NAMES = {GROUND: "ground", CONTAINER: "box", ROCK: "rock", DITCH: "ditch",
+               STEP: "step", POLE: "pole", IGNORE: "ignore"}
+BORDER = 0.05  # metres either side of an obstacle's foot and rim: IGNORE in the truth
+MESH_STEP = 0.04  # metres between the ground mesh's vertices
 
 
 @dataclass(frozen=True)
@@ -96,12 +101,30 @@ ALBEDO = {GROUND: 0.5, CONTAINER: 0.8, ROCK: 0.3, DITCH: 0.5, STEP: 0.5, POLE: 0
 
 
 @dataclass(frozen=True)
+class Robot:
+    """The robot the truth is for (a scene file's ``robot``): a feature is an obstacle when
+    it stands more than ``step_limit`` metres above the ground (a ditch or a step: deeper or
+    higher than that); lower ones are rough ground it drives over. The defaults are the
+    score's (``ScoreParams``): annotators of real scans switch at about the robot's step
+    limit. ``slope_limit`` (degrees) is kept with the scene; no scene's ground is that
+    steep, and every object's sides are steeper over its whole height."""
+
+    step_limit: float = 0.2
+    slope_limit: float = 30.0
+
+
+@dataclass(frozen=True)
 class Frame:
     """xyz : (H, W, 3) camera frame, metres, NaN where invalid. distance : (H, W) radial
-    range as measured, NaN where invalid. label : (H, W) int8, GROUND / CONTAINER / ROCK /
-    INVALID (by the majority of a pixel's sub-rays). With artefacts: amplitude (H, W),
-    true_distance (H, W, the noise-free range of the label's surface), mixed (H, W) bool (the
-    pixel's sub-rays hit surfaces more than 10 cm apart, or some missed)."""
+    range as measured, NaN where invalid. label : (H, W) int8, the truth for the scene's
+    ``Robot``: an obstacle's kind (CONTAINER, ROCK, DITCH, STEP, POLE) where it stands above
+    the step limit, GROUND where the robot may drive (ground, and features no higher than
+    the step limit), IGNORE on the ground within ``BORDER`` of an obstacle's foot or rim,
+    INVALID (each by the majority of a pixel's sub-rays). kind : (H, W) int8, the surface
+    each pixel sees (GROUND, CONTAINER, ...; the ditch's and step's bands as DITCH and STEP)
+    whatever the robot. With artefacts: amplitude (H, W), true_distance (H, W, the
+    noise-free range of the label's surface), mixed (H, W) bool (the pixel's sub-rays hit
+    surfaces more than 10 cm apart, or some missed)."""
 
     xyz: np.ndarray
     distance: np.ndarray
@@ -111,6 +134,7 @@ class Frame:
     amplitude: np.ndarray | None = None
     true_distance: np.ndarray | None = None
     mixed: np.ndarray | None = None
+    kind: np.ndarray | None = None
 
 
 def _ground_mesh(scene: Scene, rng, extent=(-0.5, 10.0, -6.0, 6.0), step=0.04):
@@ -180,21 +204,97 @@ def _rock_mesh(x, y, r, z0=0.0):
 
 
 def _scene(scene: Scene, rng):
+    """The ray-casting scene, {geometry id: kind}, and {geometry id: (height above the
+    ground in metres, the horizontal distance (x, y) -> metres from its footprint)} of
+    every object on the ground (boxes sit 0.1 m deep, poles stand 0.1 m taller than
+    stated: their meshes)."""
     import open3d as o3d
 
     rc = o3d.t.geometry.RaycastingScene()
     ids = {rc.add_triangles(_ground_mesh(scene, rng)): GROUND}
+    objects = {}
     boxes = list(scene.boxes)
     if scene.container_size is not None:
         boxes.insert(0, (*scene.container_center, *scene.container_size,
                          scene.container_yaw_deg))
     for b in boxes:
-        ids[rc.add_triangles(_box_mesh(*b, z0=_base(scene, b[0])))] = CONTAINER
+        g = rc.add_triangles(_box_mesh(*b, z0=_base(scene, b[0])))
+        ids[g], objects[g] = CONTAINER, (b[4] - 0.1, _box_footprint(*b))
     for x, y, r in scene.rocks:
-        ids[rc.add_triangles(_rock_mesh(x, y, r, _base(scene, x)))] = ROCK
+        g = rc.add_triangles(_rock_mesh(x, y, r, _base(scene, x)))
+        ids[g], objects[g] = ROCK, (r, _rock_footprint(x, y, r))
     for p in scene.poles:
-        ids[rc.add_triangles(_pole_mesh(*p, z0=_base(scene, p[0])))] = POLE
-    return rc, ids
+        g = rc.add_triangles(_pole_mesh(*p, z0=_base(scene, p[0])))
+        ids[g], objects[g] = POLE, (p[3] + 0.1, _pole_footprint(*p[:3]))
+    return rc, ids, objects
+
+
+def _box_footprint(cx, cy, w, d, h, yaw_deg):
+    yaw = np.radians(yaw_deg)
+
+    def away(x, y):
+        lx = np.cos(yaw) * (x - cx) + np.sin(yaw) * (y - cy)
+        ly = -np.sin(yaw) * (x - cx) + np.cos(yaw) * (y - cy)
+        return np.hypot(np.maximum(np.abs(lx) - w / 2, 0), np.maximum(np.abs(ly) - d / 2, 0))
+    return away
+
+
+def _rock_footprint(cx, cy, r):
+    """A rock's footprint at the ground: its ellipsoid (1.3 r, r, 0.8 r, centred 0.2 r up)
+    cut at its base, semi-axes 0.968 x (1.3 r, r); the distance from it, approximately (the
+    ellipse's radius along the direction)."""
+    a, b = 1.3 * 0.968 * r, 0.968 * r
+
+    def away(x, y):
+        q = np.hypot((x - cx) / a, (y - cy) / b)
+        return np.maximum(q - 1.0, 0.0) * np.hypot(x - cx, y - cy) / np.maximum(q, 1e-12)
+    return away
+
+
+def _pole_footprint(cx, cy, radius):
+    def away(x, y):
+        return np.maximum(np.hypot(x - cx, y - cy) - radius, 0.0)
+    return away
+
+
+def _mesh_span(x_from: float, x_to: float) -> tuple[float, float]:
+    """The ground mesh's span (a, b) of a band x_from..x_to where its height changes (a
+    ditch, a step): from the last vertex at or before x_from to the first after x_to (the
+    wall's or face's slanted triangles included)."""
+    x0 = -0.5  # _ground_mesh's extent
+    a = x0 + np.floor((x_from - x0) / MESH_STEP) * MESH_STEP
+    b = x0 + np.floor((x_to - x0) / MESH_STEP + 1.0) * MESH_STEP
+    return float(a), float(b)
+
+
+def _truth(scene: Scene, robot: Robot, kind, gid, ids, objects, hit_world):
+    """The truth (``Frame.label``) of rays that hit the surface ``kind`` (the ditch's and
+    step's bands relabelled, ``_ground_labels``) of geometry ``gid`` at ``hit_world``
+    (..., 3), world frame."""
+    truth = kind.copy()
+    x, y = hit_world[..., 0], hit_world[..., 1]
+    ground = np.zeros(kind.shape, bool)
+    for g, k in ids.items():
+        if k == GROUND:
+            ground |= gid == g
+    truth[ground] = GROUND
+    border = np.zeros(kind.shape, bool)
+    for g, (height, away) in objects.items():
+        tall = height > robot.step_limit
+        truth[gid == g] = ids[g] if tall else GROUND
+        if tall:
+            border |= ground & (away(x, y) <= BORDER)
+    bands = []
+    if scene.ditch is not None:
+        bands.append((DITCH, scene.ditch[2], *_mesh_span(scene.ditch[0], scene.ditch[1])))
+    if scene.step is not None:
+        bands.append((STEP, scene.step[1], *_mesh_span(scene.step[0], scene.step[0])))
+    for k, height, a, b in bands:
+        if height > robot.step_limit:
+            truth[ground & (x > a) & (x < b)] = k
+            border |= ground & (((x > a - BORDER) & (x <= a)) | ((x >= b) & (x < b + BORDER)))
+    truth[border & (truth == GROUND)] = IGNORE
+    return truth
 
 
 def _ground_labels(scene: Scene, label, hit_world):
@@ -211,8 +311,9 @@ def _ground_labels(scene: Scene, label, hit_world):
 
 
 def simulate(scene: Scene = Scene(), camera: Camera = Camera(), seed: int = 0,
-             noise: bool = True, artefacts: bool = False) -> Frame:
-    """Ray-cast one frame of ``scene`` seen by ``camera``; deterministic for a ``seed``.
+             noise: bool = True, artefacts: bool = False, robot: Robot = Robot()) -> Frame:
+    """Ray-cast one frame of ``scene`` seen by ``camera``; deterministic for a ``seed``;
+    its truth for ``robot`` (``Frame.label``).
 
     ``artefacts=True`` simulates the time-of-flight effects the paper blamed for false
     obstacles: each pixel integrates ``supersample``^2 sub-rays, so pixels on a depth step
@@ -222,11 +323,11 @@ def simulate(scene: Scene = Scene(), camera: Camera = Camera(), seed: int = 0,
     unambiguous range wrap around (phase ambiguity), weak but present.
     """
     if artefacts:
-        return _simulate_tof(scene, camera, seed, noise)
+        return _simulate_tof(scene, camera, seed, noise, robot)
     import open3d as o3d
 
     rng = np.random.default_rng(seed)
-    rc, ids = _scene(scene, rng)
+    rc, ids, objects = _scene(scene, rng)
     rot, t = camera.camera_to_world()
     dirs_cam = camera.rays()
     dirs = dirs_cam @ rot.T
@@ -234,19 +335,22 @@ def simulate(scene: Scene = Scene(), camera: Camera = Camera(), seed: int = 0,
     hit = rc.cast_rays(o3d.core.Tensor(rays))
     dist = hit["t_hit"].numpy().astype(np.float64)
     gid = hit["geometry_ids"].numpy()
-    label = np.full(dist.shape, INVALID, np.int8)
+    kind = np.full(dist.shape, INVALID, np.int8)
     for g, lab in ids.items():
-        label[gid == g] = lab
-    label = _ground_labels(scene, label, t + dirs * np.nan_to_num(dist)[..., None])
+        kind[gid == g] = lab
+    hit_world = t + dirs * np.where(np.isfinite(dist), dist, 0.0)[..., None]
+    kind = _ground_labels(scene, kind, hit_world)
+    label = _truth(scene, robot, kind, gid, ids, objects, hit_world)
     hit_any = np.isfinite(dist)
     if noise:
         sigma = camera.noise_floor + camera.noise_rel * np.where(hit_any, dist, 0.0)
         dist = np.where(hit_any, dist + rng.standard_normal(dist.shape) * sigma, np.inf)
     ok = hit_any & (dist >= camera.min_range) & (dist <= camera.max_range)
     label[~ok] = INVALID
+    kind[~ok] = INVALID
     dist = np.where(ok, dist, np.nan)
     xyz = dirs_cam * dist[..., None]
-    return Frame(xyz, dist, label, camera, scene)
+    return Frame(xyz, dist, label, camera, scene, kind=kind)
 
 
 def simulate_sequence(spec: SimSpec, frames: int, step: float):
@@ -259,14 +363,16 @@ def simulate_sequence(spec: SimSpec, frames: int, step: float):
         rot, t = cam.camera_to_world()
         pose = np.eye(4)
         pose[:3, :3], pose[:3, 3] = rot, t
-        yield simulate(spec.scene, cam, spec.seed + k, spec.noise, spec.artefacts), pose
+        yield simulate(spec.scene, cam, spec.seed + k, spec.noise, spec.artefacts,
+                       spec.robot), pose
 
 
-def _simulate_tof(scene: Scene, camera: Camera, seed: int, noise: bool) -> Frame:
+def _simulate_tof(scene: Scene, camera: Camera, seed: int, noise: bool,
+                  robot: Robot) -> Frame:
     import open3d as o3d
 
     rng = np.random.default_rng(seed)
-    rc, ids = _scene(scene, rng)
+    rc, ids, objects = _scene(scene, rng)
     rot, t = camera.camera_to_world()
     ss = camera.supersample
     offsets = (np.arange(ss) + 0.5) / ss - 0.5
@@ -275,6 +381,7 @@ def _simulate_tof(scene: Scene, camera: Camera, seed: int, noise: bool) -> Frame
     dist = np.full((len(subs), h, w), np.inf)
     amp = np.zeros((len(subs), h, w))
     lab = np.full((len(subs), h, w), INVALID, np.int8)
+    truth = np.full((len(subs), h, w), INVALID, np.int8)
     albedo = np.zeros(max(ids) + 2)
     for g, k in ids.items():
         albedo[g] = ALBEDO[k]
@@ -294,7 +401,9 @@ def _simulate_tof(scene: Scene, camera: Camera, seed: int, noise: bool) -> Frame
                           ** 2, 0.0)
         for g, k in ids.items():
             lab[s][gid == g] = k
-        lab[s] = _ground_labels(scene, lab[s], t + dirs * np.where(ok, d, 0.0)[..., None])
+        hit_world = t + dirs * np.where(ok, d, 0.0)[..., None]
+        lab[s] = _ground_labels(scene, lab[s], hit_world)
+        truth[s] = _truth(scene, robot, lab[s], gid, ids, objects, hit_world)
     total = amp.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
         measured = np.where(np.isfinite(dist), dist, 0.0)
@@ -307,8 +416,8 @@ def _simulate_tof(scene: Scene, camera: Camera, seed: int, noise: bool) -> Frame
     spread = np.nanmax(span, axis=0) - np.nanmin(span, axis=0)
     mixed = (hits.any(axis=0) & ~hits.all(axis=0)) | (spread > 0.1)
     kinds = np.array(sorted(LABEL_NAMES))
-    counts = np.stack([(lab == k).sum(axis=0) for k in kinds])
-    label = np.where(hits.any(axis=0), kinds[counts.argmax(0)], INVALID).astype(np.int8)
+    kind = _majority(lab, kinds, hits)
+    label = _majority(truth, kinds, hits)
     true = np.where(none, np.nan, np.nanmedian(span, axis=0))
     d = mix.copy()
     if noise:
@@ -320,9 +429,18 @@ def _simulate_tof(scene: Scene, camera: Camera, seed: int, noise: bool) -> Frame
     d = np.where(d > camera.unambiguous_range, d % camera.unambiguous_range, d)  # wraps
     ok = (pixel_amp >= camera.min_amplitude) & np.isfinite(d) & (d >= camera.min_range)
     label[~ok] = INVALID
+    kind[~ok] = INVALID
     d = np.where(ok, d, np.nan)
     xyz = camera.rays() * d[..., None]
-    return Frame(xyz, d, label, camera, scene, np.where(ok, pixel_amp, 0.0), true, mixed)
+    return Frame(xyz, d, label, camera, scene, np.where(ok, pixel_amp, 0.0), true, mixed,
+                 kind)
+
+
+def _majority(codes: np.ndarray, values: np.ndarray, hits: np.ndarray) -> np.ndarray:
+    """(H, W) int8 the most frequent of ``values`` among a pixel's sub-ray ``codes`` (S, H,
+    W) (the first of equals), INVALID where no sub-ray hit."""
+    counts = np.stack([(codes == k).sum(axis=0) for k in values])
+    return np.where(hits.any(axis=0), values[counts.argmax(0)], INVALID).astype(np.int8)
 
 
 @dataclass(frozen=True)
@@ -335,10 +453,12 @@ class SimSpec:
     seed: int = 0
     noise: bool = True
     artefacts: bool = True
+    robot: Robot = Robot()
 
 
 _SPEC_KEYS = {"name", "seed", "noise", "artefacts", "camera", "ground", "boxes", "rocks",
-              "ditch", "step", "poles"}
+              "ditch", "step", "poles", "robot"}
+_ROBOT_KEYS = {"step_limit", "slope_limit"}
 _CAMERA_KEYS = {"width", "height", "fov_deg", "min_range", "max_range", "mount_height",
                 "pitch_deg", "noise_floor", "noise_rel", "supersample", "amplitude_1m",
                 "min_amplitude", "unambiguous_range"}
@@ -362,6 +482,8 @@ def spec_from_dict(d: dict, where: str = "scene") -> SimSpec:
     check(cam, _CAMERA_KEYS, "camera")
     ground = d.get("ground", {})
     check(ground, _GROUND_KEYS, "ground")
+    robot = d.get("robot", {})
+    check(robot, _ROBOT_KEYS, "robot")
     try:
         boxes = tuple((*b["center"], *b["size"], float(b.get("yaw_deg", 0.0)))
                       for b in d.get("boxes", []))
@@ -381,8 +503,15 @@ def spec_from_dict(d: dict, where: str = "scene") -> SimSpec:
                   rocks=rocks, boxes=boxes, ditch=ditch, step=step, poles=poles)
     camera = Camera(**{k: (int(v) if k in ("width", "height", "supersample") else float(v))
                        for k, v in cam.items()})
+    try:
+        limits = {k: float(v) for k, v in robot.items()}
+    except (TypeError, ValueError):
+        limits = {"": float("nan")}
+    if not all(np.isfinite(v) and v > 0 for v in limits.values()):
+        raise ParameterError(f"{where}: robot limits must be positive numbers, got {robot}")
     return SimSpec(str(d.get("name", "scene")), scene, camera, int(d.get("seed", 0)),
-                   bool(d.get("noise", True)), bool(d.get("artefacts", True)))
+                   bool(d.get("noise", True)), bool(d.get("artefacts", True)),
+                   Robot(**limits))
 
 
 def load_spec(path) -> SimSpec:

@@ -54,16 +54,22 @@ def simulate(
 def evaluate_cmd(
     scored: Path = typer.Argument(..., metavar="SCORED", help="A scored cloud (tt3d score "
                                   "output)."),
-    labels: Path = typer.Argument(..., metavar="LABELS", help="Truth: tt3d simulate's NPZ "
-                                  "or any cloud with a label field."),
+    labels: Path = typer.Argument(..., metavar="LABELS", help="Truth: tt3d simulate's NPZ, "
+                                  "any cloud with a label field, or a SemanticKITTI / "
+                                  "RELLIS-3D .label file."),
+    classes: str = typer.Option(None, "--classes", metavar="NAME|FILE.yaml",
+                                help="Which label ids are traversable, obstacle or left "
+                                     "out: rellis3d, semantickitti, or a class file. "
+                                     "Default: ids > 0 obstacle, 0 traversable."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON record to stdout."),
     traceback: bool = TRACEBACK,
 ):
-    """Precision, recall, F1, IoU, ROC AUC of the obstacle class, by range, and the
-    false-obstacle rates at shadow edges and beyond 6 m."""
+    """Precision, recall, F1, IoU, ROC AUC of the obstacle class, by range (a ToF camera's
+    bins, or a lidar's where the points reach past 7.5 m), by class with --classes, and
+    the false-obstacle rates at shadow edges and beyond 6 m."""
     from tt3d.tools.evaluate import evaluate_files
 
-    rec = run(lambda: evaluate_files(scored, labels), traceback)
+    rec = run(lambda: evaluate_files(scored, labels, classes), traceback)
     if as_json:
         typer.echo(json.dumps(rec))
         return
@@ -74,7 +80,8 @@ def evaluate_cmd(
     typer.echo(f"{rec['scored']} against {rec['labels']}: {rec['points']} points, "
                f"{rec['obstacles']} obstacles")
     typer.echo(f"  precision {f(rec['precision'])}  recall {f(rec['recall'])}  F1 "
-               f"{f(rec['f1'])}  IoU {f(rec['iou'])}  ROC AUC {f(rec['roc_auc'])}")
+               f"{f(rec['f1'])}  IoU {f(rec['iou'])}  ROC AUC {f(rec['roc_auc'])}  "
+               f"unscored {f(rec['unscored'])} (counted as not obstacle)")
     for name, m in rec["by_range"].items():
         typer.echo(f"  {name:>9}: {m['points']:6d} points  F1 {f(m['f1'])}  precision "
                    f"{f(m['precision'])}  recall {f(m['recall'])}")
@@ -83,6 +90,9 @@ def evaluate_cmd(
             r = rec[key]
             typer.echo(f"  {key.replace('_', ' ')}: {f(r['rate'])} of {r['points']} ground "
                        "points")
+    for name, c in rec.get("by_class", {}).items():
+        typer.echo(f"  {name:>16} ({c['role']}): {c['points']:6d} points, "
+                   f"{100 * c['obstacle_share']:.1f} % called obstacle")
 
 
 @app.command("simulate-survey")
