@@ -376,3 +376,18 @@ def free_by_ray(xyz, score, threshold, origin, up, clearance, corner, right, for
     free, _ = free_cells(xyz[scored], score[scored] <= threshold, origin, up, clearance, uv,
                          rows, cols, cell, reach)
     return free & ~held
+
+
+def near_tall(pts, up, e1, e2, cell, step, step_limit, reach=0.3, fewest=3):
+    """Per point: do at least ``fewest`` points whose ``step`` exceeds ``step_limit`` lie in
+    cells whose centres are within ``reach`` metres of its own cell's (terrain.near_tall's
+    definition), by a loop over every pair of points."""
+    u, v = pts @ e1, pts @ e2
+    iu = np.floor((u - u.min()) / cell).astype(int)
+    iv = np.floor((v - v.min()) / cell).astype(int)
+    tall = step > step_limit
+    out = np.zeros(len(pts), bool)
+    for p in range(len(pts)):
+        d = cell * np.hypot(iu - iu[p], iv - iv[p])
+        out[p] = int((tall & (d <= reach * (1 + 1e-12))).sum()) >= fewest
+    return out

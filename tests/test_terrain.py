@@ -361,3 +361,45 @@ def test_coordinates_along_an_axis_are_numpys_three_products_bit_for_bit():
         want = p[:, 0] * axis[0] + p[:, 1] * axis[1] + p[:, 2] * axis[2]
         np.testing.assert_array_equal(terrain.along(p, axis), want)
     assert terrain.along(np.zeros((0, 3)), axis).shape == (0,)
+
+
+@pytest.mark.parametrize("grid", ["dense", "sorted"])
+@pytest.mark.parametrize("name", ["box", "lattice", "ditch"])
+def test_near_tall_matches_brute_force(name, grid, monkeypatch):
+    """``near_tall`` on both grids against the twin's loop over pairs of points."""
+    if grid == "sorted":
+        monkeypatch.setattr(terrain, "DENSE_CELLS_PER_POINT", -(2**40))
+    pts = _clouds()[name]
+    e1, e2 = ground_axes(UP)
+    env = ground_envelope(pts, UP, 0.2, 1.0, math.tan(math.radians(10)))
+    for limit in (0.05, 0.2, 0.3):
+        got = terrain.near_tall(env, env.step, limit, 0.2)
+        np.testing.assert_array_equal(got, bf.near_tall(pts, UP, e1, e2, 0.2, env.step, limit))
+    if name == "box":  # its 0.5 m box stands over the 0.2 m limit
+        assert terrain.near_tall(env, env.step, 0.2, 0.2).any()
+
+
+def _curb(height, n=6000, seed=3):
+    """Flat ground 4 x 4 m with a straight curb of ``height`` m at x = 0 (a 45 degree face
+    1 cm wide a centimetre of height: steep), dense returns on the face."""
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(-2, 2, (n, 2))
+    z = np.where(xy[:, 0] > 0, height, 0.0) + 0.002 * rng.normal(size=n)
+    face = np.c_[rng.uniform(-0.02, 0.02, n // 6), rng.uniform(-2, 2, n // 6),
+                 rng.uniform(0.0, height, n // 6)]
+    return np.concatenate([np.c_[xy, z], face])
+
+
+@pytest.mark.parametrize("height,obstacle", [(0.12, False), (0.35, True)])
+def test_a_steep_face_is_an_obstacle_only_as_part_of_something_taller(height, obstacle):
+    """A curb lower than the step limit is rough ground: its steep face is traversable. A
+    0.35 m curb's face is an obstacle down to its foot (points within 0.3 m stand over the
+    step limit)."""
+    pts = _curb(height)
+    parts = terrain_parts(pts, UP, r0=0.1, r_max=1.6, min_count=10, slope_limit=30.0,
+                          step_limit=0.2)
+    face = (np.abs(pts[:, 0]) < 0.03) & (pts[:, 2] > 0.02) & (pts[:, 2] < height - 0.02)
+    steep = face & (parts.slope > 30)
+    assert steep.sum() > 50  # the face is steep either way
+    called = parts.score[steep] > 1
+    assert called.mean() > 0.95 if obstacle else called.mean() < 0.05

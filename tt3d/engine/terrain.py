@@ -29,7 +29,9 @@ above 1 (either limit crossed). The slope counts only where the point stands abo
 ground by more than the ground itself may rise within one cell (``on_ground``:
 ``cell x tan(ground_slope)``, 3.5 cm): a point on the lower envelope *is* the ground, and
 a steep support there is tilted by the obstacle beside it (the foot of a rock, a box, a
-trunk), not by its own surface. Except in a hollow (``hollow_cells``: level ground higher
+trunk), not by its own surface. And only as part of something taller than the step limit
+(``near_tall``: 3 points over it within 0.3 m): a rock or a curb lower than that is rough
+ground the robot drives over. Except in a hollow (``hollow_cells``: level ground higher
 on two opposite sides than ground may rise): there the lowest points are the hollow's own
 floor and walls (a ditch, whose floor the sensor often cannot see, so that the foot of its
 far wall is the lowest return), and their slope counts. A point whose support never qualified
@@ -46,6 +48,7 @@ import numpy as np
 from numba import njit
 
 from tt3d.engine import cells, threads, visible
+from tt3d.engine.cells import first_at_least as cells_first_at_least
 from tt3d.engine.lowest import NO_GROUND
 from tt3d.engine.lowest import slot as _slot
 from tt3d.engine.normals import normals_and_slopes, normals_from_cov
@@ -95,10 +98,17 @@ def slope_degrees(normals: np.ndarray, up: np.ndarray) -> np.ndarray:
 class Envelope(NamedTuple):
     """Per point (M,): ``step`` metres above the slope-limited lower envelope
     (``ground_envelope``); ``hollow`` True where the point's cell is a hollow
-    (``hollow_cells``)."""
+    (``hollow_cells``). The grid it was found on: ``cell_of`` (M,) int64 each point's index
+    into an array of ``size`` cells (dense: every cell of the grid; else the occupied ones),
+    ``cells`` (C,) the sorted keys u x ``span`` + v of the occupied cells, ``dense``."""
 
     step: np.ndarray
     hollow: np.ndarray
+    cell_of: np.ndarray
+    cells: np.ndarray
+    span: int
+    dense: bool
+    size: int
 
 
 def step_height(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
@@ -168,10 +178,10 @@ def ground_envelope(points: np.ndarray, up: np.ndarray, cell: float, reach: floa
     if dense:
         env = _envelope_dense(low, du, dv, rise * dist)
         hollow = hollow_cells(cells, flat, nv, True, reach, cell, rise)
-        return Envelope(h - env[iu, iv], hollow[key])
+        return Envelope(h - env[iu, iv], hollow[key], key, cells, nv, True, flat.shape[0])
     env = _envelope(cells, low, nv, du, dv, rise * dist)
     hollow = hollow_cells(cells, low, nv, False, reach, cell, rise)
-    return Envelope(h - env[key], hollow[key])
+    return Envelope(h - env[key], hollow[key], key, cells, nv, False, low.shape[0])
 
 
 def _offsets_within(reach: float, cell: float):
@@ -366,6 +376,55 @@ def _envelope_rows(lo, hi, cells, low, span, du, dv, raise_by, out):
         out[i] = best
 
 
+#: metres: a steep surface counts where points whose step exceeds the step limit lie in
+#: cells within this of its own (``near_tall``): it is part of something taller
+TALL_REACH = 0.3
+#: ... at least this many of them: a surface, not one noisy or flying return (a PCA normal's
+#: fewest points)
+TALL_POINTS = 3
+
+
+def near_tall(env: Envelope, step: np.ndarray, step_limit: float, cell: float,
+              reach: float = TALL_REACH, fewest: int = TALL_POINTS) -> np.ndarray:
+    """(M,) bool: whether the cells whose centres lie within ``reach`` metres of the point's
+    cell's hold at least ``fewest`` points (its own cell's included) whose ``step`` (M,)
+    exceeds ``step_limit``. ``env``: the grid of ``ground_envelope``; ``cell``: its cells'
+    side, metres."""
+    tall = np.bincount(env.cell_of[step > step_limit], minlength=env.size)  # NaN: not tall
+    du, dv, _ = _offsets_within(reach, cell)
+    out = np.zeros(env.size, np.bool_)
+    threads.split(_near_tall_rows, env.cells.shape[0], env.cells, tall, env.span, env.dense,
+                  du, dv, fewest, out)
+    return out[env.cell_of]
+
+
+@njit(cache=True, nogil=True)
+def _near_tall_rows(lo, hi, cells, tall, span, dense, du, dv, fewest, out):
+    """``near_tall`` for the occupied cells lo..hi (rows of ``cells``), at their index:
+    ``tall`` holds each cell's count of points over the step limit."""
+    for i in range(lo, hi):
+        own = cells[i] if dense else np.int64(i)
+        cu = cells[i] // span
+        cv = cells[i] % span
+        count = 0
+        for s in range(du.shape[0]):
+            u = cu + du[s]
+            v = cv + dv[s]
+            if u < 0 or v < 0 or v >= span:
+                continue
+            key = u * span + v
+            if dense:
+                j = key if key < tall.shape[0] else -1
+            else:
+                j = cells_first_at_least(cells, key)
+                j = j if j < cells.shape[0] and cells[j] == key else -1
+            if j >= 0:
+                count += tall[j]
+                if count >= fewest:
+                    out[own] = True
+                    break
+
+
 def on_ground(step: np.ndarray, cell: float, rise: float) -> np.ndarray:
     """(M,) bool: points no higher above the lower envelope (``step`` (M,), metres) than
     ground may rise within one cell (``cell`` x ``rise``, rise = tan of the ground slope):
@@ -471,11 +530,15 @@ def parts_of_support(first: CubeOrderSupport, up: np.ndarray, *, slope_limit: fl
     points, support, wider = first.points, first.support, first.wider
     normals, slope = normals_and_slope(points, support, wider, up)
     rise = math.tan(math.radians(ground_slope))
-    step, hollow = ground_envelope(points, up, cell, reach, rise, anchor, sensor)
+    env = ground_envelope(points, up, cell, reach, rise, anchor, sensor)
+    step, hollow = env.step, env.hollow
     if bare is not None:
         step = np.fmax(step, bare.height_above(points))  # NaN: not raised
-    ground = on_ground(step, cell, rise) & ~hollow
-    score = np.fmax(np.where(ground, 0.0, slope / slope_limit), step / step_limit)
+    # a steep surface counts off the ground, as part of something taller than the step
+    # limit (a rock or curb lower than it is rough ground the robot drives over), or in a
+    # hollow (a ditch's depth is its obstacle)
+    steep = ~on_ground(step, cell, rise) & near_tall(env, step, step_limit, cell) | hollow
+    score = np.fmax(np.where(steep, slope / slope_limit, 0.0), step / step_limit)
     score[~np.isfinite(slope)] = np.nan  # no surface: unknown, never an obstacle
     return TerrainParts(score, slope, step, normals, support.radius)
 

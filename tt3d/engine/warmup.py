@@ -35,8 +35,9 @@ def compile_later_stages() -> None:
     flat = Support(np.tile([1.0, 0.0, 0.0, 1.0, 0.0, 0.01], (m, 1)), np.full(m, 20.0),
                    np.full(m, 0.15))
     terrain.normals_and_slope(pts, flat, flat, up)
-    terrain.ground_envelope(pts, up, terrain.CELL, terrain.REACH, ground_rise(),
-                            np.array([-1.0, -1.0]), np.array([0.0, 0.0, 1.5]))
+    env = terrain.ground_envelope(pts, up, terrain.CELL, terrain.REACH, ground_rise(),
+                                  np.array([-1.0, -1.0]), np.array([0.0, 0.0, 1.5]))
+    terrain.near_tall(env, env.step, 0.2, terrain.CELL)
 
 
 def compile_map_kernels() -> None:

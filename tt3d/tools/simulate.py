@@ -42,10 +42,11 @@ def simulate_to(spec_path: Path, outdir: Path, seed: int | None = None,
         ("frame", ".npz"), ("camera", ".camera.yaml"), ("cloud", ".pcd"),
         ("scene", ".scene.yaml"))}
     check_plan(paths.values(), [spec_path], force)
-    f = sim.simulate(spec.scene, spec.camera, spec.seed, spec.noise, spec.artefacts)
+    f = sim.simulate(spec.scene, spec.camera, spec.seed, spec.noise, spec.artefacts,
+                     spec.robot)
     cam = spec.camera.model()
     with atomic_path(paths["frame"], force) as tmp:
-        arrays = {"distance": np.nan_to_num(f.distance), "label": f.label}
+        arrays = {"distance": np.nan_to_num(f.distance), "label": f.label, "kind": f.kind}
         if f.amplitude is not None:
             arrays |= {"amplitude": f.amplitude, "true_distance": f.true_distance,
                        "mixed": f.mixed}
@@ -56,7 +57,8 @@ def simulate_to(spec_path: Path, outdir: Path, seed: int | None = None,
     xyz = f.xyz.reshape(n, 3).astype(np.float32)
     with atomic_path(paths["cloud"], force) as tmp:
         pcd.write(tmp, {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2],
-                        "label": f.label.reshape(n)}, f.label.shape, (0.0, 0.0, 0.0))
+                        "label": f.label.reshape(n), "kind": f.kind.reshape(n)},
+                  f.label.shape, (0.0, 0.0, 0.0))
     with atomic_path(paths["scene"], force) as tmp:
         used = yaml.safe_load(Path(spec_path).read_text()) | {"seed": spec.seed}
         tmp.write_text(yaml.safe_dump(used, sort_keys=False))
