@@ -16,7 +16,10 @@
    tt3d's default, Patchwork++ (pypatchworkpp, default parameters; its ground points
    traversable, the rest obstacles) and one RANSAC plane (obstacle = more than 0.3 m above
    it), side by side: F1, precision, recall, false obstacles, unscored, seconds (median of
-   5, warm), false obstacles per range band (0-10, 10-20, 20-40, > 40 m) and per class.
+   5, warm), false obstacles per range band (0-10, 10-20, 20-40, > 40 m) and per class;
+   and ground precision / recall / F1 in Patchwork++'s protocol (the ground classes
+   against the rest, vegetation, RELLIS's bush, left out; a point called traversable is
+   called ground).
 3. The Azure Kinect frame (a mug on a table between walls, no floor): the share of the
    table top called traversable, of the walls called obstacle, and of the mug called what
    the robot's truth says (traversable for the default 0.2 m step limit, being 0.12 m tall;
@@ -72,6 +75,10 @@ RELLIS_OBSTACLE = {4: "tree", 5: "pole", 8: "vehicle", 9: "object", 12: "buildin
                    17: "person", 18: "fence", 19: "bush", 27: "barrier", 34: "rubble"}
 RELLIS_GROUND = {1: "dirt", 3: "grass", 10: "asphalt", 23: "concrete", 31: "puddle",
                  33: "mud"}  # ignored: 0 void, 6 water, 7 sky
+#: Patchwork++'s ground protocol (its paper's Table I, SemanticKITTI 00-10: P 94.92, R 98.18,
+#: F1 96.51): ground classes against the rest, vegetation left out; RELLIS's bush is its
+#: vegetation, grass its terrain
+RELLIS_VEGETATION = {19: "bush"}
 PLANE_HEIGHT = 0.3  # metres: the one-plane baseline's obstacle height
 MUG_TOP = 0.12  # metres: the Azure Kinect mug's points lie 0.02-0.12 m above the table
 SMALL_ROBOT_STEP = 0.1  # metres: a robot for which the mug is an obstacle
@@ -216,8 +223,12 @@ def lidar_rows(cloud, labels):
     in_class = {classes[c]: keep & (labels == c) for c in sorted(classes)
                 if (keep & (labels == c)).any()}
 
+    judged = keep & ~np.isin(labels, list(RELLIS_VEGETATION))  # Patchwork++'s protocol
+
     def row(name, pred, scored, seconds):
         m = classification(pred[keep], obstacle[keep])
+        # ground = called traversable (an unscored point is not called ground)
+        g = classification((scored & ~pred)[judged], ground[judged])
         bands = [ground & (rng >= a) & (rng < b) for a, b in LIDAR_BANDS]
         rows.append({
             "tool": name, "f1": m["f1"], "precision": m["precision"], "recall": m["recall"],
@@ -225,6 +236,8 @@ def lidar_rows(cloud, labels):
             "seconds": seconds,
             "false_obstacles_by_band": [_rate(pred, b) for b in bands],
             "ground_points_by_band": [int(b.sum()) for b in bands],
+            "ground_precision": g["precision"], "ground_recall": g["recall"],
+            "ground_f1": g["f1"],
             "obstacle_share_by_class": {c: _rate(pred, m) for c, m in in_class.items()},
             "points_by_class": {c: int(m.sum()) for c, m in in_class.items()}})
 
@@ -352,6 +365,14 @@ def print_tables(res):
                   + " | ".join(_pct(x) for x in r["false_obstacles_by_band"]) + " |")
         counts = scan["rows"][0]["ground_points_by_band"]
         print(f"\nTraversable points per band: {', '.join(map(str, counts))}.\n")
+        print("Ground in Patchwork++'s protocol (ground classes against the rest, bush left "
+              "out; its paper, SemanticKITTI 00-10: P 94.92, R 98.18, F1 96.51):\n")
+        print("| tool | ground precision | ground recall | ground F1 |")
+        print("|---|---|---|---|")
+        for r in scan["rows"]:
+            print(f"| {r['tool']} | {_pct(r['ground_precision'])} | "
+                  f"{_pct(r['ground_recall'])} | {_pct(r['ground_f1'])} |")
+        print()
         classes = list(scan["rows"][0]["obstacle_share_by_class"])
         npts = scan["rows"][0]["points_by_class"]
         print("Share called obstacle, per class (obstacle classes: recall; traversable "
