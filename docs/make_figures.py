@@ -2,6 +2,7 @@
 
     .venv/bin/python docs/make_figures.py             # method.md and README pictures
     .venv/bin/python docs/make_figures.py --gallery   # docs/gallery.md pictures
+    .venv/bin/python docs/make_figures.py --camera    # only the MARV camera beside its map
 
 Scores the bundled demo frame and, when ../shared/data is present, real frames, and writes
 docs/images/*.png: top-down maps, per-pixel score images, ground truth, 3D views, sweeps.
@@ -86,7 +87,7 @@ def strip(names, out):
     print(f"wrote docs/images/{out}")
 
 
-if __name__ == "__main__" and "--gallery" not in sys.argv:
+if __name__ == "__main__" and not {"--gallery", "--camera"} & set(sys.argv):
     main()
 
 
@@ -133,5 +134,33 @@ def gallery():
                  f"gallery_{tag}_sweep.png")
 
 
+MONOFORCE = ROOT.parent / "shared" / "data" / "monoforce_offroad"
+
+
+def camera_beside_map(robot="marv", stamp="1727353472_601360559"):
+    """``gallery_NAME_camera_map.png``: the robot's front camera beside the default map of
+    its lidar scan at the same instant (``tt3d score SCAN --map``, no options)."""
+    from tt3d.frame import process_frame
+    from tt3d.params import MapOptions
+
+    scan = MONOFORCE / f"DERIVED_{robot}_organized_128x1024_xyzi.pcd"
+    camera = MONOFORCE / f"{robot}_{stamp}_camera_front.png"
+    if not (scan.exists() and camera.exists()):
+        print(f"skip {robot}: its scan or camera image is not present")
+        return
+    products = process_frame(io.load(scan), ScoreParams(), MapOptions())
+    view = Image.fromarray(render_png(products.topdown))
+    photo = Image.open(camera).convert("RGB")
+    photo = photo.resize((round(photo.width * view.height / photo.height), view.height))
+    both = Image.new("RGB", (photo.width + view.width + 10, view.height), "white")
+    both.paste(photo, (0, 0))
+    both.paste(view.convert("RGB"), (photo.width + 10, 0))
+    both.save(IMAGES / f"gallery_{robot}_camera_map.png")
+    print(f"wrote docs/images/gallery_{robot}_camera_map.png: obstacle share "
+          f"{products.result.obstacle_fraction:.3f}")
+
+
 if __name__ == "__main__" and "--gallery" in sys.argv:
     gallery()
+if __name__ == "__main__" and ("--gallery" in sys.argv or "--camera" in sys.argv):
+    camera_beside_map()

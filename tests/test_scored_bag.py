@@ -21,7 +21,7 @@ from tests.test_freespace import _lidar_with_a_wall  # noqa: E402
 from tt3d.batch import bagout  # noqa: E402
 from tt3d.batch.runner import BatchConfig, run_batch  # noqa: E402
 
-PARTS = ("tt3d_slope_deg", "tt3d_step_m", "tt3d_support_m")
+PARTS = ("tt3d_overhead", "tt3d_slope_deg", "tt3d_step_m", "tt3d_support_m")
 
 
 def _stamped(msg, sec):

@@ -292,8 +292,8 @@ def test_bad_terrain_parameters_are_refused(kwargs, message):
 
 
 def test_cli_limits_and_up_take_effect(tmp_path):
-    """--slope-limit, --step-limit and --up reach the score; --radii without a radius-rule
-    method is refused with one line and exit 2, before anything is written."""
+    """--slope-limit, --step-limit, --clearance and --up reach the score; --radii without a
+    radius-rule method is refused with one line and exit 2, before anything is written."""
     from typer.testing import CliRunner
 
     from tt3d.cli import app
@@ -312,10 +312,13 @@ def test_cli_limits_and_up_take_effect(tmp_path):
 
     base, params = fraction()
     assert params["slope_limit"] == 30.0 and params["step_limit"] == 0.2
+    assert params["clearance"] == 1.5
     lenient, params = fraction("--slope-limit", "89", "--step-limit", "5")
     assert params["slope_limit"] == 89.0 and params["step_limit"] == 5.0
     strict, _ = fraction("--step-limit", "0.01")
     assert lenient < base < strict
+    _, params = fraction("--clearance", "0.3")
+    assert params["clearance"] == 0.3
     _, params = fraction("--up", "0,0,1")
     assert params["up_used"] == [0.0, 0.0, 1.0] and params["up_from"] == "given"
     bad = runner.invoke(app, ["score", str(src), "-o", str(tmp_path / "r.npz"), "--radii",
@@ -403,3 +406,45 @@ def test_a_steep_face_is_an_obstacle_only_as_part_of_something_taller(height, ob
     assert steep.sum() > 50  # the face is steep either way
     called = parts.score[steep] > 1
     assert called.mean() > 0.95 if obstacle else called.mean() < 0.05
+
+
+def _canopy(top=2.5, seed=4):
+    """Flat ground 6 x 6 m seen from 1.5 m up, and a plate 1 x 6 m at ``top`` m over x 1..2
+    with the ground under it seen too (a canopy over a trail)."""
+    rng = np.random.default_rng(seed)
+    ground = np.c_[rng.uniform(-3, 3, (6000, 2)), 0.003 * rng.normal(size=6000)]
+    plate = np.c_[rng.uniform(1, 2, 1500), rng.uniform(-3, 3, 1500), np.full(1500, top)]
+    return np.concatenate([ground, plate]), np.r_[np.zeros(6000, bool), np.ones(1500, bool)]
+
+
+def test_points_over_the_clearance_are_overhead_and_the_map_draws_the_ground_under_them():
+    """A canopy 2.5 m up is overhead for a 1.5 m robot: its points keep their obstacle label,
+    tt3d_overhead says so, and the map's cells under it are traversable (the ground there
+    decides); for a 3 m robot it is not overhead, and those cells are obstacles."""
+    import tt3d
+
+    pts, plate = _canopy()
+    cloud = Cloud.from_xyz(pts, origin=[0.0, 0.0, 1.5])
+    for clearance, over in ((1.5, True), (3.0, False)):
+        r = tt3d.score(cloud, up=(0.0, 0.0, 1.0), clearance=clearance, threads=1)
+        ov = r.parts["overhead"]
+        assert ((ov[plate] == 1).mean() > 0.95) == over
+        assert (ov[~plate] == 0).mean() > 0.99
+        assert (r.label[plate] == 1).mean() > 0.95  # the canopy is still what it is
+        grid = tt3d.top_down_map(cloud, r, cell=0.5)
+        obstacle_cells = int((grid.label == 1).sum())  # the plate covers 24 cells of 0.5 m
+        assert obstacle_cells <= 2 if over else obstacle_cells >= 20
+
+
+def test_nothing_is_overhead_in_a_survey_seen_from_above():
+    """A flat roof 4 m up in a georeferenced tile: from above its edge and an overhang look
+    alike (its edge cells hold the ground beside the wall), so without a sensor nothing is
+    overhead, and the roof stays an obstacle in the map too."""
+    rng = np.random.default_rng(5)
+    ground = np.c_[rng.uniform(-8, 8, (8000, 2)), np.zeros(8000)]
+    ground = ground[(np.abs(ground[:, 0]) > 3) | (np.abs(ground[:, 1]) > 3)]
+    roof = np.c_[rng.uniform(-3, 3, (3000, 2)), np.full(3000, 4.0)]
+    r = score_cloud(Cloud.from_xyz(np.concatenate([ground, roof]), crs="EPSG:32632"),
+                    ScoreParams(threads=1))
+    assert (r.parts["overhead"][len(ground):] == 0).all()
+    assert (r.label[len(ground):] == 1).mean() > 0.99

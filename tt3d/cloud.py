@@ -168,6 +168,10 @@ OUTPUT_FIELDS = (
     FieldSpec("tt3d_step_m", "float32", "m", "method terrain: height above the local ground"),
     FieldSpec("tt3d_support_m", "float32", "m",
               "method terrain: radius of the point's grown ball; NaN where none qualified"),
+    FieldSpec("tt3d_overhead", "float32", "-",
+              "method terrain: 1 where the point stands more than the clearance above the "
+              "local ground under it (the robot passes under it; its label stays its "
+              "surface's), 0 below; NaN where unscored"),
 )
 
 

@@ -120,9 +120,17 @@ def draw_map(cloud: Cloud, result, options: MapOptions):
     from dataclasses import replace
 
     rays = sensor_rays(cloud, result) if options.free_space == "rays" else None
-    topdown = top_down_map(cloud.xyz, result.score, result.valid, cloud.origin,
+    topdown = top_down_map(cloud.xyz, result.score, below_clearance(result), cloud.origin,
                            result.threshold, options.cell, up, up_from, world, cloud.crs, rays)
     return replace(topdown, map_server_frame=options.map_server_frame)
+
+
+def below_clearance(result) -> np.ndarray:
+    """The points (shape S, bool) a map decides its cells from: the scored cloud's valid
+    points less those overhead (part ``overhead``: more than the robot's clearance above the
+    local ground; the robot passes under them)."""
+    overhead = result.parts.get("overhead")
+    return result.valid if overhead is None else result.valid & ~(overhead == 1)
 
 
 def sensor_rays(cloud: Cloud, result):

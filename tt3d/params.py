@@ -84,6 +84,11 @@ class ScoreParams:
         (``tt3d.engine.ground``).
     slope_limit : degrees; "terrain" calls a surface steeper than this an obstacle.
     step_limit : metres; "terrain" calls a point this far above the local ground an obstacle.
+    clearance : metres; the robot's height: a point more than this above the local ground
+        under it is overhead ("terrain": part ``overhead``): the robot passes under it, and
+        the top-down map decides each cell from the points below it. Its label stays what
+        its surface is (a tree's canopy is a tree's, as annotators label it). Only in a
+        cloud seen from a sensor (``tt3d.engine.whole.sensor_position``).
     support_radius, max_support_radius : metres; "terrain" grows each point's support (the
         blended grid cubes of ``tt3d.engine.support``) from the first radius to at most the
         second, or farther in a cloud sparser than that allows
@@ -105,6 +110,7 @@ class ScoreParams:
     up: tuple[float, float, float] | None = None
     slope_limit: float = 30.0
     step_limit: float = 0.2
+    clearance: float = 1.5
     support_radius: float = 0.15
     max_support_radius: float = 2.4
     support_points: int = 10
@@ -184,6 +190,7 @@ class ScoreParams:
                 and any(v != 0 for v in self.up)):
             raise ParameterError("up", f"must be three finite numbers, not all 0, got {self.up}")
         for name, lo, hi in (("slope_limit", 0.0, 90.0), ("step_limit", 0.0, 1e3),
+                             ("clearance", 0.0, 1e4),
                              ("support_radius", 0.0, 1e4), ("max_support_radius", 0.0, 1e4)):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo < v <= hi):
@@ -219,7 +226,8 @@ _SCORE_KINDS = {
     "method": "text", "scales": "pair?", "radii": "vector?", "normals": "text",
     "normal_k": "count", "normal_radius": "metres?", "min_points": "count",
     "threshold": "threshold", "auto_mads": "metres", "threads": "count", "up": "vector?",
-    "slope_limit": "metres", "step_limit": "metres", "support_radius": "metres",
+    "slope_limit": "metres", "step_limit": "metres", "clearance": "metres",
+    "support_radius": "metres",
     "max_support_radius": "metres", "support_points": "count",
 }
 

@@ -138,7 +138,8 @@ def parse_up(text: str | None):
     return tuple(float(v) for v in parse(text))
 
 
-def _score_params(method="terrain", slope_limit=30.0, step_limit=0.2, scales=None,
+def _score_params(method="terrain", slope_limit=30.0, step_limit=0.2, clearance=1.5,
+                  scales=None,
                   radii=None, normals="scale", normal_k=16, normal_radius=None, min_points=3,
                   threshold="default", up=None, threads=0):
     from tt3d.params import ScoreParams
@@ -149,6 +150,7 @@ def _score_params(method="terrain", slope_limit=30.0, step_limit=0.2, scales=Non
         normals=normals, normal_k=normal_k, normal_radius=normal_radius,
         min_points=min_points, threshold=_threshold(threshold), threads=threads,
         up=parse_up(up), slope_limit=slope_limit, step_limit=step_limit,
+        clearance=clearance,
     ).validate()
 
 
@@ -163,6 +165,10 @@ SCORE = Group({
     "step_limit": (float, typer.Option(
         0.2, "--step-limit", help="terrain: a point this far (metres) above the local ground "
         "is an obstacle.")),
+    "clearance": (float, typer.Option(
+        1.5, "--clearance", help="terrain: the robot's height (metres): a point more than "
+        "this above the local ground is overhead (field tt3d_overhead), and the map decides "
+        "its cells from the points below it.")),
     "scales": (str | None, typer.Option(
         None, help="Fine,coarse scales c of r_c = 2^c/sqrt(m*n) (methods other than "
         "terrain); default 5,12 (paper: 6,12).")),

@@ -205,7 +205,8 @@ def _score_terrain(cloud: Cloud, valid: np.ndarray, pts: np.ndarray, params: Sco
         with watch.stage("support"):
             parts = parts_of_support(first, whole.up, slope_limit=params.slope_limit,
                                      step_limit=params.step_limit, anchor=whole.anchor,
-                                     bare=whole.bare, sensor=whole.sensor)
+                                     bare=whole.bare, sensor=whole.sensor,
+                                     clearance=params.clearance)
             rows = np.flatnonzero(valid)[first.order]  # where each computed value goes
         flat = parts._asdict()
     else:
@@ -214,7 +215,7 @@ def _score_terrain(cloud: Cloud, valid: np.ndarray, pts: np.ndarray, params: Sco
     with watch.stage("classify"):
         threshold, _ = classify(flat["score"], params.threshold, params.auto_mads)
     parts_out = {"slope_deg": flat["slope"], "step_m": flat["step"],
-                 "support_m": flat["radius"]}
+                 "support_m": flat["radius"], "overhead": flat["overhead"]}
     return assemble(valid, params, whole, threshold, flat["score"], flat["normals"],
                     parts=parts_out, timings=watch.seconds, rows=rows)
 

@@ -98,12 +98,15 @@ def slope_degrees(normals: np.ndarray, up: np.ndarray) -> np.ndarray:
 class Envelope(NamedTuple):
     """Per point (M,): ``step`` metres above the slope-limited lower envelope
     (``ground_envelope``); ``hollow`` True where the point's cell is a hollow
-    (``hollow_cells``). The grid it was found on: ``cell_of`` (M,) int64 each point's index
+    (``hollow_cells``); ``over_cell`` metres above its own cell's lowest return (the ground
+    under it, where the sensor saw that ground; negative in a cell with no ground of its
+    own). The grid it was found on: ``cell_of`` (M,) int64 each point's index
     into an array of ``size`` cells (dense: every cell of the grid; else the occupied ones),
     ``cells`` (C,) the sorted keys u x ``span`` + v of the occupied cells, ``dense``."""
 
     step: np.ndarray
     hollow: np.ndarray
+    over_cell: np.ndarray
     cell_of: np.ndarray
     cells: np.ndarray
     span: int
@@ -178,10 +181,12 @@ def ground_envelope(points: np.ndarray, up: np.ndarray, cell: float, reach: floa
     if dense:
         env = _envelope_dense(low, du, dv, rise * dist)
         hollow = hollow_cells(cells, flat, nv, True, reach, cell, rise)
-        return Envelope(h - env[iu, iv], hollow[key], key, cells, nv, True, flat.shape[0])
+        return Envelope(h - env[iu, iv], hollow[key], h - flat[key], key, cells, nv, True,
+                        flat.shape[0])
     env = _envelope(cells, low, nv, du, dv, rise * dist)
     hollow = hollow_cells(cells, low, nv, False, reach, cell, rise)
-    return Envelope(h - env[key], hollow[key], key, cells, nv, False, low.shape[0])
+    return Envelope(h - env[key], hollow[key], h - low[key], key, cells, nv, False,
+                    low.shape[0])
 
 
 def _offsets_within(reach: float, cell: float):
@@ -439,13 +444,17 @@ def on_ground(step: np.ndarray, cell: float, rise: float) -> np.ndarray:
 class TerrainParts(NamedTuple):
     """Per point: score (M,) (max of the two ratios below; NaN where no support
     qualified), slope (M,) degrees (NaN there too), step (M,) metres, normals (M, 3),
-    support radius (M,)."""
+    support radius (M,), overhead (M,) 1.0 where the point stands more than the clearance
+    above the ground under it (its own step cell's lowest return: a canopy over the ground
+    the sensor saw under it), else 0.0; never without a sensor (a survey seen from above);
+    NaN where no support qualified."""
 
     score: np.ndarray
     slope: np.ndarray
     step: np.ndarray
     normals: np.ndarray
     radius: np.ndarray
+    overhead: np.ndarray
 
 
 def terrain_parts(points: np.ndarray, up: np.ndarray, *, r0: float, r_max: float,
@@ -454,7 +463,8 @@ def terrain_parts(points: np.ndarray, up: np.ndarray, *, r0: float, r_max: float
                   ground_slope: float = GROUND_SLOPE,
                   anchor: np.ndarray | None = None,
                   corner: np.ndarray | None = None, bare=None,
-                  sensor: np.ndarray | None = None) -> TerrainParts:
+                  sensor: np.ndarray | None = None,
+                  clearance: float = math.inf) -> TerrainParts:
     """The terrain score's parts for every point of (M, 3) ``points`` (metres, centred; see
     the module doc); ``up`` (3,) is a unit vector, ``anchor`` the step cells' corner
     (``step_height``), ``corner`` (3,) the support cubes' (``support.grown_support``);
@@ -465,7 +475,8 @@ def terrain_parts(points: np.ndarray, up: np.ndarray, *, r0: float, r_max: float
     parts, order = terrain_parts_in_cube_order(
         points, up, r0=r0, r_max=r_max, min_count=min_count, slope_limit=slope_limit,
         step_limit=step_limit, spread=spread, cell=cell, reach=reach,
-        ground_slope=ground_slope, anchor=anchor, corner=corner, bare=bare, sensor=sensor)
+        ground_slope=ground_slope, anchor=anchor, corner=corner, bare=bare, sensor=sensor,
+        clearance=clearance)
     return TerrainParts(*(_unordered(a, order) for a in parts))
 
 
@@ -476,7 +487,8 @@ def terrain_parts_in_cube_order(points: np.ndarray, up: np.ndarray, *, r0: float
                                 ground_slope: float = GROUND_SLOPE,
                                 anchor: np.ndarray | None = None,
                                 corner: np.ndarray | None = None, bare=None,
-                                sensor: np.ndarray | None = None
+                                sensor: np.ndarray | None = None,
+                                clearance: float = math.inf
                                 ) -> tuple[TerrainParts, np.ndarray]:
     """``terrain_parts`` as computed: the parts of ``points[order]``, and ``order`` (M,),
     the points sorted by their finest support cube. A caller that places the parts
@@ -485,7 +497,7 @@ def terrain_parts_in_cube_order(points: np.ndarray, up: np.ndarray, *, r0: float
                                   spread=spread, corner=corner)
     parts = parts_of_support(first, up, slope_limit=slope_limit, step_limit=step_limit,
                              cell=cell, reach=reach, ground_slope=ground_slope,
-                             anchor=anchor, bare=bare, sensor=sensor)
+                             anchor=anchor, bare=bare, sensor=sensor, clearance=clearance)
     return parts, first.order
 
 
@@ -523,10 +535,12 @@ def support_in_cube_order(points: np.ndarray, *, r0: float, r_max: float, min_co
 def parts_of_support(first: CubeOrderSupport, up: np.ndarray, *, slope_limit: float,
                      step_limit: float, cell: float = CELL, reach: float = REACH,
                      ground_slope: float = GROUND_SLOPE, anchor: np.ndarray | None = None,
-                     bare=None, sensor: np.ndarray | None = None) -> TerrainParts:
+                     bare=None, sensor: np.ndarray | None = None,
+                     clearance: float = math.inf) -> TerrainParts:
     """The terrain parts of ``first.points`` (in that order) from their supports, against
     ``up`` (3,): ``terrain_parts``'s other arguments; ``sensor`` (3,) the centred sensor
-    position the points were seen from, or None (``ground_envelope``)."""
+    position the points were seen from, or None (``ground_envelope``); ``clearance``
+    metres, the robot's height (``TerrainParts.overhead``)."""
     points, support, wider = first.points, first.support, first.wider
     normals, slope = normals_and_slope(points, support, wider, up)
     rise = math.tan(math.radians(ground_slope))
@@ -540,7 +554,11 @@ def parts_of_support(first: CubeOrderSupport, up: np.ndarray, *, slope_limit: fl
     steep = ~on_ground(step, cell, rise) & near_tall(env, step, step_limit, cell) | hollow
     score = np.fmax(np.where(steep, slope / slope_limit, 0.0), step / step_limit)
     score[~np.isfinite(slope)] = np.nan  # no surface: unknown, never an obstacle
-    return TerrainParts(score, slope, step, normals, support.radius)
+    # only what a sensor saw from below: from above (a survey), a roof's edge and an
+    # overhang look alike, and a cell at a wall's foot may hold ground beside it
+    high = env.over_cell > clearance if sensor is not None else np.zeros(len(score), bool)
+    overhead = np.where(np.isfinite(score), high.astype(np.float64), np.nan)
+    return TerrainParts(score, slope, step, normals, support.radius, overhead)
 
 
 def _unordered(a: np.ndarray, order: np.ndarray) -> np.ndarray:

@@ -20,7 +20,7 @@ from tt3d.engine.whole import WholeCloud
 from tt3d.errors import InputError
 from tt3d.params import ScoreParams
 
-PARTS = ("slope_deg", "step_m", "support_m")
+PARTS = ("slope_deg", "step_m", "support_m", "overhead")
 
 
 @dataclass(frozen=True)
@@ -78,8 +78,10 @@ def write_input(job: WriteJob) -> Written:
     with _notes() as notes:
         io.save(job.out, cloud, result, None, True)
     xyz = score = None
-    if job.for_mosaic:
-        valid = cloud.valid.reshape(-1)
+    if job.for_mosaic:  # the points a map decides its cells from, as an untiled map's
+        from tt3d.frame import below_clearance
+
+        valid = below_clearance(result).reshape(-1)
         xyz = cloud.xyz.reshape(-1, 3)[valid]
         score = result.score.reshape(-1)[valid]
     return Written(job.k, str(job.out), int((result.label >= 0).sum()),
