@@ -14,6 +14,7 @@ worker (local or Dask) run these three, so both share one error policy:
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,7 +56,8 @@ class FrameProducts:
             map_info = {"shape": list(t.score.shape), "cell_m": t.cell,
                         "up": t.frame.up.tolist(), "up_from": t.frame.method,
                         "free_by_ray": int((source == 2).sum()),
-                        "holes_by_ray": int((source == 3).sum())}
+                        "holes_by_ray": int((source == 3).sum()),
+                        "left_out": t.left_out}
         else:
             map_info = None if self.map_skipped is None else {"skipped": self.map_skipped}
         p = r.params
@@ -121,7 +123,14 @@ def draw_map(cloud: Cloud, result, options: MapOptions):
 
     rays = sensor_rays(cloud, result) if options.free_space == "rays" else None
     topdown = top_down_map(cloud.xyz, result.score, below_clearance(result), cloud.origin,
-                           result.threshold, options.cell, up, up_from, world, cloud.crs, rays)
+                           result.threshold, options.cell, up, up_from, world, cloud.crs, rays,
+                           options.extent)
+    if topdown.left_out:
+        logging.getLogger("tt3d").warning(
+            "%s: the map leaves out %d points beyond the bulk of the points (%.3g %%, "
+            "strays; --map-extent all keeps them, --map-extent M covers M metres around the "
+            "sensor)", cloud.source, topdown.left_out,
+            100.0 * topdown.left_out / max(1, int(result.valid.sum())))
     return replace(topdown, map_server_frame=options.map_server_frame)
 
 

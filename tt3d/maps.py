@@ -27,6 +27,14 @@ MAX_CELLS = 25_000_000
 CELL_LADDER = (0.05, 0.1, 0.2, 0.25, 0.5, 1.0, 2.0, 2.5, 5.0, 10.0, 20.0, 25.0, 50.0)
 #: ``auto_cell``: fewest points the median occupied cell must hold
 CELL_POINTS = 4
+#: the bulk of the points a map covers by default (``map_extent``): along each ground axis,
+#: outward from the span holding ``BULK_SHARE`` of the points, every point up to the first
+#: empty stretch wider than ``BULK_GAP`` metres or ``BULK_GAP_SHARE`` of that span: one
+#: stray return kilometres out does not set the map's extent, a lake in a survey does not
+#: cut it
+BULK_SHARE = 0.99
+BULK_GAP = 20.0
+BULK_GAP_SHARE = 0.5
 _AXES = {"x": (1, 0, 0), "y": (0, 1, 0), "z": (0, 0, 1)}
 
 
@@ -56,6 +64,7 @@ class TopDownMap:
     crs : the cloud's coordinate system (WKT or EPSG:n), or None.
     map_server_frame : where a ROS map_server map (``tt3d.io.rosmap``) puts its origin:
         "ground" (the map's own axes) or "sensor" (the cloud's x-y plane, with a yaw).
+    left_out : valid points beyond the map's extent (``map_extent``), not drawn.
     """
 
     score: np.ndarray
@@ -68,6 +77,7 @@ class TopDownMap:
     layers: dict = field(default_factory=dict)
     crs: str | None = None
     map_server_frame: str = "ground"
+    left_out: int = 0
 
     #: every layer's name, in the order of the map products (GeoTIFF bands, NPZ members)
     BANDS = ("max_score", "label", "mean_score", "obstacle_fraction", "count", "min_height",
@@ -252,9 +262,10 @@ def ground_frame(points: np.ndarray, origin: np.ndarray, up: np.ndarray | None,
 
 @dataclass(frozen=True)
 class Grid:
-    """Where the valid points fall in a top-down grid: ``flat`` (M,) cell index of each
-    valid point (row * cols + col), the grid's shape, its corner and the frame; ``points``
-    (M, 3) the valid points themselves, in order."""
+    """Where the valid points fall in a top-down grid: ``inside`` (M,) bool, which valid
+    points lie within its extent (``map_extent``); ``flat`` (K,) the cell index of each of
+    those (row * cols + col), the grid's shape, its corner and the frame; ``points`` (K, 3)
+    those points themselves, in order."""
 
     flat: np.ndarray
     rows: int
@@ -263,6 +274,44 @@ class Grid:
     cell: float
     frame: GroundFrame
     points: np.ndarray
+    inside: np.ndarray
+
+
+def map_extent(a: np.ndarray, b: np.ndarray, extent: float | None,
+               centre: tuple[float, float]) -> np.ndarray:
+    """(M,) bool: the points at ground coordinates ``a``, ``b`` ((M,) metres) a map covers.
+    ``extent`` None: the bulk (``BULK_SHARE``, ``BULK_GAP``: every point but those beyond an
+    empty stretch wider than the gap); a number: ``extent`` metres either side of
+    ``centre`` (the sensor's (a, b)); inf: every point.
+
+    >>> a = np.r_[np.linspace(0, 10, 999), 3000.0]
+    >>> int(map_extent(a, np.zeros(1000), None, (0.0, 0.0)).sum())  # the stray left out
+    999
+    """
+    if extent is not None:
+        if np.isinf(extent):
+            return np.ones(a.shape, bool)
+        return (np.abs(a - centre[0]) <= extent) & (np.abs(b - centre[1]) <= extent)
+    inside = np.ones(a.shape, bool)
+    tail = (1.0 - BULK_SHARE) / 2 * 100
+    for x in (a, b):
+        lo, hi = np.percentile(x, [tail, 100 - tail])
+        gap = max(BULK_GAP, BULK_GAP_SHARE * (hi - lo))
+        top = _before_gap(np.sort(x[x > hi]), hi, gap)
+        bottom = -_before_gap(np.sort(-x[x < lo]), -lo, gap)
+        if top < np.inf or bottom > -np.inf:
+            inside &= (x >= bottom) & (x <= top)
+    return inside
+
+
+def _before_gap(beyond: np.ndarray, edge: float, gap: float) -> float:
+    """The last of the sorted values ``beyond`` (all > ``edge``) reached from ``edge`` in
+    steps of at most ``gap``; inf where every one is (nothing to leave out)."""
+    steps = np.diff(np.r_[edge, beyond])
+    wide = np.flatnonzero(steps > gap)
+    if not wide.size:
+        return np.inf
+    return edge if wide[0] == 0 else float(beyond[wide[0] - 1])
 
 
 def auto_cell(a: np.ndarray, b: np.ndarray) -> float:
@@ -287,9 +336,11 @@ def auto_cell(a: np.ndarray, b: np.ndarray) -> float:
 
 def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
             cell: float | None = 0.05, up: np.ndarray | None = None,
-            up_from: str = "given (--up)", world: bool = False) -> Grid:
+            up_from: str = "given (--up)", world: bool = False,
+            extent: float | None = np.inf) -> Grid:
     """The top-down grid of the valid points of ``xyz``; see the module doc for orientation.
-    ``cell`` None picks one that fits the data (``auto_cell``)."""
+    ``cell`` None picks one that fits the data (``auto_cell``); ``extent`` which points it
+    covers (``map_extent``: None the bulk, default every point)."""
     if cell is not None and not (np.isfinite(cell) and cell > 0):
         raise ParameterError("cell", f"must be positive metres, got {cell}")
     pts = where_valid(xyz, valid)
@@ -301,6 +352,12 @@ def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
     a = rel @ frame.right
     b = rel @ frame.forward
     h = rel @ frame.up
+    o = origin - centre
+    inside = map_extent(a, b, extent, (float(o @ frame.right), float(o @ frame.forward)))
+    if not inside.all():
+        if inside.sum() < 3:
+            raise GeometryError("too few points within the map's extent")
+        pts, rel, a, b, h = pts[inside], rel[inside], a[inside], b[inside], h[inside]
     if cell is None:
         cell = auto_cell(a, b)
     a0, b1 = a.min(), b.max()
@@ -313,7 +370,10 @@ def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
         fits = cols_f * rows_f <= MAX_CELLS  # False also for inf and NaN (a 5e-324 m cell)
     if not fits:
         raise ParameterError("cell", f"{cell:g} m gives a {rows_f:.3g} x {cols_f:.3g} map "
-                                     f"(over {MAX_CELLS} cells); use a larger cell")
+                                     f"(over {MAX_CELLS} cells) of points spanning "
+                                     f"{b1 - b.min():.4g} x {a.max() - a0:.4g} m; use a "
+                                     "larger cell, or a smaller map_extent",
+                             params=("map_extent",))
     cols, rows = int(cols_f), int(rows_f)
     if rows * cols > MAX_CELLS:
         raise ParameterError("cell", f"{cell:g} m gives a {rows} x {cols} map (over "
@@ -321,23 +381,26 @@ def grid_of(xyz: np.ndarray, valid: np.ndarray, origin: np.ndarray,
     c = np.minimum(((a - a0) / cell).astype(np.int64), cols - 1)
     r = np.minimum(((b1 - b) / cell).astype(np.int64), rows - 1)
     corner = centre + a0 * frame.right + b1 * frame.forward + h.min() * frame.up
-    return Grid(r * cols + c, rows, cols, corner, float(cell), frame, pts)
+    return Grid(r * cols + c, rows, cols, corner, float(cell), frame, pts, inside)
 
 
 def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: np.ndarray,
                  threshold: float, cell: float | None = 0.05, up: np.ndarray | None = None,
                  up_from: str = "given (--up)", world: bool = False,
-                 crs: str | None = None, rays=None) -> TopDownMap:
+                 crs: str | None = None, rays=None,
+                 extent: float | None = np.inf) -> TopDownMap:
     """Rasterize per-point ``score`` (shape S) of ``xyz`` (S + (3,)) into a top-down grid.
 
     Each cell holds the maximum score of its points (and the layers of ``TopDownMap``);
     cells with no scored point are unknown, unless ``rays`` (``tt3d.freespace.Rays``, the
     sensor's position) is given: then a cell a beam to a traversable return crossed low
     is free (``known_by`` 2; ``tt3d.freespace``). A cell's own scored points always win.
+    ``extent``: which points the map covers (``map_extent``); the others are counted in
+    ``left_out``.
     """
-    g = grid_of(xyz, valid, origin, cell, up, up_from, world)
+    g = grid_of(xyz, valid, origin, cell, up, up_from, world, extent)
     size = g.rows * g.cols
-    s = where_valid(score, valid)
+    s = where_valid(score, valid)[g.inside]
     pts = g.points
     scored = np.isfinite(s)
     cells = g.flat[scored]
@@ -373,7 +436,7 @@ def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: 
               "min_height": low.reshape(shape), "max_height": high.reshape(shape),
               "known_by": known_by}
     return TopDownMap(grid, label, count, g.corner, g.cell, g.frame, float(threshold),
-                      layers, crs)
+                      layers, crs, left_out=int((~g.inside).sum()))
 
 
 def _free_by_ray(returns: np.ndarray, traversable: np.ndarray, g: Grid, rays):

@@ -251,17 +251,24 @@ class MapOptions:
     map_server_frame : a ROS map_server map's origin: "ground" (default; in the map's own
         axes) or "sensor" (the origin and a yaw in the cloud's own x-y plane: a sensor
         scan's frame, REP 103).
+    extent : the points the map covers (``tt3d.maps.map_extent``): None (default) the bulk
+        of them (a stray return kilometres out is left out, and said), metres either side
+        of the sensor along the map's axes, or inf: every point.
     """
 
     cell: float | None = None
     up: tuple[float, float, float] | None = None
     free_space: str = "rays"
     map_server_frame: str = "ground"
+    extent: float | None = None
 
     def validate(self) -> MapOptions:
         """Return self, or raise ParameterError naming the bad value."""
         _check_types(self, {"cell": "metres?", "up": "vector?", "free_space": "text",
-                            "map_server_frame": "text"})
+                            "map_server_frame": "text", "extent": "metres?"})
+        if self.extent is not None and not (self.extent > 0 and not math.isnan(self.extent)):
+            raise ParameterError("extent", f"must be positive metres (or inf), got "
+                                           f"{self.extent}")
         for name, allowed in (("free_space", FREE_SPACE), ("map_server_frame", MAP_FRAMES)):
             if getattr(self, name) not in allowed:
                 raise ParameterError(name, f"must be one of {list(allowed)}, got "
@@ -278,4 +285,6 @@ class MapOptions:
 
     def to_dict(self) -> dict:
         return {"cell": self.cell, "up": None if self.up is None else [float(v) for v in self.up],
-                "free_space": self.free_space, "map_server_frame": self.map_server_frame}
+                "free_space": self.free_space, "map_server_frame": self.map_server_frame,
+                "extent": None if self.extent is None else (
+                    "all" if math.isinf(self.extent) else float(self.extent))}

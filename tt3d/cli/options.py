@@ -196,11 +196,27 @@ SCORE = Group({
 
 
 # ----------------------------------------------------------------------------- map options
-def _map_options(cell=None, free_space="rays", map_server_frame="ground"):
+def _map_options(cell=None, free_space="rays", map_server_frame="ground", map_extent="bulk"):
     from tt3d.params import MapOptions
 
-    return MapOptions(cell=cell, free_space=free_space,
-                      map_server_frame=map_server_frame).validate()
+    return MapOptions(cell=cell, free_space=free_space, map_server_frame=map_server_frame,
+                      extent=parse_extent(map_extent)).validate()
+
+
+def parse_extent(text: str) -> float | None:
+    """'bulk' -> None, 'all' -> inf, metres -> float; ParameterError naming --map-extent."""
+    import math
+
+    if text in ("bulk", "all"):
+        return None if text == "bulk" else math.inf
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (value > 0 and math.isfinite(value)):
+        raise ParameterError("map_extent", f"must be bulk, all or positive metres, got "
+                                           f"{text!r}")
+    return value
 
 
 MAP = Group({
@@ -215,6 +231,10 @@ MAP = Group({
     "map_server_frame": (str, typer.Option(
         "ground", "--map-server-frame", help="A .yaml map's origin: 'ground' (the map's own "
         "axes) or 'sensor' (origin and yaw in the cloud's own x-y plane, the sensor frame).")),
+    "map_extent": (str, typer.Option(
+        "bulk", "--map-extent", help="What the map covers: 'bulk' (the 99 % of the points "
+        "between quantiles along each axis, 10 % wider: strays left out, with a note), "
+        "'all', or metres either side of the sensor.")),
 }, _map_options, "The map")
 MAP_FORMAT = typer.Option("png", "--map-format", help="Map product of each frame: png "
                           "(picture + .npy grid + .json), yaml (ROS map_server), tif "
