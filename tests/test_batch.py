@@ -723,3 +723,25 @@ def test_batch_max_memory_fails_each_frame_alone_with_what_it_needs(tmp_path):
     with h5py.File(tmp_path / "r.h5", "r") as f:
         err = f["results/000000"].attrs["error"]
     assert "480 points need about 0.3 GB to score; 0.0 GB allowed (max_memory)" in err
+
+
+def test_a_results_file_into_missing_folders_makes_them_and_a_refused_run_leaves_none(
+        seq, tmp_path):
+    """``tt3d batch ... -o nb/x/run.h5`` makes nb/x, as every writer makes its folders (issue
+    40, item 2: the lock file beside it failed, 'cannot write'); a refused run leaves no
+    folder behind."""
+    from tests.cli import tt3d
+
+    out = tmp_path / "nb" / "x" / "run.h5"
+    r = tt3d("batch", seq, "-o", out, "-q")
+    assert r.returncode == 0, r.stderr
+    assert out.is_file() and not (out.parent / f".{out.name}.lock").exists()
+    r = tt3d("batch", tmp_path / "missing.h5", "-o", tmp_path / "new" / "sub" / "r.h5", "-q")
+    assert r.returncode != 0 and not (tmp_path / "new").exists()
+    # the lock's own folders go again when the run leaves no results file
+    from tt3d.batch.results import RunLock
+
+    lock = RunLock(tmp_path / "gone" / "deep" / "r.h5").acquire()
+    assert (tmp_path / "gone" / "deep").is_dir()
+    lock.release()
+    assert not (tmp_path / "gone").exists()

@@ -220,16 +220,22 @@ def write_frame(f, r, total: int) -> None:
 class RunLock:
     """An exclusive lock on a results file for one run: ``.NAME.lock`` beside it, held with
     flock (released by the kernel when the process dies, so a killed run never blocks the
-    next) and naming its holder. A second run on the same file is refused."""
+    next) and naming its holder. A second run on the same file is refused. The results
+    file's missing folders are made first, as every writer makes them, and removed again
+    (when still empty) if the run leaves no results file."""
 
     def __init__(self, results: Path):
         self.results = Path(results)
         self.path = self.results.with_name(f".{self.results.name}.lock")
         self.fd: int | None = None
+        self.made: list[Path] = []
 
     def acquire(self) -> RunLock:
         import socket
 
+        from tt3d.io.atomic import make_folders
+
+        self.made = make_folders(self.path.parent)
         for _ in range(100):  # the holder may unlink the file between our open and lock
             try:
                 fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
@@ -262,6 +268,10 @@ class RunLock:
             self.path.unlink()
         os.close(self.fd)
         self.fd = None
+        if not self.results.exists():
+            from tt3d.io.atomic import remove_folders
+
+            remove_folders(self.made)
 
 
 class ResultsWriter:

@@ -92,7 +92,7 @@ def atomic_path(path: Path, force: bool = False):
             yield tmp
         return
     path = path.resolve() if path.is_symlink() else path
-    made = _make_folders(path.parent)
+    made = make_folders(path.parent)
     _remove_orphans(path)
     tmp = None
     try:
@@ -105,11 +105,11 @@ def atomic_path(path: Path, force: bool = False):
         os.replace(tmp, path)
     except OSError as e:
         _unlink(tmp)
-        _remove_folders(made)
+        remove_folders(made)
         raise OutputError(path, f"cannot write: {e.strerror or e}") from e
     except BaseException:
         _unlink(tmp)
-        _remove_folders(made)
+        remove_folders(made)
         raise
 
 
@@ -165,7 +165,7 @@ def _signals_deferred():
             signal.raise_signal(sig)
 
 
-def _make_folders(folder: Path) -> list[Path]:
+def make_folders(folder: Path) -> list[Path]:
     """Make ``folder`` and its missing parents; return those made, deepest first."""
     made, _ = _missing(folder)
     for p in reversed(made):
@@ -178,7 +178,7 @@ def _make_folders(folder: Path) -> list[Path]:
     return made
 
 
-def _remove_folders(made: list[Path]) -> None:
+def remove_folders(made: list[Path]) -> None:
     """A failed write leaves no folder it made (only empty ones are removed)."""
     for p in made:
         try:
