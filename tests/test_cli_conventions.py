@@ -156,3 +156,22 @@ def test_every_error_reaches_a_client_from_its_worker_as_itself(err):
     got = pickle.loads(pickle.dumps(err))
     assert type(got) is type(err) and str(got) == str(err)
     assert got.params == err.params and getattr(got, "path", None) == getattr(err, "path", None)
+
+
+@pytest.mark.parametrize("command", [["score", "f.npy", "-o", "-", "--format", "npy", "--no-map"],
+                                     ["convert", "f.npy", "-", "--to", "npy"]])
+def test_a_closed_pipe_is_a_quiet_end(tmp_path, command):
+    """``tt3d score ... -o - | head -c 100``: no 'Broken pipe' error, the exit status of a
+    process a closed pipe ended (141), as other Unix tools (issue 40, item 12)."""
+    import subprocess
+    import sys
+
+    np.save(tmp_path / "f.npy", np.random.default_rng(0).normal(size=(20000, 3)))
+    p = subprocess.Popen([sys.executable, "-m", "tt3d", *command], cwd=tmp_path,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.read(100)
+    p.stdout.close()  # the reader goes away
+    with p.stderr:
+        err = p.stderr.read().decode()
+    assert p.wait(timeout=120) == 141, err
+    assert "Broken pipe" not in err and "Traceback" not in err

@@ -30,6 +30,13 @@ def main():
     except typer.Abort:
         typer.echo("tt3d: interrupted", err=True)
         sys.exit(130)
+    except BrokenPipeError:  # stdout closed while printing (a record, a summary)
+        from tt3d.cli.common import closed_pipe
+
+        try:
+            closed_pipe()
+        except typer.Exit as e:
+            sys.exit(e.exit_code)
     sys.exit(code if isinstance(code, int) else 0)
 
 

@@ -37,6 +37,25 @@ def message(err: TT3DError) -> str:
     return as_flags(str(err))
 
 
+#: the exit status of a process a closed pipe ended (128 + SIGPIPE), as other Unix tools'
+CLOSED_PIPE = 141
+
+
+def closed_pipe():
+    """End quietly after the reader of stdout went away (``tt3d score ... -o - | head``):
+    stdout points at /dev/null so that nothing more is tried on it, and the exit status is
+    ``CLOSED_PIPE``, with no message."""
+    import os
+    import sys
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # no real stdout (a test runner's): nothing to silence
+        pass
+    raise typer.Exit(CLOSED_PIPE)
+
+
 def fail(err: BaseException, code: int, traceback: bool):
     if traceback:
         raise err
@@ -91,6 +110,8 @@ def run(fn, traceback: bool = False):
             return fn()
     except TT3DError as e:
         fail(e, e.exit_code, traceback)
+    except BrokenPipeError:  # the reader went away (``| head``): a quiet end
+        closed_pipe()
     except MemoryError:
         fail(RuntimeError("out of memory"), 1, traceback)
     except OSError as e:  # what no tt3d layer turned into its own error: still one line
