@@ -257,3 +257,34 @@ def test_quaternion_round_trips():
         q *= np.sign(np.linalg.det(q))
         back = _rotation(*bagout.quaternion(q))
         np.testing.assert_allclose(back, q, atol=1e-12)
+
+
+def test_an_output_folder_holding_an_input_is_refused_even_with_force(tmp_path):
+    """``-o in2 --bag-storage mcap --force`` where the input is ``in2/in2.mcap``: the ROS 2
+    output folder would replace the input bag's own folder (red team, round 4: the input
+    was replaced, exit 0). Refused before any work; the input byte-identical."""
+    bag = write_bag(tmp_path / "in2", 2, _scan_messages(1))
+    storage = next(p for p in bag.iterdir() if p.suffix in (".mcap", ".db3"))
+    before = storage.read_bytes()
+    r = tt3d("batch", f"{storage}:/points", "-o", bag, "--bag-storage", "mcap", "--force",
+             "-q")
+    assert r.returncode == 1 and "holds the input" in r.stderr and r.stderr.count("\n") == 1
+    assert storage.read_bytes() == before and sorted(p.name for p in bag.iterdir()) == sorted(
+        ["metadata.yaml", storage.name])
+
+
+def test_a_copied_topic_never_collides_with_a_written_one(tmp_path):
+    """--copy-topics on a bag that holds an earlier run's /points/tt3d: the old messages are
+    not copied (one note), so the output's /points/tt3d holds this run's only."""
+    msgs = _scan_messages(3)
+    old = [(t, m) for t, m in msgs if t == "/points"]
+    bag = write_bag(tmp_path / "scored_before.bag", 1,
+                    msgs + [("/points/tt3d", m) for _, m in old])  # an earlier run's
+    again = tmp_path / "again.bag"
+    r = tt3d("batch", f"{bag}:/points", "-o", again, "--copy-topics")
+    assert r.returncode == 0, r.stderr
+    assert sum("not copied" in line for line in r.stderr.splitlines()) == 1
+    got = _read(again)
+    assert len(got["/points/tt3d"]) == len(got["/points/tt3d/grid"]) == 3
+    assert all("tt3d_score" in [f.name for f in m.fields] for _, m, _ in got["/points/tt3d"])
+    assert [raw for _, _, raw in got["/chatter"]] == [raw for _, _, raw in _read(bag)["/chatter"]]

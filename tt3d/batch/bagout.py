@@ -30,6 +30,7 @@ temporary name beside it, then renamed: it is complete or it is not there. The r
 from __future__ import annotations
 
 import json
+import logging
 import os
 import shutil
 from dataclasses import dataclass
@@ -102,6 +103,10 @@ def plan_bag(out: BagOutput, refs, force: bool) -> None:
     inputs = {Path(r.path).resolve() for r in refs}
     if path.resolve() in inputs:
         raise OutputError(path, "is an input; the scored bag needs a name of its own")
+    holder = next((i for i in sorted(inputs) if path.resolve() in i.parents), None)
+    if holder is not None:  # a ROS 2 bag is a folder: replacing it would remove the input
+        raise OutputError(path, f"holds the input {holder}; the scored bag needs a folder "
+                                "of its own")
     if not (path.exists() or path.is_symlink()):
         check_folder(path.parent)
         return
@@ -370,6 +375,11 @@ def write_scored_bag(results, refs, out: BagOutput, read, force: bool = False) -
                 frames = _Frames(f)
             parts_names = frames.parts
             conns = {}
+            # the topics this bag writes itself: a copied one of the same name (an earlier
+            # run's scores in the input) is left out, never interleaved with the new
+            written = {f"{t}/tt3d{s}" for ts_ in scored.values() for t in ts_
+                       for s in ("", "/grid")}
+            skipped: dict[str, int] = {}
 
             def send(topic, msgtype, data, stamp, **kw):
                 if topic not in conns:
@@ -382,7 +392,9 @@ def write_scored_bag(results, refs, out: BagOutput, read, force: bool = False) -
                     number = {t: 0 for t in topics}
                     for conn, stamp, raw in reader.messages():
                         if conn.topic not in topics:
-                            if out.copy_topics:
+                            if out.copy_topics and conn.topic in written:
+                                skipped[conn.topic] = skipped.get(conn.topic, 0) + 1
+                            elif out.copy_topics:
                                 send(conn.topic, conn.msgtype, raw, stamp,
                                      **_copy_args(conn, out.ros1))
                             continue
@@ -410,8 +422,13 @@ def write_scored_bag(results, refs, out: BagOutput, read, force: bool = False) -
         _replace(tmp, path, force)
     finally:
         _remove(work)
+    for topic, n in sorted(skipped.items()):
+        logging.getLogger("tt3d").warning(
+            "%s: %d messages of %s not copied: the scored bag writes that topic itself (an "
+            "earlier run's scores in the input)", path, n, topic)
     return {"bag": str(path), "storage": out.storage or "ros1", "messages": counts,
-            "frames_unscored": unscored, "frames_not_sent": not_sent}
+            "frames_unscored": unscored, "frames_not_sent": not_sent,
+            "not_copied": skipped}
 
 
 def _writer(path: Path, out: BagOutput):
