@@ -338,6 +338,29 @@ def test_an_input_changed_under_a_worker_is_one_error_naming_it(survey_files, tm
                               workers=2), shrink)
 
 
+def test_an_input_rewritten_with_as_many_points_is_refused_not_written(survey_files,
+                                                                       tmp_path):
+    """Red team, round 4: an input whose points moved (z + 7 m, the same count) between its
+    scoring and its write was written with the new coordinates and the old scores, exit 0.
+    Its size or time now differs from the run's start: one error naming it, no output."""
+    paths, _ = survey_files
+    mine = [tmp_path / p.name for p in paths[:2]]
+    for src, dst in zip(paths, mine):
+        dst.write_bytes(src.read_bytes())
+
+    def lift(stage, done, total):
+        if stage == "score" and done == 1:
+            c = tt3d.read(mine[0])
+            moved = tmp_path / "moved.laz"
+            tt3d.write(moved, Cloud.from_xyz(c.xyz + [0.0, 0.0, 7.0], crs=c.crs))
+            moved.replace(mine[0])
+
+    out = tmp_path / "out"
+    with pytest.raises(InputError, match=f"{mine[0].name}.*changed during the run"):
+        run_tiles(TilesConfig(inputs=tuple(mine), out_dir=out, tile_m=15.0, workers=1), lift)
+    assert not (out / mine[0].name).exists()
+
+
 def test_a_writers_notes_are_told_once_by_the_client(survey_files, tmp_path, monkeypatch):
     import logging
 

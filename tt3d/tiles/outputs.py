@@ -28,7 +28,8 @@ class WriteJob:
     """Input ``k`` (``source``, whose header said ``count`` points) written to ``out`` with
     the results gathered from the tiles' result files ``tiles``; labels at ``threshold``.
     ``whole`` without its bare earth (not needed here). ``for_mosaic``: send back the
-    valid points and scores."""
+    valid points and scores. ``stamp``: the source's ``file_stamp`` when the run opened it;
+    a source changed since is refused, not written with another file's scores."""
 
     k: int
     source: Path
@@ -39,6 +40,7 @@ class WriteJob:
     params: ScoreParams
     threshold: float
     for_mosaic: bool
+    stamp: tuple = ()
 
     @property
     def key(self) -> tuple:
@@ -68,7 +70,12 @@ def write_input(job: WriteJob) -> Written:
     """Load the input, gather its points' results from its tiles, write it atomically
     (``tt3d.io.save``, replacing: the run planned every output first)."""
     from tt3d import io
+    from tt3d.tiles.sources import file_stamp
 
+    if job.stamp and file_stamp(job.source) != tuple(job.stamp):
+        raise InputError(job.source, "changed during the run (its size or modification time "
+                                     "differs from when the run began): not written with "
+                                     "the old points' scores; run again")
     cloud = io.load(job.source)
     if cloud.size != job.count:
         raise InputError(job.source, f"changed during the run ({job.count} points, now "

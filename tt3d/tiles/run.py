@@ -447,7 +447,7 @@ class ScoreAndWrite:
         job = WriteJob(k, src.path, src.count, self.outputs[k],
                        tuple(self.work.result_path(t) for t in sorted(self.tiles_of[k])),
                        replace(self.whole, bare=None), self.params, self.threshold,
-                       self.cfg.map_path is not None)
+                       self.cfg.map_path is not None, src.stamp)
         if self.pool.shares_files:
             self.in_flight[self.pool.submit(job)] = ("write", job.key)
         else:  # a cluster's workers may not see this machine's files: written here

@@ -20,13 +20,15 @@ _LAS = {".las", ".laz"}
 @dataclass(frozen=True)
 class Source:
     """One input file: its path, kind ("las", "npy" or "whole"), point count (flat, invalid
-    points included), coordinate system and sensor origin (3,)."""
+    points included), coordinate system and sensor origin (3,); ``stamp`` its size and
+    modification time when the run opened it (``file_stamp``)."""
 
     path: Path
     kind: str
     count: int
     crs: str | None
     origin: tuple
+    stamp: tuple = ()
 
     def chunks(self, size: int = CHUNK) -> Iterator[tuple[int, np.ndarray]]:
         """(start, (K, 3) float64) for consecutive chunks of at most ``size`` points."""
@@ -55,11 +57,24 @@ class Source:
                 "sha256": digest, "points": self.count}
 
 
+def file_stamp(path: Path) -> tuple[int, int]:
+    """(bytes, modification time in ns) of ``path``: a file rewritten since differs."""
+    st = Path(path).stat()
+    return st.st_size, st.st_mtime_ns
+
+
 def open_source(path: Path) -> Source:
-    """The Source of ``path``; InputError naming the file if it cannot be tiled."""
+    """The Source of ``path``, stamped (``file_stamp``); InputError naming the file if it
+    cannot be tiled."""
+    from dataclasses import replace
+
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "no such file")
+    return replace(_opened(path), stamp=file_stamp(path))
+
+
+def _opened(path: Path) -> Source:
     suffix = path.suffix.lower()
     if suffix in _LAS:
         return _las_source(path)
