@@ -470,3 +470,26 @@ def test_a_folder_indexed_by_an_older_tt3d_is_refused_on_resume(survey_files, tm
         (work / "bare_earth.npz").unlink()
     with pytest.raises(OutputError, match="older tt3d"):
         run_tiles(replace(cfg, resume=True))
+
+
+def test_a_folder_or_glob_of_any_readable_format_is_tiled_and_an_empty_one_named(tmp_path):
+    """Issue 40, item 3: 'tt3d tiles isprs/ -o out/' and 'isprs/*.pcd' took .las, .laz and
+    .npy only and failed '--inputs give at least one file', a flag that does not exist."""
+    from tests.cli import tt3d as cli
+
+    folder = tmp_path / "clouds"
+    folder.mkdir()
+    rng = np.random.default_rng(2)
+    for k in range(2):
+        xy = rng.uniform(0, 30, (3000, 2)) + [40.0 * k, 0.0]
+        tt3d.write(folder / f"part{k}.pcd", Cloud.from_xyz(np.c_[xy, 0.05 * rng.random(3000)]))
+    (folder / "notes.md").write_text("not a cloud")
+    for k, inputs in enumerate((folder, folder / "*.pcd")):
+        out = tmp_path / f"out_{k}"
+        r = cli("tiles", inputs, "-o", out, "--tile-m", "20", "-q")
+        assert r.returncode == 0, r.stderr
+        assert sorted(p.name for p in out.iterdir()) == ["part0.tt3d.ply", "part1.tt3d.ply"]
+    (tmp_path / "empty").mkdir()
+    r = cli("tiles", tmp_path / "empty", "-o", tmp_path / "never")
+    assert r.returncode == 1 and "empty: holds no file tt3d tiles reads" in r.stderr
+    assert r.stderr.count("\n") == 1 and not (tmp_path / "never").exists()

@@ -77,7 +77,7 @@ def _stem(path: Path) -> str:
     return path.name[: -len(path.suffix)] if path.suffix else path.name
 
 
-def _is_frame_file(p: Path, exclude: frozenset) -> bool:
+def is_frame_file(p: Path, exclude: frozenset = frozenset()) -> bool:
     """A file a folder or glob contributes: readable by suffix, not hidden, not tt3d's own
     output (``*.tt3d.*``, this run's outputs, a results file)."""
     if p.name.startswith(".") or ".tt3d." in p.name or not p.is_file():
@@ -169,13 +169,13 @@ def _paths(text: str, exclude: frozenset) -> list[Path]:
     if topic is not None or rosbag.is_bag(p):
         return [Path(text)]
     if p.is_dir():
-        found = sorted((q for q in p.iterdir() if _is_frame_file(q, exclude)),
+        found = sorted((q for q in p.iterdir() if is_frame_file(q, exclude)),
                        key=lambda q: natural_key(q.name))
         if not found:
             raise InputError(p, "folder holds no file tt3d reads (tt3d formats)")
         return found
     if not p.exists() and glob.has_magic(text):
-        found = sorted((q for q in glob_files(text) if _is_frame_file(q, exclude)),
+        found = sorted((q for q in glob_files(text) if is_frame_file(q, exclude)),
                        key=lambda q: natural_key(str(q)))
         if not found:
             raise InputError(text, "the pattern matches no file tt3d reads")

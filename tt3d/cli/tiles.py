@@ -10,13 +10,17 @@ from tt3d.cli.app import app
 from tt3d.cli.common import run, show_notes
 from tt3d.cli.options import QUIET, SCORE, TRACEBACK, uses
 
-_TILED = (".las", ".laz", ".npy")
+#: what a folder or glob of one cloud's parts leaves out: sequences and bags hold frames
+_NOT_TILES = (".h5", ".hdf5", ".bag", ".mcap", ".db3")
 
 
 def tile_inputs(items: list[str]) -> list[Path]:
-    """Files as given; a folder gives its LAS, LAZ and NPY files (not tt3d's outputs), a
-    glob its matches, both in name order."""
-    from tt3d.batch.frames import glob_files
+    """Files as given; a folder gives every file of it tt3d reads (as ``tt3d batch``'s
+    folders: not tt3d's outputs, not hidden; sequences and bags left out), a glob its
+    matches, both in name order. InputError naming a folder or glob that gives none."""
+    from tt3d import io
+    from tt3d.batch.frames import glob_files, is_frame_file
+    from tt3d.errors import InputError
 
     out = []
     for item in items:
@@ -28,8 +32,12 @@ def tile_inputs(items: list[str]) -> list[Path]:
         else:
             out.append(p)
             continue
-        out += [q for q in hits if q.suffix.lower() in _TILED and ".tt3d." not in q.name
-                and not q.name.startswith(".")]
+        found = [q for q in hits if is_frame_file(q) and q.suffix.lower() not in _NOT_TILES]
+        if not found:
+            known = sorted({s for f in io.FORMATS.values() if f.read for s in f.suffixes}
+                           - set(_NOT_TILES))
+            raise InputError(item, f"holds no file tt3d tiles reads ({' '.join(known)})")
+        out += found
     return out
 
 
@@ -52,7 +60,7 @@ class _Lines:
 def tiles(
     inputs: list[str] = typer.Argument(..., metavar="IN...", help="One cloud as files: "
                                        "LAS/LAZ tiles, NPY (N, 3), any tt3d format; folders "
-                                       "(their .las .laz .npy) or globs."),
+                                       "(every file of them tt3d reads) or globs."),
     output: Path = typer.Option(..., "-o", "--output", help="Folder for IN-stem.tt3d.laz "
                                 "(each input's points with their results) and the run's "
                                 "work folder (.tt3d-tiles, removed at the end)."),

@@ -95,7 +95,7 @@ def check_options(cfg: TilesConfig, params: ScoreParams) -> None:
     from tt3d.batch.pools import check_workers
 
     if not cfg.inputs:
-        raise ParameterError("inputs", "give at least one file")
+        raise ParameterError("give at least one input: files, folders or globs (IN)")
     for name in ("tile_m", "halo_m", "map_cell"):
         if name == "tile_m" or getattr(cfg, name) is not None:
             check_positive(name, getattr(cfg, name))
