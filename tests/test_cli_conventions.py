@@ -175,3 +175,16 @@ def test_a_closed_pipe_is_a_quiet_end(tmp_path, command):
         err = p.stderr.read().decode()
     assert p.wait(timeout=120) == 141, err
     assert "Broken pipe" not in err and "Traceback" not in err
+
+
+def test_a_flag_is_named_as_a_word_never_inside_a_file_name(tmp_path):
+    """Issue 40, item 7: the depth hint read 'put <stem>.--camera.yaml beside it': the
+    parameter's name was rewritten as a flag inside a file name. It names the files it
+    looks for, and the flag once."""
+    from PIL import Image
+
+    Image.fromarray(np.full((8, 10), 1500, np.uint16)).save(tmp_path / "d.png")
+    r = tt3d("score", tmp_path / "d.png", "-o", tmp_path / "s.npz")
+    assert r.returncode == 1
+    assert "d.camera.yaml" in r.stderr and ".--camera" not in r.stderr
+    assert "give --camera" in r.stderr and "calibration*.json" in r.stderr

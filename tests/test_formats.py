@@ -75,7 +75,7 @@ def test_depth_png_with_camera_and_cleaning(data_dir):
 
 
 def test_depth_image_needs_a_camera(data_dir):
-    with pytest.raises(InputError, match="needs a camera model: give camera"):
+    with pytest.raises(InputError, match="needs its intrinsics: give camera"):
         io.load(data_dir / "tiny_depth.png")
 
 

@@ -26,8 +26,10 @@ def flag(name: str) -> str:
 def message(err: TT3DError) -> str:
     """The error's one line, with the parameters it names shown as the CLI's flags."""
     def as_flags(text: str) -> str:
+        # a parameter's name as a word of its own: not inside a file name (a.camera.yaml)
         for name in err.params:
-            text = re.sub(rf"(?<![\w-]){re.escape(name)}(?![\w-])", flag(name), text)
+            text = re.sub(rf"(?<![\w.\-/]){re.escape(name)}(?![\w\-]|\.\w)", flag(name),
+                          text)
         return text
 
     if isinstance(err, (InputError, OutputError)):

@@ -44,8 +44,9 @@ def find_camera(path: Path, spec: str | None) -> CameraModel:
     for c in candidates:
         if c.is_file():
             return load_camera(str(c))
-    raise InputError(path, "a depth image needs a camera model: give camera (a file, "
-                           "camcube2 or camcube3), or put <stem>.camera.yaml beside it",
+    raise InputError(path, f"a depth image needs its intrinsics: give camera (a file, "
+                           f"camcube2 or camcube3), or put {stem}.camera.yaml (or .json), "
+                           "camera.yaml or an Azure Kinect calibration*.json beside it",
                      params=("camera",))
 
 
