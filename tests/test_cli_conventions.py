@@ -188,3 +188,21 @@ def test_a_flag_is_named_as_a_word_never_inside_a_file_name(tmp_path):
     assert r.returncode == 1
     assert "d.camera.yaml" in r.stderr and ".--camera" not in r.stderr
     assert "give --camera" in r.stderr and "calibration*.json" in r.stderr
+
+
+def test_a_folder_is_refused_with_what_to_use_and_a_misnamed_file_read_by_content(tmp_path):
+    """Issue 40, item 10: 'tt3d score seq/' said 'unknown format; give --format'; a PCD with
+    no extension, or named .ply, was not read by its content."""
+    import shutil
+    from pathlib import Path
+
+    demo = Path(__file__).resolve().parents[1] / "data" / "camcube_container.pcd"
+    (tmp_path / "seq").mkdir()
+    r = tt3d("score", tmp_path / "seq", "-o", tmp_path / "s.npz")
+    assert r.returncode == 1 and "is a folder" in r.stderr and "tt3d batch" in r.stderr
+    for name in ("frame", "frame.ply"):
+        shutil.copy(demo, tmp_path / name)
+        assert io.load(tmp_path / name).shape == (204, 204)
+    (tmp_path / "junk.ply").write_bytes(b"\x00" * 64)  # no magic: the suffix's reader says
+    with pytest.raises(InputError, match="junk.ply"):
+        io.load(tmp_path / "junk.ply")

@@ -83,7 +83,7 @@ def test_missing_file_directory_and_unknown_suffix(tmp_path):
     with pytest.raises(InputError, match="No such file"):
         io.load(tmp_path / "nothing.pcd")
     (tmp_path / "d.pcd").mkdir()
-    with pytest.raises(InputError, match="is a directory"):
+    with pytest.raises(InputError, match="is a folder: score its files with a glob"):
         io.load(tmp_path / "d.pcd")
     with pytest.raises(InputError, match="unknown format; known: bin, depth, .*; give fmt"):
         io.load(tmp_path / "scan.foo")

@@ -94,12 +94,35 @@ _MALFORMED = (ValueError, TypeError, LookupError, ArithmeticError, EOFError, Syn
               UnicodeDecodeError, struct.error, zlib.error, zipfile.BadZipFile)
 
 
+#: the first bytes that say a file's format whatever its name (``sniff``)
+_MAGIC = ((b"ply\n", "ply"), (b"ply\r\n", "ply"), (b"# .PCD", "pcd"), (b"VERSION", "pcd"),
+          (b"FIELDS", "pcd"), (b"LASF", "las"), (b"\x93NUMPY", "npy"))
+
+
+def sniff(path) -> str | None:
+    """The format a regular file's first bytes name (PLY, PCD, LAS, NPY), or None."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(16)
+    except OSError:
+        return None
+    return next((name for magic, name in _MAGIC if head.startswith(magic)), None)
+
+
 def format_of(path, registry: dict, override: str | None = None) -> str:
     """The format name for ``path``: ``override`` if given, else from its suffix (a ROS 2
-    bag folder is ``rosbag``)."""
+    bag folder is ``rosbag``); for reading, a file whose suffix names no format, or a PCD
+    named ``.ply`` (or the other way), by its first bytes (``sniff``). A folder is refused
+    with what to use instead."""
     if override is None and registry is READERS and rosbag.is_bag(Path(path)):
         return "rosbag"
+    if registry is READERS and Path(path).is_dir():
+        raise InputError(path, "is a folder: score its files with a glob ('DIR/*.pcd') or "
+                               "'tt3d batch DIR'")
     fmt = override or _BY_SUFFIX.get(Path(path).suffix.lower(), Path(path).suffix.lower())
+    unsure = fmt in ("ply", "pcd") or fmt not in registry  # the header decides these
+    if override is None and registry is READERS and unsure and Path(path).is_file():
+        fmt = sniff(path) or fmt
     if fmt not in registry:
         known = ", ".join(sorted(registry))
         what = f"format {override!r}" if override else "unknown format"
