@@ -134,7 +134,7 @@ def test_existing_outputs_are_refused_before_any_work(seq, reference, tmp_path):
     copy = tmp_path / "r.h5"
     copy.write_bytes(reference.read_bytes())
     before = copy.read_bytes()
-    with pytest.raises(Exception, match="exists; use force"):
+    with pytest.raises(Exception, match="exists: resume continues its run .*force starts over"):
         run_batch(config(str(seq), copy))
     assert copy.read_bytes() == before
     assert not (tmp_path / "r.frames.csv").exists()
@@ -745,3 +745,16 @@ def test_a_results_file_into_missing_folders_makes_them_and_a_refused_run_leaves
     assert (tmp_path / "gone" / "deep").is_dir()
     lock.release()
     assert not (tmp_path / "gone").exists()
+
+
+def test_a_rerun_onto_its_results_file_names_resume_as_well_as_force(seq, tmp_path):
+    """Issue 40, item 11: a rerun without --resume said only 'exists; use --force', where
+    --force throws the finished frames away."""
+    from tests.cli import tt3d
+
+    out = tmp_path / "r.h5"
+    assert tt3d("batch", seq, "-o", out, "-q").returncode == 0
+    before = out.read_bytes()
+    r = tt3d("batch", seq, "-o", out, "-q")
+    assert r.returncode == 1 and "--resume continues its run" in r.stderr
+    assert "--force starts over" in r.stderr and out.read_bytes() == before

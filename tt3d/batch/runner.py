@@ -15,7 +15,7 @@ from tt3d.batch.fuse import FUSED_MAPS
 from tt3d.batch.pools import check_workers
 from tt3d.batch.results import ResultsWriter
 from tt3d.batch.work import Job, PerFrame
-from tt3d.errors import ParameterError
+from tt3d.errors import OutputError, ParameterError
 from tt3d.io.atomic import check_folder
 from tt3d.io.options import ReadOptions
 from tt3d.params import MapOptions, ScoreParams
@@ -150,6 +150,11 @@ def _plan(cfg: BatchConfig, refs, summary: list, per_frame, resuming: bool) -> N
         for r in refs:
             own += per_frame.paths(r.name, cfg.map_options is not None).all()
     inputs = sorted({Path(r.path) for r in refs}) + ([cfg.poses] if cfg.poses else [])
+    out = Path(cfg.output)
+    if not (cfg.force or resuming) and out.is_file() and not out.is_symlink():
+        raise OutputError(out, "exists: resume continues its run (the frames it finished are "
+                               "kept), force starts over (they are thrown away)",
+                          params=("resume", "force"))
     check_plan([cfg.output, *own], inputs, cfg.force,
                replaceable=[cfg.output, *own] if resuming else ())
 
