@@ -78,3 +78,20 @@ def test_read_options_refused_where_the_format_cannot_use_them(data_dir):
         tt3d.read(data_dir / "tiny_ascii.ply", columns=("x", "y", "z"))
     with pytest.raises(tt3d.ParameterError, match="unknown read options"):
         tt3d.read(data_dir / "tiny_ascii.ply", colour=True)
+
+
+def test_a_masked_array_honours_its_mask():
+    """Red team, round 4: tt3d.score of a numpy masked array scored the masked rows (600 of
+    600). A point with a masked coordinate is invalid, as a NaN point is."""
+    import tt3d
+
+    rng = np.random.default_rng(4)
+    pts = np.c_[rng.uniform(-2, 2, (600, 2)), 0.01 * rng.normal(size=600)]
+    mask = np.zeros(pts.shape, bool)
+    mask[:100, 2] = True
+    r = tt3d.score(np.ma.MaskedArray(pts, mask))
+    assert not r.valid[:100].any() and r.valid[100:].all()
+    assert (r.label[:100] == -1).all()
+    plain = pts.copy()
+    plain[:100] = np.nan
+    np.testing.assert_array_equal(r.label, tt3d.score(plain).label)

@@ -32,18 +32,34 @@ def magnitude_problem(xyz: np.ndarray) -> str | None:
     return None
 
 
+def _unmasked(points: np.ma.MaskedArray, name: str) -> np.ndarray:
+    """The masked array's values as float64, NaN in every point (last axis) with a masked
+    coordinate."""
+    if points.dtype.kind not in "fiu":
+        raise ParameterError(name, f"must hold real numbers, got dtype {points.dtype}")
+    data = np.asarray(points.data, np.float64).copy()
+    mask = np.ma.getmaskarray(points)
+    if data.ndim >= 1 and mask.shape == data.shape:
+        data[mask.any(axis=-1)] = np.nan
+    return data
+
+
 def cloud_of(points, origin=None, *, name: str = "points", method: str | None = None,
              max_memory: int | None = None) -> Cloud:
     """A Cloud of ``points`` (a Cloud is checked, not copied), or ParameterError naming
     ``name``: not real numbers (complex, text, objects, booleans), not (N, 3) or
-    (H, W, 3), a coordinate beyond ``MAX_COORDINATE``. With ``method`` the full shape's
-    score is checked against memory first (``memory.check``; ``max_memory`` bytes, None:
-    what is free), before anything of that size is allocated."""
+    (H, W, 3), a coordinate beyond ``MAX_COORDINATE``. A numpy masked array's mask is
+    honoured: a point with any coordinate masked is invalid (NaN). With ``method`` the full
+    shape's score is checked against memory first (``memory.check``; ``max_memory`` bytes,
+    None: what is free), before anything of that size is allocated."""
     if isinstance(points, Cloud):
         if origin is not None:
             raise ParameterError("origin", "is given by the Cloud itself; pass an array to "
                                            "set it")
         arr, cloud = points.xyz, points
+    elif np.ma.isMaskedArray(points):  # np.asarray would keep the masked values
+        arr = _unmasked(points, name)
+        cloud = None
     else:
         try:
             arr = np.asarray(points)
