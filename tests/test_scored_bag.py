@@ -288,3 +288,22 @@ def test_a_copied_topic_never_collides_with_a_written_one(tmp_path):
     assert len(got["/points/tt3d"]) == len(got["/points/tt3d/grid"]) == 3
     assert all("tt3d_score" in [f.name for f in m.fields] for _, m, _ in got["/points/tt3d"])
     assert [raw for _, _, raw in got["/chatter"]] == [raw for _, _, raw in _read(bag)["/chatter"]]
+
+
+def test_an_empty_topic_names_the_bag_and_the_topic(tmp_path):
+    """Red team, round 4: an empty topic said 'no frames: give files, folders, ...' without
+    naming the bag or the topic."""
+    from rosbags.rosbag1 import Writer
+
+    from tests.rosbags_util import TS
+
+    bag = tmp_path / "empty.bag"
+    with Writer(bag) as w:
+        w.add_connection("/points", TS.types["sensor_msgs/msg/PointCloud2"].__msgtype__,
+                         typestore=TS)
+        chat = w.add_connection("/chatter", "std_msgs/msg/String", typestore=TS)
+        w.write(chat, 1000, TS.serialize_ros1(T["std_msgs/msg/String"](data="hi"),
+                                              "std_msgs/msg/String"))
+    r = tt3d("batch", f"{bag}:/points", "-o", tmp_path / "r.h5", "-q")
+    assert r.returncode == 1 and "empty.bag: topic /points holds no messages" in r.stderr
+    assert not (tmp_path / "r.h5").exists()

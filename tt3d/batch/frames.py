@@ -211,6 +211,8 @@ def expand(inputs, fmt: str | None = None, read: ReadOptions | None = None,
             elif kind == "rosbag":
                 bag, topic = rosbag.split_address(str(p))
                 topic, count = rosbag.message_count(bag, topic or read.topic)
+                if not count:
+                    raise InputError(bag, f"topic {topic} holds no messages: no frames")
                 tag = topic.strip("/").replace("/", "_")
                 for k in range(count):
                     refs.append(FrameRef(len(refs), f"{bag}:{topic}[{k}]", str(bag), k,
