@@ -130,7 +130,7 @@ def _rotation(x, y, z, w):
 
 def _check_origin(grid, m):
     """Cell (i, j) of the grid, at origin + R ((i + 0.5) res, (j + 0.5) res, 0), is the
-    map's cell (rows - 1 - j, i)."""
+    map's cell (rows - 1 - j, i), up to a shift along up (the grid sits at the ground)."""
     q = grid.info.origin.orientation
     rot = _rotation(q.x, q.y, q.z, q.w)
     p = grid.info.origin.position
@@ -138,10 +138,12 @@ def _check_origin(grid, m):
     rows, cols = m["label"].shape
     cell, corner = float(m["cell_m"]), m["corner"]
     right, row_axis = m["col_axis"], m["row_axis"]
-    for i, j in ((0, 0), (cols - 1, 0), (3, rows - 2)):
+    up = rot[:, 2]  # the grid lies at the ground's height, the map's corner at the lowest
+    for i, j in ((0, 0), (cols - 1, 0), (3, rows - 2)):  # point's: the same cells, along up
         at = origin + rot @ np.array([(i + 0.5) * res, (j + 0.5) * res, 0.0])
         want = corner + (i + 0.5) * cell * right + (rows - 1 - j + 0.5) * cell * row_axis
-        np.testing.assert_allclose(at, want, atol=1e-6)
+        off = at - want
+        np.testing.assert_allclose(off - (off @ up) * up, 0.0, atol=1e-6)
 
 
 @pytest.mark.parametrize("version", [1, 2])
@@ -307,3 +309,24 @@ def test_an_empty_topic_names_the_bag_and_the_topic(tmp_path):
     r = tt3d("batch", f"{bag}:/points", "-o", tmp_path / "r.h5", "-q")
     assert r.returncode == 1 and "empty.bag: topic /points holds no messages" in r.stderr
     assert not (tmp_path / "r.h5").exists()
+
+
+def test_the_occupancy_grid_sits_at_the_ground_not_under_a_stray_return():
+    """Issue 40, item 5: one KITTI return 11.56 m under the sensor put the grid's origin at
+    the lowest point, about 10 m under the road. It sits at the ground now."""
+    from tests.scenes import box_on_ground
+    from tt3d.batch.bagout import _typestore, occupancy_grid
+    from tt3d.cloud import Cloud
+    from tt3d.frame import process_frame
+    from tt3d.params import MapOptions, ScoreParams
+
+    pts, _ = box_on_ground(8000, 800, size=20.0, box=1.0, seed=5)
+    pts = np.concatenate([pts - [0.0, 0.0, 1.7], [[3.0, 2.0, -11.56]]])  # ground at -1.7
+    topdown = process_frame(Cloud.from_xyz(pts), ScoreParams(up=(0.0, 0.0, 1.0)),
+                            MapOptions(cell=0.5)).topdown
+    assert topdown.corner[2] == pytest.approx(-11.56, abs=1e-6)
+    ts = _typestore(False)
+    head = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=1, nanosec=0),
+                                    frame_id="velo")
+    grid = occupancy_grid(ts.types, head, topdown, False)
+    assert grid.info.origin.position.z == pytest.approx(-1.7, abs=0.05)

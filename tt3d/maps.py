@@ -83,6 +83,21 @@ class TopDownMap:
     BANDS = ("max_score", "label", "mean_score", "obstacle_fraction", "count", "min_height",
              "max_height", "known_by")
 
+    def ground_level(self) -> float:
+        """The ground's height along up (metres, the ``min_height`` layer's measure): the
+        median lowest point of the traversable cells that hold points, else the corner's (the
+        lowest point's) height. A map placed at the ground, not under it where one stray
+        return fell 10 m below the road."""
+        low = self.layers.get("min_height")
+        if low is not None:
+            own = self.layers.get("known_by")
+            ground = (self.label == 0) & np.isfinite(low)
+            if own is not None:
+                ground &= own == 1
+            if ground.any():
+                return float(np.median(low[ground]))
+        return float(self.corner @ self.frame.up)
+
     def bands(self) -> dict[str, np.ndarray]:
         """Every (rows, cols) layer by name, in ``BANDS`` order, in its own dtype."""
         named = {"max_score": self.score, "label": self.label, "count": self.count,

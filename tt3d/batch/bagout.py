@@ -255,6 +255,7 @@ def occupancy_grid(types, header, topdown, ros1: bool):
     rows, cols = topdown.label.shape
     f = topdown.frame
     origin = topdown.corner - rows * topdown.cell * f.forward  # the lower-left outer corner
+    origin = origin + (topdown.ground_level() - topdown.corner @ f.up) * f.up  # at the ground
     x, y, z, w = quaternion(np.column_stack([f.right, f.forward, f.up]))
     pose = types["geometry_msgs/msg/Pose"](
         position=types["geometry_msgs/msg/Point"](x=float(origin[0]), y=float(origin[1]),
