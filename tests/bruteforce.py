@@ -185,16 +185,18 @@ def seen_through(pts, up, e1, e2, cell, reach, rise, sensor, inner=0.4, outer=1.
     gu, gv = (pts @ e1 - u0) / cell, (pts @ e2 - v0) / cell
     su, sv, sh = (sensor @ e1 - u0) / cell, (sensor @ e2 - v0) / cell, sensor @ up
     ground = {k: z for k, z in low.items() if z < 1e300}
+    ku = np.array([k[0] for k in ground], float)  # every cell with ground, as arrays: each
+    kv = np.array([k[1] for k in ground], float)  # point is still compared with all of them
+    kz = np.array(list(ground.values()))
     out = np.zeros(len(pts), bool)
     for p in range(len(pts)):
         own = (iu[p], iv[p])
-        ring = {k: cell * np.hypot(k[0] - own[0], k[1] - own[1]) for k in ground}
-        ring = {k: d for k, d in ring.items()
-                if inner * (1 - 1e-12) <= d <= outer * (1 + 1e-12)}
-        if not ring or not h[p] < min(ground[k] - rise * d for k, d in ring.items()):
+        d = cell * np.hypot(ku - own[0], kv - own[1])
+        ring = (d >= inner * (1 - 1e-12)) & (d <= outer * (1 + 1e-12))
+        if not ring.any() or not h[p] < (kz[ring] - rise * d[ring]).min():
             continue
         away = (own[0] + 0.5 - su, own[1] + 0.5 - sv)
-        if not any((k[0] - own[0]) * away[0] + (k[1] - own[1]) * away[1] > 0 for k in ring):
+        if not ((ku[ring] - own[0]) * away[0] + (kv[ring] - own[1]) * away[1] > 0).any():
             continue
         ray = np.array([su - gu[p], sv - gv[p], sh - h[p]])
         length = np.sqrt((ray[0] * cell) ** 2 + (ray[1] * cell) ** 2 + ray[2] ** 2)
