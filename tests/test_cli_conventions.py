@@ -81,7 +81,7 @@ def test_o_dir_and_missing_folders_are_made(frame, tmp_path):
     run = tt3d("score", frame, "-o", tmp_path / "a" / "b" / "s.ply", "-q")
     assert run.returncode == 0, run.stderr
     assert sorted(p.name for p in (tmp_path / "a" / "b").iterdir()) == [
-        "f.tt3d.map.json", "f.tt3d.map.npy", "f.tt3d.map.png", "s.ply"]
+        "s.map.json", "s.map.npy", "s.map.png", "s.ply"]  # the map after -o, not the input
 
 
 def test_a_file_where_a_folder_would_go_is_refused_and_nothing_is_made(frame, tmp_path):

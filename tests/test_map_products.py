@@ -170,7 +170,7 @@ def test_the_map_goes_beside_the_scored_cloud(tile, tmp_path):
     run = tt3d("score", tile, "-o", tmp_path / "out" / "s.las")
     assert run.returncode == 0, run.stderr
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
-        "s.las", "tile.tt3d.map.json", "tile.tt3d.map.npy", "tile.tt3d.map.png"]
+        "s.las", "s.map.json", "s.map.npy", "s.map.png"]
 
 
 def test_a_spinning_lidar_scan_gives_a_map_server_map(tmp_path):

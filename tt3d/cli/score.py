@@ -34,7 +34,8 @@ def score(
         None, "--map", help="Top-down map; its suffix picks the product: .png (picture, with "
         "an .npy grid and .json sidecar beside it), .yaml (ROS map_server .pgm + .yaml), .tif "
         "(GeoTIFF of every layer, in the cloud's coordinate system), .npz (every layer). "
-        "Default IN-stem.tt3d.map.png beside the scored cloud."),
+        "Default: named after the scored cloud, beside it (-o w/x.ply: w/x.map.png; "
+        "no -o: IN-stem.tt3d.map.png)."),
     no_map: bool = typer.Option(False, "--no-map", help="Write no map."),
     max_memory: float | None = MAX_MEMORY,
     fmt: str | None = FORMAT,

@@ -14,9 +14,10 @@ from tt3d.params import MapOptions, ScoreParams
 
 def default_paths(src: Path, output: Path | None, map_png: Path | None, want_map: bool,
                   compress: bool = False) -> FramePaths:
-    """Output paths: given ones, else ``<stem>.tt3d.ply`` beside the input, and the map
-    ``<stem>.tt3d.map.png`` beside the scored cloud (``<stem>``: the input's name without
-    its suffix)."""
+    """Output paths: given ones, else ``<stem>.tt3d.ply`` beside the input (``<stem>``: the
+    input's name without its suffix), and the map named after the scored cloud, beside it:
+    ``-o w/x.ply`` maps to ``w/x.map.png``, the default ``<stem>.tt3d.ply`` to
+    ``<stem>.tt3d.map.png`` (a scored cloud on stdout: ``<stem>.tt3d.map.png`` here)."""
     from tt3d.io.rosbag import split_address
 
     src, topic = split_address(str(src))
@@ -25,8 +26,13 @@ def default_paths(src: Path, output: Path | None, map_png: Path | None, want_map
         stem = f"{stem}_{topic.strip('/').replace('/', '_')}"
     out = Path(output) if output is not None else src.with_name(f"{stem}.tt3d.ply")
     png = None
-    if want_map:
-        png = Path(map_png) if map_png is not None else out.with_name(f"{stem}.tt3d.map.png")
+    if want_map and map_png is not None:
+        png = Path(map_png)
+    elif want_map and str(out) == "-":
+        png = Path(f"{stem}.tt3d.map.png")
+    elif want_map:
+        png = out.with_name(f"{out.name[: -len(out.suffix)] if out.suffix else out.name}"
+                            ".map.png")
     return FramePaths(out, png, compress=compress)
 
 
