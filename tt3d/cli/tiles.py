@@ -114,8 +114,9 @@ def tiles(
         typer.echo(json.dumps(rec))
     elif not quiet:
         s = rec["seconds"]
-        typer.echo(f"tt3d tiles: {rec['points']} points in {rec['inputs']} inputs, "
+        n, files = rec["inputs"], len(rec["written"])
+        typer.echo(f"tt3d tiles: {rec['points']} points in {n} input{'s' * (n != 1)}, "
                    f"{rec['tiles']} tiles ({rec['tiles_scored_now']} scored now), halo "
                    f"{rec['halo_m']:.3g} m; {sum(s.values()):.1f} s; obstacles "
-                   f"{100 * (rec['obstacle_fraction'] or 0):.1f} %; {len(rec['written'])} "
-                   f"files in {output}", err=True)
+                   f"{100 * (rec['obstacle_fraction'] or 0):.1f} %; {files} "
+                   f"file{'s' * (files != 1)} in {output}", err=True)
