@@ -162,9 +162,14 @@ def lowest_heights(pts, up, e1, e2, cell, reach):
     low = {}
     for a, b, z in zip(iu, iv, h):
         low[(a, b)] = min(low.get((a, b), np.inf), z)
-    near = {k: [j for j in low if j != k and cell * np.hypot(j[0] - k[0], j[1] - k[1])
-                <= reach * (1 + 1e-12)] for k in low}
-    others = {k: min((low[j] for j in near[k]), default=np.inf) for k in low}
+    keys = np.array(list(low), float).reshape(-1, 2)  # every cell against every other
+    lows = np.array(list(low.values()))
+    others = {}
+    for n, k in enumerate(low):
+        d = cell * np.hypot(keys[:, 0] - k[0], keys[:, 1] - k[1])
+        near = d <= reach * (1 + 1e-12)
+        near[n] = False
+        others[k] = lows[near].min() if near.any() else np.inf
     for k in low:  # a lone low (more than reach below every other cell): not ground
         if low[k] < others[k] - reach:
             kept = [z for a, b, z in zip(iu, iv, h) if (a, b) == k and z >= others[k] - reach]
