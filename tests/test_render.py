@@ -143,3 +143,47 @@ def test_sweep_panels_are_black_where_the_ground_is_flat_and_coloured_where_roug
     left = img[22:22 + cols * k, x0:seam]
     assert {tuple(p) for p in left.reshape(-1, 3)} <= {(0, 0, 0), (235, 235, 235)}
     assert (left == 0).all(axis=-1).mean() > 0.9  # the flat half is drawn, black
+
+
+def _room(seed=7):
+    """A depth camera's frame (camera axes: y down, z ahead) seeing a floor 1 m below it and
+    a wall 2 m ahead that holds most of the points: the dominant plane is the wall."""
+    rng = np.random.default_rng(seed)
+    floor = np.c_[rng.uniform(-1.5, 1.5, 4000), np.full(4000, 1.0), rng.uniform(0.5, 2.0, 4000)]
+    wall = np.c_[rng.uniform(-1.5, 1.5, 9000), rng.uniform(-1.5, 1.0, 9000), np.full(9000, 2.0)]
+    box = np.c_[rng.uniform(-0.2, 0.2, 800), rng.uniform(0.5, 1.0, 800), np.full(800, 1.2)]
+    return np.concatenate([floor, wall, box])
+
+
+def test_the_sensor_view_of_a_scored_file_takes_the_scores_up_not_the_dominant_plane(
+        tmp_path):
+    """Issue 40, item 4: 'tt3d view --view sensor' was blank on the Azure frame: it fitted
+    its own dominant plane (the wall) for up. A scored file's view takes the ground's up as
+    the score finds it."""
+    from tests.cli import tt3d
+    from tt3d import io
+
+    np.save(tmp_path / "room.npy", _room())
+    assert tt3d("score", tmp_path / "room.npy", "-o", tmp_path / "room.ply", "--no-map",
+                "-q").returncode == 0
+    def drawn(*up):
+        out = tmp_path / f"v{len(up)}.png"
+        r = tt3d("view", tmp_path / "room.ply", "--view", "sensor", "-o", out, *up)
+        assert r.returncode == 0, r.stderr
+        return int((np.asarray(Image.open(out))[:-20].min(axis=2) < 250).sum())
+
+    # the wall's normal as up (what the dominant plane gave): the camera looks past the room
+    default, wall = drawn(), drawn("--up", "0,0,1")
+    assert default > 5 * wall and default > 5000
+
+
+def test_an_obstacle_just_over_the_threshold_is_red_and_a_scored_files_labels_decide():
+    """Issue 40, item 6: the ramp put the threshold at light grey, so obstacles just over it
+    came out near-white although the caption said red."""
+    from tt3d.colors import score_colors
+
+    just_over, just_under = score_colors(np.array([1.02, 0.98]), 1.0)
+    assert just_over[0] > just_over[2] + 80  # red-ish
+    assert just_under[2] > just_under[0] + 20  # blue-ish
+    by_label = score_colors(np.array([0.5, 3.0]), 1.0, np.array([True, False]))
+    assert by_label[0][0] > by_label[0][2] and by_label[1][2] > by_label[1][0]

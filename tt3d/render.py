@@ -116,8 +116,12 @@ def zbuffer(u: np.ndarray, v: np.ndarray, depth: np.ndarray, colours: np.ndarray
 
 
 def view(cloud: Cloud, score: np.ndarray, threshold: float, kind: str = "oblique",
-         width: int = 800, height: int = 600, fov_deg: float = 60.0, up=None) -> np.ndarray:
-    """The scored cloud rendered from ``kind`` ('sensor' or 'oblique'): (h, w, 3) uint8."""
+         width: int = 800, height: int = 600, fov_deg: float = 60.0, up=None,
+         label: np.ndarray | None = None) -> np.ndarray:
+    """The scored cloud rendered from ``kind`` ('sensor' or 'oblique'): (h, w, 3) uint8.
+    ``up`` (3,): the ground's up (the score's; default the dominant plane's). ``label``
+    (the cloud's shape): a scored file's labels, which then say what is an obstacle and the
+    caption says so; else score > ``threshold``."""
     from PIL import Image, ImageDraw, ImageFont
 
     from tt3d.maps import ground_frame
@@ -125,7 +129,8 @@ def view(cloud: Cloud, score: np.ndarray, threshold: float, kind: str = "oblique
     if kind not in VIEWS:
         raise ValueError(f"view must be one of {list(VIEWS)}, got {kind!r}")
     pts = cloud.xyz[cloud.valid]
-    colours = score_colors(score[cloud.valid], threshold)
+    colours = score_colors(score[cloud.valid], threshold,
+                           None if label is None else label[cloud.valid] == 1)
     centre = pts.mean(axis=0)
     frame = ground_frame(pts - centre, cloud.origin - centre, up)
     if kind == "sensor":
@@ -144,7 +149,8 @@ def view(cloud: Cloud, score: np.ndarray, threshold: float, kind: str = "oblique
     v = np.round(f * cam[:, 1] / cam[:, 2] + height / 2).astype(np.int64)
     image = zbuffer(u, v, cam[:, 2], colours, width, height)
     canvas = Image.fromarray(image)
+    rule = "the file's labels" if label is not None else f"threshold {threshold:.3g}"
     ImageDraw.Draw(canvas).text((8, height - 16), f"{kind} view; blue traversable, red "
-                                f"obstacle (threshold {threshold:.3g}), grey invalid",
+                                f"obstacle ({rule}), grey invalid",
                                 fill=(40, 40, 40), font=ImageFont.load_default())
     return np.asarray(canvas)

@@ -48,6 +48,27 @@ def sweep_file(src: Path, out: Path, scales: list[int], normals: str = "scale",
             "radii": [2.0 ** c / np.sqrt(cloud.size) for c in scales]}
 
 
+def _threshold_of(score: np.ndarray, label: np.ndarray) -> float:
+    """The colour ramp's scale for a scored file (its threshold is not in it): the score
+    between its largest traversable and its smallest obstacle score, else 1."""
+    ok = np.isfinite(score)
+    below, above = score[ok & (label == 0)], score[ok & (label == 1)]
+    if below.size and above.size:
+        return float((below.max() + above.min()) / 2)
+    return 1.0
+
+
+def _score_up(cloud) -> np.ndarray:
+    """The ground's up the default score finds for ``cloud`` (``engine.ground.estimate_up``:
+    a plane near the sensor's usual up axis; +z for a georeferenced cloud)."""
+    from tt3d.cloud import where_valid
+    from tt3d.engine.ground import estimate_up
+
+    pts = where_valid(cloud.xyz, cloud.valid)
+    centre = pts.mean(axis=0)
+    return estimate_up(pts - centre, cloud.origin - centre)[0]
+
+
 def view_file(src: Path, out: Path, kind: str = "oblique", params: ScoreParams | None = None,
               up=None, fmt=None, read=None, force=False) -> dict:
     """``tt3d view``: the scored cloud in 3D (Fig. 4); IN scored already or scored now."""
@@ -59,16 +80,20 @@ def view_file(src: Path, out: Path, kind: str = "oblique", params: ScoreParams |
     from tt3d.io.columns import scored_fields
 
     cloud = io.load(src, fmt, read)
-    if scored_fields(cloud) is not None:
+    if scored_fields(cloud) is not None:  # its labels say what is an obstacle
         score, label = scored_fields(cloud)
-        obstacle = score[(label == 1) & np.isfinite(score)]
-        threshold = float(obstacle.min()) if obstacle.size else float(np.nanmax(score))
+        threshold = _threshold_of(score, label)
         scored_by = "file"
+        if up is None:  # the ground's up as the score finds it, not the dominant plane
+            up = _score_up(cloud)
     else:
         from tt3d.engine.score import score_cloud
 
         result = score_cloud(cloud, params or ScoreParams())
         score, threshold, scored_by = result.score, result.threshold, "tt3d score defaults"
-    image = view(cloud, score, threshold, kind, up=up)
+        label = None
+        if up is None and result.up is not None:
+            up = result.up
+    image = view(cloud, score, threshold, kind, up=up, label=label)
     mapfiles.write_png(out, image, force)
     return {"input": str(src), "output": str(out), "view": kind, "scores": scored_by}
