@@ -161,7 +161,6 @@ def test_the_sensor_view_of_a_scored_file_takes_the_scores_up_not_the_dominant_p
     its own dominant plane (the wall) for up. A scored file's view takes the ground's up as
     the score finds it."""
     from tests.cli import tt3d
-    from tt3d import io
 
     np.save(tmp_path / "room.npy", _room())
     assert tt3d("score", tmp_path / "room.npy", "-o", tmp_path / "room.ply", "--no-map",
