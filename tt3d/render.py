@@ -129,6 +129,10 @@ def view(cloud: Cloud, score: np.ndarray, threshold: float, kind: str = "oblique
     if kind not in VIEWS:
         raise ValueError(f"view must be one of {list(VIEWS)}, got {kind!r}")
     pts = cloud.xyz[cloud.valid]
+    if len(pts) < 3:
+        from tt3d.errors import GeometryError
+
+        raise GeometryError("too few valid points to view")
     colours = score_colors(score[cloud.valid], threshold,
                            None if label is None else label[cloud.valid] == 1)
     centre = pts.mean(axis=0)
