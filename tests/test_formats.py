@@ -282,3 +282,24 @@ def test_a_camera_text_is_parsed_once_per_source_and_errors_every_time():
     for _ in range(2):
         with pytest.raises(InputError, match="bad.yaml"):
             parse_camera("width: [", "bad.yaml")
+
+
+def test_an_xyz_only_bin_read_as_xyzi_is_noted(tmp_path, caplog):
+    """Red team, round 4: a .bin of x y z float32 only (no intensity) was read as x, y, z, i
+    rows without a word when its length divides both ways. An intensity is never negative:
+    a fourth column with many negative values gets one note naming --columns."""
+    import logging
+
+    rng = np.random.default_rng(3)
+    xyz = rng.uniform(-20, 20, (4000, 3)).astype("<f4")  # 12 x 4000 bytes: 4 columns too
+    xyz.tofile(tmp_path / "xyz.bin")
+    with caplog.at_level(logging.WARNING, logger="tt3d"):
+        io.load(tmp_path / "xyz.bin")
+    assert sum("--columns x,y,z" in r.getMessage() for r in caplog.records) == 1
+    caplog.clear()
+    kitti = np.c_[xyz, rng.uniform(0, 1, 4000).astype("<f4")]
+    kitti.tofile(tmp_path / "kitti.bin")
+    with caplog.at_level(logging.WARNING, logger="tt3d"):
+        io.load(tmp_path / "kitti.bin")
+        io.load(tmp_path / "xyz.bin", opts=ReadOptions(columns=("x", "y", "z")))
+    assert not caplog.records
