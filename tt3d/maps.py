@@ -35,6 +35,7 @@ CELL_POINTS = 4
 BULK_SHARE = 0.99
 BULK_GAP = 20.0
 BULK_GAP_SHARE = 0.5
+BULK_SAMPLE = 8192  # about this many points (every k-th) give the bulk's quantiles
 _AXES = {"x": (1, 0, 0), "y": (0, 1, 0), "z": (0, 0, 1)}
 
 
@@ -296,7 +297,8 @@ def map_extent(a: np.ndarray, b: np.ndarray, extent: float | None,
                centre: tuple[float, float]) -> np.ndarray:
     """(M,) bool: the points at ground coordinates ``a``, ``b`` ((M,) metres) a map covers.
     ``extent`` None: the bulk (``BULK_SHARE``, ``BULK_GAP``: every point but those beyond an
-    empty stretch wider than the gap); a number: ``extent`` metres either side of
+    empty stretch wider than the gap; the span's quantiles from every k-th point,
+    ``BULK_SAMPLE``); a number: ``extent`` metres either side of
     ``centre`` (the sensor's (a, b)); inf: every point.
 
     >>> a = np.r_[np.linspace(0, 10, 999), 3000.0]
@@ -310,7 +312,10 @@ def map_extent(a: np.ndarray, b: np.ndarray, extent: float | None,
     inside = np.ones(a.shape, bool)
     tail = (1.0 - BULK_SHARE) / 2 * 100
     for x in (a, b):
-        lo, hi = np.percentile(x, [tail, 100 - tail])
+        if not x.size or x.max() - x.min() <= BULK_GAP:  # no stretch wider than the gap
+            continue
+        # the quantiles of every k-th point: the bulk's span, 2.7 -> 0.3 ms on a scan
+        lo, hi = np.percentile(x[::max(1, x.size // BULK_SAMPLE)], [tail, 100 - tail])
         gap = max(BULK_GAP, BULK_GAP_SHARE * (hi - lo))
         top = _before_gap(np.sort(x[x > hi]), hi, gap)
         bottom = -_before_gap(np.sort(-x[x < lo]), -lo, gap)
@@ -415,7 +420,9 @@ def top_down_map(xyz: np.ndarray, score: np.ndarray, valid: np.ndarray, origin: 
     """
     g = grid_of(xyz, valid, origin, cell, up, up_from, world, extent)
     size = g.rows * g.cols
-    s = where_valid(score, valid)[g.inside]
+    s = where_valid(score, valid)
+    if not g.inside.all():
+        s = s[g.inside]
     pts = g.points
     scored = np.isfinite(s)
     cells = g.flat[scored]

@@ -48,7 +48,6 @@ import numpy as np
 from numba import njit
 
 from tt3d.engine import cells, threads, visible
-from tt3d.engine.cells import first_at_least as cells_first_at_least
 from tt3d.engine.lowest import NO_GROUND
 from tt3d.engine.lowest import slot as _slot
 from tt3d.engine.normals import normals_and_slopes, normals_from_cov
@@ -100,18 +99,19 @@ class Envelope(NamedTuple):
     (``ground_envelope``); ``hollow`` True where the point's cell is a hollow
     (``hollow_cells``); ``over_cell`` metres above its own cell's lowest return (the ground
     under it, where the sensor saw that ground; negative in a cell with no ground of its
-    own). The grid it was found on: ``cell_of`` (M,) int64 each point's index
-    into an array of ``size`` cells (dense: every cell of the grid; else the occupied ones),
-    ``cells`` (C,) the sorted keys u x ``span`` + v of the occupied cells, ``dense``."""
+    own). The grid it was found on (``tt3d.engine.lowest``): ``low`` the cells' lowest
+    heights (dense: every cell of the grid, inf where empty; else the occupied ones),
+    ``cell_of`` (M,) int64 each point's index into ``low``, ``cells`` (C,) the sorted keys
+    u x ``span`` + v of the occupied cells, ``dense``."""
 
     step: np.ndarray
     hollow: np.ndarray
     over_cell: np.ndarray
+    low: np.ndarray
     cell_of: np.ndarray
     cells: np.ndarray
     span: int
     dense: bool
-    size: int
 
 
 def step_height(points: np.ndarray, up: np.ndarray, cell: float, reach: float,
@@ -181,12 +181,11 @@ def ground_envelope(points: np.ndarray, up: np.ndarray, cell: float, reach: floa
     if dense:
         env = _envelope_dense(low, du, dv, rise * dist)
         hollow = hollow_cells(cells, flat, nv, True, reach, cell, rise)
-        return Envelope(h - env[iu, iv], hollow[key], h - flat[key], key, cells, nv, True,
-                        flat.shape[0])
+        return Envelope(h - env[iu, iv], hollow[key], h - flat[key], flat, key, cells, nv,
+                        True)
     env = _envelope(cells, low, nv, du, dv, rise * dist)
     hollow = hollow_cells(cells, low, nv, False, reach, cell, rise)
-    return Envelope(h - env[key], hollow[key], h - low[key], key, cells, nv, False,
-                    low.shape[0])
+    return Envelope(h - env[key], hollow[key], h - low[key], low, key, cells, nv, False)
 
 
 def _offsets_within(reach: float, cell: float):
@@ -395,16 +394,17 @@ def near_tall(env: Envelope, step: np.ndarray, step_limit: float, cell: float,
     cell's hold at least ``fewest`` points (its own cell's included) whose ``step`` (M,)
     exceeds ``step_limit``. ``env``: the grid of ``ground_envelope``; ``cell``: its cells'
     side, metres."""
-    tall = np.bincount(env.cell_of[step > step_limit], minlength=env.size)  # NaN: not tall
+    size = env.low.shape[0]
+    tall = np.bincount(env.cell_of[step > step_limit], minlength=size)  # NaN: not tall
     du, dv, _ = _offsets_within(reach, cell)
-    out = np.zeros(env.size, np.bool_)
-    threads.split(_near_tall_rows, env.cells.shape[0], env.cells, tall, env.span, env.dense,
-                  du, dv, fewest, out)
+    out = np.zeros(size, np.bool_)
+    threads.split(_near_tall_rows, env.cells.shape[0], env.cells, env.low, tall, env.span,
+                  env.dense, du, dv, fewest, out)
     return out[env.cell_of]
 
 
 @njit(cache=True, nogil=True)
-def _near_tall_rows(lo, hi, cells, tall, span, dense, du, dv, fewest, out):
+def _near_tall_rows(lo, hi, cells, low, tall, span, dense, du, dv, fewest, out):
     """``near_tall`` for the occupied cells lo..hi (rows of ``cells``), at their index:
     ``tall`` holds each cell's count of points over the step limit."""
     for i in range(lo, hi):
@@ -413,16 +413,7 @@ def _near_tall_rows(lo, hi, cells, tall, span, dense, du, dv, fewest, out):
         cv = cells[i] % span
         count = 0
         for s in range(du.shape[0]):
-            u = cu + du[s]
-            v = cv + dv[s]
-            if u < 0 or v < 0 or v >= span:
-                continue
-            key = u * span + v
-            if dense:
-                j = key if key < tall.shape[0] else -1
-            else:
-                j = cells_first_at_least(cells, key)
-                j = j if j < cells.shape[0] and cells[j] == key else -1
+            j = _slot(cells, low, span, dense, cu + du[s], cv + dv[s])
             if j >= 0:
                 count += tall[j]
                 if count >= fewest:

@@ -137,7 +137,8 @@ class WholeCloud:
         lo = self.corner
         hi = np.array([pts[:, k].max() for k in range(3)])  # the centred box's top: exact
         grid = BareGrid.of(lo, hi, up, len(pts))
-        sensor = sensor_position(origin, points.mean(axis=0), world)
+        mean = np.array([points[:, k].mean() for k in range(3)])  # a column at a time
+        sensor = sensor_position(origin, mean, world)
         sensor = None if sensor is None else sensor - self.centre
         tell(frame_notes(pts, sensor, up, up_from == "given"))
         return replace(self, up=up, up_from=up_from, anchor=ground_anchor(pts, up),
